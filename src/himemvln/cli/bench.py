@@ -1,0 +1,21 @@
+"""``himemvln bench ...``: benchmarks that print figures (speed and quality targets)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from typing import Any
+
+# Each module exposes ``register(subparsers)``, like the top-level commands.
+BENCH_MODULES: tuple[str, ...] = ()
+
+
+def register(subparsers: Any) -> None:
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "bench", help="benchmarks: speed and quality figures",
+        description="Benchmarks print measured figures and the targets they are held to.",
+    )
+    bench_sub = parser.add_subparsers(dest="bench", metavar="BENCH")
+    for name in BENCH_MODULES:
+        importlib.import_module(name).register(bench_sub)
+    parser.set_defaults(func=lambda args: parser.print_help() or 0)

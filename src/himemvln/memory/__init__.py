@@ -1,0 +1,1 @@
+"""himemvln.memory"""
