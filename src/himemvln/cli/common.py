@@ -8,5 +8,9 @@ from typing import Any
 
 
 def print_json(obj: Any) -> None:
-    json.dump(obj, sys.stdout, indent=2, sort_keys=False, default=str)
-    sys.stdout.write("\n")
+    try:
+        json.dump(obj, sys.stdout, indent=2, sort_keys=False, default=str)
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+    except BrokenPipeError:  # `himemvln ... --json | head` closed the pipe: not an error
+        sys.stdout = None  # type: ignore[assignment]  # stop the interpreter's final flush

@@ -20,6 +20,7 @@ from himemvln.errors import HiMemVLNError
 COMMAND_MODULES: tuple[str, ...] = (
     "himemvln.cli.dataset",
     "himemvln.cli.score",
+    "himemvln.cli.episodes",
     "himemvln.cli.bench",
 )
 
@@ -41,10 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.WARNING - 10 * min(args.verbose, 2),
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # Handler-level filter: file handlers added later (run.log) may lower the logger's level,
+    # and the terminal must still show only what -v asked for.
+    for handler in logging.getLogger().handlers:
+        handler.setLevel(level)
     func = getattr(args, "func", None)
     if func is None:
         parser.print_help()

@@ -1,0 +1,193 @@
+"""``himemvln dataset inspect`` and ``himemvln score``, as a user runs them."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from himemvln.cli.main import main
+from himemvln.datasets.r2r import load_episodes, load_ground_truth
+from himemvln.eval.metrics import METRIC_KEYS
+
+
+def test_inspect_reports_the_opennav_subset(
+    r2r_episodes_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["dataset", "inspect", str(r2r_episodes_path)]) == 0
+    out = capsys.readouterr().out
+    assert "100 episodes in 10 scenes, mean geodesic distance 8.99 m" in out
+    assert "instruction length" in out and "80 BERT ids" in out
+
+
+def test_inspect_json_with_gt(
+    r2r_episodes_path: Path, r2r_gt_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert (
+        main(["dataset", "inspect", str(r2r_episodes_path), "--gt", str(r2r_gt_path), "--json"])
+        == 0
+    )
+    data = json.loads(capsys.readouterr().out)
+    assert data["episodes"] == 100 and data["scenes"] == 10
+    assert round(data["geodesic_distance"]["mean"], 2) == 8.99
+    assert data["gt_episodes"] == 100 and data["gt_coverage"] == 1.0
+    assert data["instruction_words"]["min"] >= 1
+
+
+def test_inspect_human_with_gt(
+    r2r_episodes_path: Path, r2r_gt_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["dataset", "inspect", str(r2r_episodes_path), "--gt", str(r2r_gt_path)]) == 0
+    assert "100/100 episodes (100%)" in capsys.readouterr().out
+
+
+def test_inspect_errors_exit_2_naming_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    broken = tmp_path / "broken.json.gz"
+    broken.write_bytes(b"\x1f\x8b\x08\x00garbage")
+    assert main(["dataset", "inspect", str(broken)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and str(broken) in err
+    assert main(["dataset", "inspect", str(tmp_path / "missing.json.gz")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_dataset_without_subcommand_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["dataset"]) == 0
+    assert "inspect" in capsys.readouterr().out
+
+
+@pytest.fixture()
+def run_file(tmp_path: Path, r2r_episodes_path: Path, r2r_gt_path: Path) -> Path:
+    """Three episodes walked along the gt: two stop, the third never calls STOP."""
+    episodes = load_episodes(r2r_episodes_path)[:3]
+    gt = load_ground_truth(r2r_gt_path, episodes=episodes)
+    lines = []
+    for i, ep in enumerate(episodes):
+        locs = gt[ep.episode_id].locations
+        goal = np.asarray(ep.goal_position)
+        lines.append(json.dumps({
+            "episode_id": ep.episode_id,
+            "positions": [list(p) for p in locs],
+            "geodesic_distances": [float(np.linalg.norm(np.asarray(p) - goal)) for p in locs],
+            "stopped": i < 2, "collisions": 0, "steps": 3,
+            "decision_indices": [0, len(locs) // 2, len(locs) - 1],
+        }))  # fmt: skip
+    path = tmp_path / "run.jsonl"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _score_args(episodes: Path, gt: Path, run: Path, *extra: str) -> list[str]:
+    return [
+        "score",
+        "--episodes",
+        str(episodes),
+        "--gt",
+        str(gt),
+        "--trajectories",
+        str(run),
+        *extra,
+    ]
+
+
+def test_score_prints_the_paper_table(
+    run_file: Path, r2r_episodes_path: Path, r2r_gt_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(_score_args(r2r_episodes_path, r2r_gt_path, run_file)) == 0
+    out = capsys.readouterr().out
+    for column in ("TL (m)", "NE (m)", "nDTW (%)", "OSR (%)", "SR (%)", "SPL (%)"):
+        assert column in out
+    assert "66.67" in out  # SR: 2 of 3 stopped (vlnce)
+    assert "97 of the 100 episodes have no record" in out
+
+
+def test_score_json_and_protocols(
+    run_file: Path, r2r_episodes_path: Path, r2r_gt_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(_score_args(r2r_episodes_path, r2r_gt_path, run_file, "--json")) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)
+    assert list(data) == ["protocol", "episodes", "metrics", "per_episode"]
+    assert data["protocol"] == "vlnce" and data["episodes"] == 3
+    assert list(data["metrics"]) == list(METRIC_KEYS)
+    assert data["metrics"]["SR"] == pytest.approx(2 / 3)
+    assert data["metrics"]["nDTW"] == 1.0
+    assert list(data["per_episode"]) == ["7", "11", "13"]
+    assert "97 of the 100" in captured.err  # the note stays off the JSON
+
+    assert main(_score_args(r2r_episodes_path, r2r_gt_path, run_file, "--json",
+                            "--protocol", "opennav")) == 0  # fmt: skip
+    data = json.loads(capsys.readouterr().out)
+    assert data["protocol"] == "opennav" and data["metrics"]["SR"] == 1.0
+
+
+def test_score_bad_record_exits_2_naming_the_line(
+    tmp_path: Path,
+    run_file: Path,
+    r2r_episodes_path: Path,
+    r2r_gt_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    lines = run_file.read_text().splitlines()
+    record = json.loads(lines[1])
+    record["geodesic_distances"].pop()
+    lines[1] = json.dumps(record)
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("\n".join(lines))
+    assert main(_score_args(r2r_episodes_path, r2r_gt_path, bad)) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}:2:" in err and "geodesic_distances" in err
+
+    unknown = tmp_path / "unknown.jsonl"
+    record = json.loads(lines[0])
+    record["episode_id"] = "999999"
+    unknown.write_text(json.dumps(record) + "\n")
+    assert main(_score_args(r2r_episodes_path, r2r_gt_path, unknown)) == 2
+    assert f"{unknown}:1:" in capsys.readouterr().err
+
+
+def test_score_gt_missing_a_scored_episode(
+    tmp_path: Path,
+    run_file: Path,
+    r2r_episodes_path: Path,
+    r2r_gt_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with gzip.open(r2r_gt_path, "rt") as f:
+        gt = json.load(f)
+    del gt["11"]
+    partial = tmp_path / "partial_gt.json.gz"
+    partial.write_bytes(gzip.compress(json.dumps(gt).encode()))
+    assert main(_score_args(r2r_episodes_path, partial, run_file)) == 2
+    err = capsys.readouterr().err
+    assert str(partial) in err and "episode 11" in err
+
+
+def test_score_requires_its_files(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["score", "--episodes", "x.json.gz"])
+    assert exc.value.code == 2
+    assert "--gt" in capsys.readouterr().err
+
+
+def _console_script() -> str:
+    candidates = [Path(sys.executable).parent / "himemvln", shutil.which("himemvln")]
+    for c in candidates:
+        if c and os.access(c, os.X_OK):
+            return str(c)
+    pytest.fail("the himemvln console script is not installed: run `pip install -e .[dev]`")
+
+
+def test_installed_console_script_help() -> None:
+    proc = subprocess.run([_console_script(), "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "dataset" in proc.stdout and "score" in proc.stdout
