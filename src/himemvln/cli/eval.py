@@ -1,0 +1,107 @@
+"""``himemvln eval``: run HiMemVLN on a split and print the paper's table."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "eval",
+        help="evaluate HiMemVLN on a split (the main job)",
+        description="Run HiMemVLN on R2R-CE-style episodes and write episodes.jsonl, "
+        "summary.json, report.md, stats_*.json and plots/ to --out. Rerunning with the same "
+        "--out resumes: finished episodes are skipped. With no arguments: the embedded house "
+        "simulator, depth waypoints, EfficientNet-Lite encoder and heuristic navigator on "
+        "house-val.",
+    )
+    data = p.add_argument_group("episodes")
+    data.add_argument("--split", help="built-in split: house-val (default), house-train, "
+                      "house-test")  # fmt: skip
+    data.add_argument("--episodes", type=Path, help="an R2R-CE episodes file instead of a split")
+    data.add_argument("--gt", type=Path, help="its ground truth (*_gt.json.gz)")
+    data.add_argument("--scenes-dir", help="scene folder (house specs, habitat or mesh scenes)")
+    data.add_argument("--limit", type=int, help="run only the first N episodes")
+    data.add_argument("--env", choices=("house", "habitat", "mesh"), help="environment")
+    agent = p.add_argument_group("agent")
+    agent.add_argument("--navigator", choices=("heuristic", "llm"))
+    agent.add_argument("--llm-url", help="OpenAI-compatible endpoint, e.g. "
+                       "http://127.0.0.1:8000/v1 (vLLM)")  # fmt: skip
+    agent.add_argument("--model", help="model name the server serves")
+    agent.add_argument("--api-key-env", help="environment variable holding the API key")
+    agent.add_argument("--vision", action="store_true", default=None,
+                       help="send the candidates' view images (a vision model)")  # fmt: skip
+    agent.add_argument("--no-localer", action="store_true", help="ablation: no Localer")
+    agent.add_argument("--no-globaler", action="store_true", help="ablation: no Globaler")
+    run = p.add_argument_group("run")
+    run.add_argument("--protocol", choices=("vlnce", "opennav"),
+                     help="success protocol of the printed table (both are in summary.json)")  # fmt: skip
+    run.add_argument("--workers", type=int, help="episodes in parallel processes (default 1)")
+    run.add_argument("--seed", type=int, help="run seed (per-episode seeds derive from it)")
+    run.add_argument("--config", type=Path, help="YAML configuration file")
+    run.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="KEY=VALUE", help="override a config key, e.g. env.rgb_size=64")  # fmt: skip
+    run.add_argument("--out", type=Path, help="output folder (default runs/<split>-<navigator>)")
+    run.add_argument("--no-plots", action="store_true", help="skip the per-episode maps")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_eval)
+
+
+def overrides_from_args(args: argparse.Namespace) -> list[str]:
+    """Flags become ``--set`` overrides, applied after --config and before explicit --set."""
+    pairs: list[tuple[str, Any]] = [
+        ("run.split", args.split),
+        ("run.episodes", str(args.episodes) if args.episodes else None),
+        ("run.gt", str(args.gt) if args.gt else None),
+        ("run.limit", args.limit),
+        ("run.workers", args.workers),
+        ("run.seed", args.seed),
+        ("run.protocol", args.protocol),
+        ("env.kind", args.env),
+        ("env.scenes_dir", args.scenes_dir),
+        ("navigator.kind", args.navigator),
+        ("navigator.llm_url", args.llm_url),
+        ("navigator.model", args.model),
+        ("navigator.api_key_env", args.api_key_env),
+        ("navigator.vision", args.vision),
+        ("localer.enabled", False if args.no_localer else None),
+        ("globaler.enabled", False if args.no_globaler else None),
+    ]
+    return [f"{k}={v}" for k, v in pairs if v is not None]
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from himemvln.cli.eval_progress import EvalProgress
+    from himemvln.eval.config import load_config
+    from himemvln.eval.pipeline import evaluate
+
+    config = load_config(args.config, overrides_from_args(args) + list(args.overrides))
+    if config.run.episodes is not None and config.run.gt is None:
+        from himemvln.errors import ConfigError
+
+        raise ConfigError("--episodes needs --gt (the matching *_gt.json.gz file)")
+    out = args.out or default_out_dir(config)
+    progress = EvalProgress(enabled=not args.quiet)
+    with progress:
+        outcome = evaluate(
+            config,
+            out,
+            on_start=progress.start,
+            on_result=progress.update,
+            plots=not args.no_plots,
+        )
+    progress.print_result(outcome)
+    return 0
+
+
+def default_out_dir(config: Any) -> Path:
+    name = config.run.split if config.run.episodes is None else Path(config.run.episodes).name
+    name = name.split(".")[0]
+    suffix = config.navigator.kind
+    if not config.localer.enabled:
+        suffix += "-nolocaler"
+    if not config.globaler.enabled:
+        suffix += "-noglobaler"
+    return Path("runs") / f"{name}-{suffix}"

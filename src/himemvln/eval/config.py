@@ -1,0 +1,226 @@
+"""Typed configuration of an evaluation run: one model per component.
+
+Loaded from YAML (``--config FILE.yaml``) with ``--set section.key=value`` overrides on top.
+Every model forbids unknown keys, and the error lists the valid ones, so a typo never runs
+an experiment with a silently ignored setting.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from himemvln.errors import ConfigError
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class EnvSettings(_Section):
+    kind: Literal["house", "habitat", "mesh"] = "house"
+    rgb_size: int = Field(224, ge=16, le=1024)
+    depth_size: int = Field(256, ge=16, le=1024)
+    semantic: bool = True
+    max_decision_steps: int = Field(15, ge=1, le=500)
+    allow_sliding: bool = True
+    scenes_dir: str | None = None  # habitat / mesh scenes
+
+
+class WaypointSettings(_Section):
+    predictor: Literal["depth", "cwp"] = "depth"
+    max_candidates: int = Field(5, ge=1, le=12)
+    checkpoint: str | None = None  # CWP predictor weights
+
+
+class EncoderSettings(_Section):
+    name: Literal["efficientnet-lite0", "openclip"] = "efficientnet-lite0"
+    checkpoint: str | None = None  # open_clip: local checkpoint file or directory
+    model: str | None = None  # open_clip architecture name, e.g. ViT-B-16-SigLIP
+    projection_dim: int | None = None
+
+
+class DescriberSettings(_Section):
+    tagger: Literal["sim", "vlm", "ram", "none"] = "sim"
+
+
+class LocalerSettings(_Section):
+    enabled: bool = True
+    initial_threshold: float = Field(0.85, gt=0.0, le=1.0)
+    momentum: float = Field(0.15, ge=0.0, le=1.0)
+
+
+class GlobalerSettings(_Section):
+    enabled: bool = True
+    extractor: Literal["rules", "llm"] = "rules"
+    last_k: int = Field(5, ge=1, le=50)
+
+
+class NavigatorSettings(_Section):
+    kind: Literal["heuristic", "llm"] = "heuristic"
+    llm_url: str = "http://127.0.0.1:8000/v1"
+    model: str = "Qwen/Qwen2.5-VL-7B-Instruct"
+    api_key_env: str = "HIMEMVLN_API_KEY"
+    vision: bool = False
+    timeout_s: float = Field(60.0, gt=0)
+    max_tokens: int = Field(512, ge=16)
+    temperature: float = Field(0.0, ge=0.0, le=2.0)
+
+
+class AgentSettings(_Section):
+    stop_protocol: Literal["navigator", "fixed"] = "navigator"
+    fixed_steps: int = Field(6, ge=1, le=50)  # Open-Nav's fixed-length protocol
+
+
+class RunSettings(_Section):
+    split: str = "house-val"
+    episodes: str | None = None  # an R2R-CE file instead of a built-in split
+    gt: str | None = None
+    limit: int | None = Field(None, ge=1)
+    workers: int = Field(1, ge=1, le=64)
+    seed: int = 0
+    protocol: Literal["vlnce", "opennav"] = "vlnce"
+
+
+class EvalConfig(_Section):
+    run: RunSettings = RunSettings()
+    env: EnvSettings = EnvSettings()
+    waypoints: WaypointSettings = WaypointSettings()
+    encoder: EncoderSettings = EncoderSettings()
+    describer: DescriberSettings = DescriberSettings()
+    localer: LocalerSettings = LocalerSettings()
+    globaler: GlobalerSettings = GlobalerSettings()
+    navigator: NavigatorSettings = NavigatorSettings()
+    agent: AgentSettings = AgentSettings()
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.model_dump(mode="json")
+
+    def behaviour_dict(self) -> dict[str, Any]:
+        """The settings that change what an episode does (not how many run, nor how fast).
+
+        Resuming compares these: adding ``--limit`` or ``--workers`` to a resumed run is fine,
+        changing the navigator is not.
+        """
+        data = self.to_dict()
+        for key in ("limit", "workers", "protocol"):
+            data["run"].pop(key)
+        return data
+
+    def fingerprint(self) -> str:
+        blob = json.dumps(self.behaviour_dict(), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _describe_fields(model: type[BaseModel], prefix: str = "") -> list[str]:
+    names = []
+    for name, field in model.model_fields.items():
+        annotation = field.annotation
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            names.extend(_describe_fields(annotation, f"{prefix}{name}."))
+        else:
+            names.append(f"{prefix}{name}")
+    return names
+
+
+VALID_KEYS: tuple[str, ...] = tuple(_describe_fields(EvalConfig))
+
+
+def _format_validation_error(exc: ValidationError, source: str) -> str:
+    lines = [f"{source}: invalid configuration"]
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        if err["type"] == "extra_forbidden":
+            section = loc.rsplit(".", 1)[0] if "." in loc else ""
+            valid = [k for k in VALID_KEYS if k.startswith(section + ".")] if section else None
+            if not valid:
+                valid = sorted(EvalConfig.model_fields)
+            lines.append(f"  unknown key {loc!r}. Valid keys: {', '.join(valid)}")
+        else:
+            lines.append(f"  {loc}: {err['msg']} (got {err.get('input')!r})")
+    return "\n".join(lines)
+
+
+def _parse_value(text: str) -> Any:
+    # YAML scalars: 3 -> int, 0.5 -> float, true -> bool, null -> None, else the string.
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``section.key=value`` strings to a nested dict (copying it)."""
+    result = json.loads(json.dumps(data))
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. env.rgb_size=64")
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        if key.strip() not in VALID_KEYS:
+            raise ConfigError(f"--set {key!r}: unknown key. Valid keys: {', '.join(VALID_KEYS)}")
+        node = result
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = _parse_value(value)
+    return result
+
+
+def load_config(
+    path: str | Path | None = None,
+    overrides: list[str] | None = None,
+    base: dict[str, Any] | None = None,
+) -> EvalConfig:
+    """Read a YAML config (or start from defaults), apply overrides, validate."""
+    data: dict[str, Any] = dict(base or {})
+    source = "defaults"
+    if path is not None:
+        source = str(path)
+        try:
+            loaded = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read the configuration file: {exc}") from exc
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+        if loaded is None:
+            loaded = {}
+        if not isinstance(loaded, dict):
+            raise ConfigError(f"{path}: the top level must be a mapping of sections")
+        data = _deep_merge(data, loaded)
+    data = apply_overrides(data, overrides or [])
+    try:
+        return EvalConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_format_validation_error(exc, source)) from None
+
+
+def _deep_merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for key, value in b.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def dump_config(config: EvalConfig, path: Path) -> None:
+    path.write_text(yaml.safe_dump(config.to_dict(), sort_keys=False), encoding="utf-8")
+
+
+def config_differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
+    """Human-readable list of keys whose values differ between two config dicts."""
+    diffs = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        name = f"{prefix}{key}"
+        if isinstance(a, dict) and isinstance(b, dict):
+            diffs.extend(config_differences(a, b, name + "."))
+        elif a != b:
+            diffs.append(f"{name}: {a!r} -> {b!r}")
+    return diffs

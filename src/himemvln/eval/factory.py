@@ -1,0 +1,190 @@
+"""Build the environment, the agent and the dataset of a run from its typed configuration.
+
+The one place that turns configuration names into components, so the runner, the robot
+server and the benchmarks build exactly the same agent from the same settings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+from pathlib import Path
+
+from himemvln.agent import AgentConfig, HiMemVLNAgent
+from himemvln.envs.base import NavEnv
+from himemvln.errors import ConfigError
+from himemvln.eval.config import EvalConfig, RunSettings
+from himemvln.eval.runner import EvalDataset
+from himemvln.memory import ThresholdSchedule
+
+log = logging.getLogger(__name__)
+
+
+def resolve_dataset(run: RunSettings, scenes_dir: str | None = None) -> EvalDataset:
+    """Episodes and gt of a run: a built-in split, or R2R-CE files given by path."""
+    from himemvln.datasets.r2r import load_episodes, load_ground_truth
+
+    if run.episodes is not None:
+        episodes_path = Path(run.episodes)
+        if run.gt is None:
+            raise ConfigError(
+                f"--episodes {episodes_path} needs its ground truth: pass --gt FILE "
+                "(the matching *_gt.json.gz)"
+            )
+        gt_path = Path(run.gt)
+        name = episodes_path.name.split(".")[0]
+        houses = Path(scenes_dir) if scenes_dir else episodes_path.parent / "houses"
+    else:
+        from himemvln.datasets.splits import resolve_split
+
+        files = resolve_split(run.split)
+        episodes_path, gt_path, houses = files.episodes_path, files.gt_path, files.houses_dir
+        name = run.split
+        if scenes_dir:
+            houses = Path(scenes_dir)
+    episodes = tuple(load_episodes(episodes_path))
+    gt = load_ground_truth(gt_path, episodes=episodes)
+    return EvalDataset(name, episodes, gt, episodes_path, gt_path, houses)
+
+
+def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
+    env = config.env
+    if env.kind == "house":
+        from himemvln.envs.house.env import HouseEnv, HouseEnvConfig, house_spec_provider
+
+        if dataset.scenes_dir is None or not dataset.scenes_dir.is_dir():
+            raise ConfigError(
+                f"the house env needs the house specs of {dataset.episodes_path}: expected a "
+                f"folder {dataset.scenes_dir} (pass --scenes-dir DIR)"
+            )
+        return HouseEnv(
+            house_spec_provider(dataset.scenes_dir),
+            HouseEnvConfig(
+                rgb_size=env.rgb_size,
+                depth_size=env.depth_size,
+                semantic=env.semantic,
+                max_decision_steps=env.max_decision_steps,
+                allow_sliding=env.allow_sliding,
+                render_threads=1,  # one worker per core: the runner parallelises episodes
+            ),
+        )
+    if env.kind == "habitat":
+        from himemvln.envs.habitat import make_habitat_env
+
+        return make_habitat_env(  # type: ignore[no-any-return]
+            _scenes_dir(config, dataset),
+            rgb_size=env.rgb_size,
+            depth_size=env.depth_size,
+            semantic=env.semantic,
+            max_decision_steps=env.max_decision_steps,
+        )
+    from himemvln.envs.mesh import make_mesh_env
+
+    return make_mesh_env(  # type: ignore[no-any-return]
+        _scenes_dir(config, dataset),
+        rgb_size=env.rgb_size,
+        depth_size=env.depth_size,
+        max_decision_steps=env.max_decision_steps,
+    )
+
+
+def _scenes_dir(config: EvalConfig, dataset: EvalDataset) -> Path:
+    path = config.env.scenes_dir or (str(dataset.scenes_dir) if dataset.scenes_dir else None)
+    if path is None:
+        raise ConfigError(f"--env {config.env.kind} needs --scenes-dir DIR (the scene meshes)")
+    return Path(path)
+
+
+def build_navigator(config: EvalConfig):  # type: ignore[no-untyped-def]
+    from himemvln.navigator import make_navigator
+
+    nav = config.navigator
+    if nav.kind == "heuristic":
+        return make_navigator("heuristic")
+    return make_navigator(
+        "llm",
+        url=nav.llm_url,
+        model=nav.model,
+        api_key_env=nav.api_key_env,
+        vision=nav.vision,
+        timeout_s=nav.timeout_s,
+        max_tokens=nav.max_tokens,
+        temperature=nav.temperature,
+    )
+
+
+def build_agent(config: EvalConfig) -> HiMemVLNAgent:
+    from himemvln.memory import Globaler, GlobalerConfig, Localer, LocalerConfig
+    from himemvln.perception import make_encoder, make_tagger, make_waypoint_predictor
+
+    wp = config.waypoints
+    predictor_cfg: dict[str, object] = {"max_candidates": wp.max_candidates}
+    if wp.predictor == "cwp":
+        if wp.checkpoint is None:
+            raise ConfigError("waypoints.predictor=cwp needs waypoints.checkpoint=PATH")
+        predictor_cfg["checkpoint"] = wp.checkpoint
+    predictor = make_waypoint_predictor(wp.predictor, **predictor_cfg)
+
+    encoder = None
+    if config.localer.enabled:
+        enc = config.encoder
+        enc_cfg: dict[str, object] = {}
+        if enc.name == "openclip":
+            enc_cfg = {"checkpoint": enc.checkpoint, "model": enc.model}
+        if enc.projection_dim is not None:
+            enc_cfg["projection_dim"] = enc.projection_dim
+        encoder = make_encoder(enc.name, **enc_cfg)
+
+    navigator = build_navigator(config)
+    tagger = None
+    if config.describer.tagger == "vlm":
+        llm = navigator.llm
+        if llm is None:
+            raise ConfigError("describer.tagger=vlm needs navigator.kind=llm with a vision model")
+        tagger = make_tagger("vlm", chat=llm.complete)
+    elif config.describer.tagger != "none":
+        tagger = make_tagger(config.describer.tagger)
+
+    loc = config.localer
+    base = LocalerConfig()
+    localer = Localer(
+        dataclasses.replace(
+            base,
+            enabled=loc.enabled,
+            momentum=loc.momentum,
+            schedule=_shift_schedule(base.schedule, loc.initial_threshold),
+        )
+    )
+    glob = config.globaler
+    globaler = Globaler(
+        GlobalerConfig(
+            enabled=glob.enabled,
+            use_llm=glob.extractor == "llm",
+            last_k=glob.last_k,
+            cache_path=os.environ.get("HIMEMVLN_SCHEMA_CACHE"),
+        ),
+        extractor=navigator.llm if glob.extractor == "llm" else None,
+    )
+    return HiMemVLNAgent(
+        predictor,
+        encoder,
+        tagger,
+        localer,
+        globaler,
+        navigator,
+        AgentConfig(
+            stop_protocol=config.agent.stop_protocol,
+            fixed_steps=config.agent.fixed_steps,
+            max_decision_steps=config.env.max_decision_steps,
+        ),
+    )
+
+
+def _shift_schedule(schedule: ThresholdSchedule, initial: float) -> ThresholdSchedule:
+    """The default schedule moved so that it starts at ``initial`` (its shape kept)."""
+    delta = initial - schedule.thresholds[0]
+    return ThresholdSchedule(
+        thresholds=tuple(min(1.0, max(-1.0, t + delta)) for t in schedule.thresholds),
+        sizes=schedule.sizes,
+    )

@@ -1,0 +1,90 @@
+"""``episodes.jsonl``: one line per finished episode, appended and flushed as each ends.
+
+A line is the ``TrajectoryRecord`` fields (what ``himemvln score`` reads) plus ``metrics``,
+``log`` (decision-step records, memory state), ``seed``, ``wall_s`` and ``error``.
+Resuming reads the finished ids back; a last line cut off by a kill is dropped and rewritten.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from himemvln.errors import TrajectoryError
+
+log = logging.getLogger(__name__)
+
+
+def read_result_lines(path: Path) -> list[dict[str, Any]]:
+    """Every complete line of an ``episodes.jsonl`` (a torn final line is ignored)."""
+    if not path.exists():
+        return []
+    lines = []
+    with path.open("r", encoding="utf-8") as handle:
+        for number, text in enumerate(handle, start=1):
+            if not text.endswith("\n"):
+                log.warning("%s:%d: ignoring an incomplete last line (killed run?)", path, number)
+                break
+            if not text.strip():
+                continue
+            try:
+                lines.append(json.loads(text))
+            except json.JSONDecodeError as exc:
+                raise TrajectoryError(
+                    f"{path}:{number}: not valid JSON ({exc.msg}); the results file is corrupt. "
+                    "Move it away to start the run afresh."
+                ) from exc
+    return lines
+
+
+def repair_torn_tail(path: Path) -> None:
+    """Cut a final line without its newline (a write killed half-way) so appends stay valid."""
+    if not path.exists():
+        return
+    with path.open("rb+") as handle:
+        data = handle.read()
+        if not data or data.endswith(b"\n"):
+            return
+        cut = data.rfind(b"\n") + 1
+        handle.truncate(cut)
+        log.warning("%s: removed an incomplete last line of %d bytes", path, len(data) - cut)
+
+
+class ResultWriter:
+    """Appends one JSON line per episode and makes it durable before returning."""
+
+    def __init__(self, path: Path) -> None:
+        repair_torn_tail(path)
+        self._handle: IO[str] = path.open("a", encoding="utf-8")
+
+    def write(self, line: dict[str, Any]) -> None:
+        self._handle.write(json.dumps(line, separators=(",", ":"), default=_json_default) + "\n")
+        self._handle.flush()
+        os.fsync(self._handle.fileno())
+
+    def close(self) -> None:
+        self._handle.close()
+
+    def __enter__(self) -> ResultWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _json_default(obj: Any) -> Any:
+    # numpy scalars and arrays end up in logs (similarities, embeddings' norms)
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if isinstance(obj, (set, frozenset, tuple)):
+        return list(obj)
+    raise TypeError(f"cannot serialise {type(obj).__name__} to JSON")
+
+
+def iter_finished_ids(lines: list[dict[str, Any]]) -> Iterator[str]:
+    for line in lines:
+        yield str(line["episode_id"])

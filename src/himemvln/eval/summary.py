@@ -1,0 +1,119 @@
+"""``summary.json``: a run's aggregate, computed from its ``episodes.jsonl`` alone.
+
+Everything but ``timing`` depends only on the episodes' results, so a run killed and resumed
+has the same summary as one that ran straight through.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from himemvln.eval.metrics import Protocol
+from himemvln.eval.runner import EvalDataset
+from himemvln.eval.trajectories import ScoreReport, record_from_json, score_run
+
+PROTOCOLS: tuple[Protocol, ...] = ("vlnce", "opennav")
+AMNESIA_KEYS = ("revisit_rate", "loop_count", "reversal_rate")
+
+
+def score_lines(
+    lines: Sequence[dict[str, Any]], dataset: EvalDataset, protocol: Protocol
+) -> ScoreReport:
+    by_id = {e.episode_id: e for e in dataset.episodes}
+    records = [record_from_json(line, episodes_by_id=by_id) for line in lines]
+    return score_run(records, dataset.episodes, dataset.gt, protocol)
+
+
+def _per_step(total: float, steps: int) -> float:
+    return total / steps if steps else 0.0
+
+
+def _finite(v: float) -> float | None:
+    return None if isinstance(v, float) and math.isnan(v) else v
+
+
+def llm_usage(lines: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """LLM calls, tokens and latency, in total and per decision step."""
+    totals = {"llm_calls": 0.0, "prompt_tokens": 0.0, "completion_tokens": 0.0,
+              "llm_latency_s": 0.0}  # fmt: skip
+    steps = 0
+    for line in lines:
+        counters = (line.get("log") or {}).get("counters") or {}
+        for key in totals:
+            totals[key] += float(counters.get(key, 0))
+        steps += len((line.get("log") or {}).get("steps") or [])
+    schema_calls = sum(
+        ((line.get("log") or {}).get("globaler") or {}).get("stats", {}).get("llm_calls", 0)
+        for line in lines
+    )
+    return {
+        "calls": totals["llm_calls"] + schema_calls,
+        "schema_calls": float(schema_calls),
+        "decision_steps": float(steps),
+        "calls_per_step": _per_step(totals["llm_calls"], steps),
+        "prompt_tokens": totals["prompt_tokens"],
+        "completion_tokens": totals["completion_tokens"],
+        "prompt_tokens_per_step": _per_step(totals["prompt_tokens"], steps),
+        "completion_tokens_per_step": _per_step(totals["completion_tokens"], steps),
+        "latency_per_step_s": _per_step(totals["llm_latency_s"], steps),
+    }
+
+
+def fallback_counts(lines: Sequence[dict[str, Any]]) -> dict[str, int]:
+    counts = {"navigator_fallbacks": 0, "navigator_repairs": 0, "schema_fallbacks": 0,
+              "dead_ends": 0}  # fmt: skip
+    for line in lines:
+        log = line.get("log") or {}
+        counters = log.get("counters") or {}
+        counts["navigator_fallbacks"] += int(counters.get("fallbacks", 0))
+        counts["navigator_repairs"] += int(counters.get("repairs", 0))
+        counts["dead_ends"] += int(counters.get("dead_ends", 0))
+        stats = (log.get("globaler") or {}).get("stats") or {}
+        counts["schema_fallbacks"] += int(stats.get("fallbacks", 0))
+    return counts
+
+
+def step_timings(lines: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Mean seconds per decision step of each stage (perception, memory, navigator)."""
+    sums: dict[str, float] = {}
+    count = 0
+    for line in lines:
+        for step in (line.get("log") or {}).get("steps") or []:
+            count += 1
+            for key, value in (step.get("timings") or {}).items():
+                sums[key] = sums.get(key, 0.0) + float(value)
+    return {key: value / count for key, value in sorted(sums.items())} if count else {}
+
+
+def build_summary(
+    lines: Sequence[dict[str, Any]],
+    dataset: EvalDataset,
+    *,
+    protocol: Protocol,
+    fingerprint: str,
+    selected: int,
+) -> dict[str, Any]:
+    reports = {p: score_lines(lines, dataset, p) for p in PROTOCOLS}
+    main = reports[protocol].to_json()["metrics"]
+    errors = [str(line["episode_id"]) for line in lines if line.get("error")]
+    wall = sum(float(line.get("wall_s", 0.0)) for line in lines)
+    return {
+        "split": dataset.name,
+        "protocol": protocol,
+        "episodes": len(lines),
+        "episodes_selected": selected,
+        "complete": len(lines) >= selected,
+        "config_fingerprint": fingerprint,
+        "metrics": {p: reports[p].to_json()["metrics"] for p in PROTOCOLS},
+        "amnesia": {k: main[k] for k in AMNESIA_KEYS},
+        "llm": llm_usage(lines),
+        "fallbacks": fallback_counts(lines),
+        "errors": {"count": len(errors), "episodes": sorted(errors)},
+        "timing": {
+            "episode_wall_s_total": wall,
+            "episode_wall_s_mean": wall / len(lines) if lines else 0.0,
+            "per_step_s": step_timings(lines),
+        },
+    }
