@@ -146,6 +146,17 @@ def _format_validation_error(exc: ValidationError, source: str) -> str:
     return "\n".join(lines)
 
 
+def _unknown_key_hint(key: str) -> str:
+    """'unknown key ... did you mean ...? Valid keys: <the section's keys>'."""
+    import difflib
+
+    section = key.split(".", 1)[0]
+    same = [k for k in VALID_KEYS if k.startswith(section + ".")]
+    close = difflib.get_close_matches(key, VALID_KEYS, n=1)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    return f"unknown key {key!r}.{hint} Valid keys: {', '.join(same or VALID_KEYS)}"
+
+
 def _parse_value(text: str) -> Any:
     # YAML scalars: 3 -> int, 0.5 -> float, true -> bool, null -> None, else the string.
     try:
@@ -163,7 +174,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
         key, value = item.split("=", 1)
         parts = key.strip().split(".")
         if key.strip() not in VALID_KEYS:
-            raise ConfigError(f"--set {key!r}: unknown key. Valid keys: {', '.join(VALID_KEYS)}")
+            raise ConfigError(f"--set {key.strip()!r}: {_unknown_key_hint(key.strip())}")
         node = result
         for part in parts[:-1]:
             node = node.setdefault(part, {})

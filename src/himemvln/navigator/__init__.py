@@ -1,1 +1,55 @@
-"""himemvln.navigator"""
+"""Navigators: choose a candidate waypoint or STOP at each decision step.
+
+``make_navigator("heuristic")`` is the embedded default (no LLM);
+``make_navigator("llm", url=..., model=...)`` talks to an OpenAI-compatible server.
+Nothing heavy is imported here: ``openai`` is imported when an LLM client is built, MiniLM
+weights are read on the first similarity query.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from himemvln.errors import UnknownNameError
+from himemvln.navigator.base import (
+    CandidateInfo,
+    ChatModel,
+    Decision,
+    EpisodeContext,
+    Navigator,
+    Reasoning,
+    StepContext,
+    StepRecord,
+    fallback_choice,
+)
+from himemvln.navigator.heuristic import HeuristicConfig, HeuristicNavigator
+from himemvln.navigator.llm import LLMNavigator, NavigatorStats
+from himemvln.navigator.llm_client import LLMClient, LLMConfig
+
+# name -> factory taking flat options; sorted names are what the error message lists.
+NAVIGATORS: dict[str, Callable[..., Navigator]] = {
+    "heuristic": HeuristicNavigator.from_options,
+    "llm": LLMNavigator.from_options,
+}
+
+
+def available_navigators() -> tuple[str, ...]:
+    return tuple(sorted(NAVIGATORS))
+
+
+def make_navigator(name: str, **options: Any) -> Navigator:
+    """Build a registered navigator; unknown options raise ConfigError naming the allowed ones."""
+    try:
+        factory = NAVIGATORS[name]
+    except KeyError:
+        raise UnknownNameError("navigator", name, available_navigators()) from None
+    return factory(**options)
+
+
+__all__ = [
+    "NAVIGATORS", "CandidateInfo", "ChatModel", "Decision", "EpisodeContext",
+    "HeuristicConfig", "HeuristicNavigator", "LLMClient", "LLMConfig", "LLMNavigator",
+    "Navigator", "NavigatorStats", "Reasoning", "StepContext", "StepRecord",
+    "available_navigators", "fallback_choice", "make_navigator",
+]  # fmt: skip

@@ -1,0 +1,47 @@
+from pathlib import Path
+
+import pytest
+
+from himemvln.errors import ConfigError
+from himemvln.eval.config import VALID_KEYS, EvalConfig, load_config
+
+
+def test_defaults_are_the_embedded_himemvln() -> None:
+    config = load_config()
+    assert config.env.kind == "house" and config.run.split == "house-val"
+    assert config.navigator.kind == "heuristic" and config.encoder.name == "efficientnet-lite0"
+    assert config.localer.enabled and config.globaler.enabled
+    assert config.localer.initial_threshold == 0.85 and config.localer.momentum == 0.15
+
+
+def test_yaml_then_overrides(tmp_path: Path) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text("env:\n  rgb_size: 96\nnavigator:\n  kind: llm\n")
+    config = load_config(path, ["env.rgb_size=64", "run.limit=3", "localer.enabled=false"])
+    assert config.env.rgb_size == 64 and config.navigator.kind == "llm"
+    assert config.run.limit == 3 and config.localer.enabled is False
+
+
+def test_unknown_keys_list_the_valid_ones(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="unknown key.*env.rgb_sise.*Valid keys: .*env.rgb_size"):
+        load_config(None, ["env.rgb_sise=3"])
+    path = tmp_path / "c.yaml"
+    path.write_text("navigator:\n  modle: x\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(path) in str(info.value) and "navigator.model" in str(info.value)
+
+
+def test_bad_values_say_what_is_allowed() -> None:
+    with pytest.raises(ConfigError, match="navigator.kind.*'heuristic' or 'llm'"):
+        load_config(None, ["navigator.kind=gpt"])
+    with pytest.raises(ConfigError, match="expected section.key=value"):
+        load_config(None, ["env.rgb_size"])
+
+
+def test_fingerprint_ignores_how_many_and_how_fast() -> None:
+    a = load_config(None, ["run.limit=3", "run.workers=2"])
+    b = EvalConfig()
+    assert a.fingerprint() == b.fingerprint()
+    assert load_config(None, ["localer.enabled=false"]).fingerprint() != b.fingerprint()
+    assert "run.seed" in VALID_KEYS

@@ -1,0 +1,131 @@
+"""HeuristicNavigator on constructed step contexts."""
+
+from __future__ import annotations
+
+import gzip
+import json
+
+import pytest
+from navtest_helpers import candidate, step_context
+
+from himemvln.navigator import EpisodeContext, HeuristicNavigator
+from himemvln.navigator.text_similarity import LexicalSimilarity
+
+
+def nav_for(instruction: str, similarity, schema=None) -> HeuristicNavigator:
+    nav = HeuristicNavigator(similarity)
+    nav.reset(EpisodeContext("t", instruction, schema))
+    return nav
+
+
+def three_ways(front=(), left=(), right=(), **kw):
+    return (candidate(0, 0, front, **kw), candidate(1, 90, left, **kw),
+            candidate(2, 270, right, **kw))  # fmt: skip
+
+
+def test_turn_left_picks_the_left_candidate():
+    nav = nav_for("Turn left and walk down the hallway.", LexicalSimilarity())
+    d = nav.decide(step_context(candidates=three_ways()))
+    assert d.choice == 1
+    assert d.record.parse_status == "no_llm" and d.reasoning.current_subgoal == 0
+    nav = nav_for("Turn right and walk down the hallway.", LexicalSimilarity())
+    assert nav.decide(step_context(candidates=three_ways())).choice == 2
+
+
+def test_turn_beats_a_side_remark():
+    # "the door on your left" is where a landmark is, "turn right" is what to do.
+    nav = nav_for("Turn right at the door on your left.", LexicalSimilarity())
+    assert nav.decide(step_context(candidates=three_ways())).choice == 2
+
+
+def test_landmark_synonyms_need_minilm(minilm):
+    cands = three_ways(front=(("bed", 2.0),), left=(("sofa", 2.0),), right=(("table", 2.0),))
+    nav = nav_for("Walk to the couch and wait there.", minilm)
+    d = nav.decide(step_context(candidates=cands))
+    assert d.choice == 1, d.reasoning.thought
+    # Without synonyms the couch is nowhere: the forward prior wins.
+    lexical = nav_for("Walk to the couch and wait there.", LexicalSimilarity())
+    assert lexical.decide(step_context(candidates=cands)).choice == 0
+
+
+def test_stops_near_the_target_only(minilm):
+    cands = three_ways(front=(("lamp", 3.0),))
+    nav = nav_for("Walk past the sofa and stop at the lamp.", minilm)
+    far = nav.decide(step_context(0, cands, visible_objects=(("couch", 1.0), ("lamp", 4.0))))
+    assert far.choice == 0  # passed the sofa (couch, 1 m), lamp still 4 m away
+    assert far.reasoning.current_subgoal == 1
+    near = nav.decide(step_context(1, cands, visible_objects=(("floor lamp", 1.2),)))
+    assert near.is_stop, near.reasoning.thought
+    assert near.reasoning.progress == 1.0
+
+
+def test_does_not_stop_at_the_target_before_the_route_is_done(minilm):
+    nav = nav_for("Walk past the sofa, turn left and stop at the lamp.", minilm)
+    d = nav.decide(step_context(0, three_ways(), visible_objects=(("lamp", 1.0),)))
+    assert not d.is_stop and d.reasoning.current_subgoal == 0
+
+
+def test_tracks_a_turn_then_the_landmark():
+    nav = nav_for("Turn left. Walk to the bed.", LexicalSimilarity())
+    cands = three_ways(right=(("bed", 2.5),))
+    assert nav.decide(step_context(0, three_ways())).choice == 1
+    d = nav.decide(step_context(1, cands))
+    assert d.reasoning.current_subgoal == 1 and "turn made" in d.reasoning.thought
+    assert d.choice == 2
+
+
+def test_leave_then_stop_in_a_room(minilm):
+    nav = nav_for("Exit the kitchen and stop in the bathroom.", minilm)
+    assert not nav.decide(step_context(0, three_ways(), current_room="kitchen")).is_stop
+    d = nav.decide(step_context(1, three_ways(), current_room="hallway"))
+    assert not d.is_stop and d.reasoning.current_subgoal == 1
+    assert nav.decide(step_context(2, three_ways(), current_room="bathroom")).is_stop
+
+
+def test_step_limit_and_no_candidates_stop():
+    nav = nav_for("Walk down the hallway.", LexicalSimilarity())
+    assert nav.decide(step_context(19, three_ways(), max_steps=20)).is_stop
+    assert nav.decide(step_context(0, ())).is_stop
+
+
+def test_pointing_back_is_penalised_and_priority_breaks_ties():
+    nav = nav_for("Walk into the next room.", LexicalSimilarity())
+    cands = (candidate(0, 60, points_back=True), candidate(1, 300))
+    assert nav.decide(step_context(candidates=cands)).choice == 1
+    cands = (candidate(0, 90, priority=0.1), candidate(1, 270, priority=0.8))
+    assert nav.decide(step_context(candidates=cands)).choice == 1
+    cons = nav.decide(step_context(candidates=cands[:1] + (candidate(1, 270, priority=0.1),),
+                                   consistency={0: 0.9, 1: 0.1}))  # fmt: skip
+    assert cons.choice == 0
+
+
+def test_schema_final_target_is_used(minilm):
+    nav = nav_for("Go forward a bit and wait.", minilm, schema={"FinalTarget": "the piano"})
+    nav.decide(step_context(0, three_ways()))
+    d = nav.decide(step_context(1, three_ways(), visible_objects=(("piano", 1.0),)))
+    assert d.is_stop, d.reasoning.thought
+
+
+def test_deterministic(minilm, r2r_episodes_path):
+    with gzip.open(r2r_episodes_path, "rt") as f:
+        texts = [e["instruction"]["instruction_text"] for e in json.load(f)["episodes"][:25]]
+    cands = three_ways(front=(("door", 2.0), ("hallway", 3.0)), left=(("sofa", 1.5),),
+                       right=(("bed", 2.0), ("lamp", 2.5)), room="bedroom")  # fmt: skip
+    for text in texts:
+        runs = []
+        for _ in range(2):
+            nav = nav_for(text, minilm)
+            runs.append([
+                nav.decide(step_context(k, cands, visible_objects=(("chair", 1.0),)))
+                for k in range(6)
+            ])  # fmt: skip
+        a, b = ([(d.choice, d.reasoning.thought) for d in run] for run in runs)
+        assert a == b
+        assert all(d.choice in (None, 0, 1, 2) for d in runs[0])
+        assert runs[0][0].reasoning.subgoals == tuple(s.text for s in nav.parsed.subs)
+
+
+@pytest.mark.parametrize("similarity", ["lexical"])
+def test_from_options(similarity):
+    nav = HeuristicNavigator.from_options(similarity=similarity, stop_distance=1.5)
+    assert nav.config.stop_distance == 1.5 and nav.llm is None
