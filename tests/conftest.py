@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from himemvln.cli.main import main
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_R2R = REPO_ROOT.parent / "shared" / "data" / "r2r_ce"
 
@@ -25,3 +27,16 @@ def r2r_episodes_path(r2r_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def r2r_gt_path(r2r_dir: Path) -> Path:
     return r2r_dir / "val_unseen_opennav100_gt.json.gz"
+
+
+@pytest.fixture(scope="session")
+def mini_split(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("mini_split")
+    argv = ["episodes", "generate", "--houses", "2", "--per-house", "2", "--seed", "4242",
+            "--out", str(out), "--name", "mini"]  # fmt: skip
+    assert main(argv) == 0
+    return {
+        "episodes": out / "mini.json.gz",
+        "gt": out / "mini_gt.json.gz",
+        "houses": out / "houses",
+    }

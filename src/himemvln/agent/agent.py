@@ -153,8 +153,7 @@ class HiMemVLNAgent:
             max_steps=self._step_budget(),
             localer_text=localer_text,
             globaler_text=globaler_text,
-            last_moves=self._last_moves(),
-            came_from=self.globaler.came_from_word if self.globaler is not None else None,
+            # last moves and the way back are in the Globaler's own lines
             consistency=consistency,
             current_room=room,
             visible_objects=visible,
@@ -250,11 +249,6 @@ class HiMemVLNAgent:
             priority_word=memory.priority_word if memory is not None else None,
             points_back=points_back,
         )
-
-    def _last_moves(self) -> tuple[str, ...]:
-        if self.globaler is None:
-            return ()
-        return tuple(m.describe() for m in self.globaler.reckoning.recent)
 
     def _step_budget(self) -> int:
         if self.config.stop_protocol == "fixed":

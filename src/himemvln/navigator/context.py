@@ -93,8 +93,19 @@ def format_step(step: StepContext, with_images: bool) -> dict[str, str]:
         "here": format_here(step),
         "localer": (step.localer_text or "(off)").strip(),
         "globaler": (step.globaler_text or "(off)").strip(),
-        "last_moves": "; ".join(step.last_moves) if step.last_moves else "(none yet)",
-        "came_from": step.came_from or "(start)",
+        "moves": _moves_block(step),
         "candidates": "\n".join(lines) if lines else "(no candidates: you can only STOP)",
         "ids": "[" + ", ".join(str(i) for i in step.candidate_ids) + "]",
     }
+
+
+def _moves_block(step: StepContext) -> str:
+    """Recent moves and the way back, when the caller gives them outside the Globaler text
+    (the agent does not: the Globaler's lines already carry both, and saying it twice costs
+    tokens every step)."""
+    lines = []
+    if step.last_moves:
+        lines.append("Your last moves: " + "; ".join(step.last_moves))
+    if step.came_from:
+        lines.append(f"You came from: {step.came_from}")
+    return "\n".join(lines) + ("\n" if lines else "")
