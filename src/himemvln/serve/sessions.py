@@ -1,0 +1,636 @@
+"""Episode sessions: one agent per live episode, one step at a time, and a log on disk.
+
+* **Agents.** A live episode holds one agent from a pool; when it ends (STOP, the step limit,
+  DELETE or idle expiry) the agent goes back to the pool and the next episode reuses it
+  (``agent.start`` resets every memory), as the evaluation runner reuses one agent across
+  episodes. At most ``max_episodes`` are live at once: building an agent loads its encoder.
+* **One step at a time.** Each session has a lock taken without waiting: a second step (or a
+  report, or a DELETE) while one runs is refused (:class:`Busy`, HTTP 409) instead of queued,
+  because a queued step would be decided on a stale panorama.
+* **The log.** Every event — start, step (the reply and the agent's full record, prompts
+  included), executed, end — is appended to ``<log_dir>/<episode_id>.jsonl`` and flushed to
+  disk before the reply is sent, so a restart loses no history; ``state`` always reads the
+  log, for live episodes and for those of an earlier server process alike (the latter are
+  ``interrupted``: their memory was in that process's RAM).
+* **Retries.** A step that carries its index (``meta.step``) and repeats the last one is
+  answered with the same reply, so a client may retry after a timeout without the agent
+  deciding twice.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import threading
+import time
+import uuid
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from himemvln.core import (
+    FORWARD_STEP,
+    Action,
+    MoveTo,
+    Observation,
+    Panorama,
+    Pose,
+    Stop,
+    direction_word,
+)
+from himemvln.errors import HiMemVLNError
+from himemvln.serve.models import (
+    ActionModel,
+    CandidateModel,
+    DecisionModel,
+    DeleteResponse,
+    EpisodeSettings,
+    EpisodeState,
+    EpisodeStatus,
+    ExecutedRequest,
+    ExecutedResponse,
+    GlobalerSummary,
+    HistoryEntry,
+    LocalerSummary,
+    ReasoningModel,
+    StepMeta,
+    StepResponse,
+    StepTimings,
+)
+
+log = logging.getLogger(__name__)
+
+
+class ServedAgent(Protocol):
+    """What a session needs of an agent (``HiMemVLNAgent`` implements it)."""
+
+    def start(self, episode_id: str, instruction: str, *, seed: int = 0) -> None: ...
+
+    def act(self, observation: Observation) -> Action: ...
+
+    def report_executed(self, turned: float, travelled: float) -> None: ...
+
+    def episode_log(self) -> dict[str, Any]: ...
+
+
+AgentFactory = Callable[[], ServedAgent]
+
+
+# -- errors (each maps to one HTTP status) ------------------------------------------------------
+class SessionError(HiMemVLNError):
+    status = 409
+    code = "conflict"
+
+
+class NotFound(SessionError):
+    status, code = 404, "not_found"
+
+
+class Busy(SessionError):
+    status, code = 409, "busy"
+
+
+class NotActive(SessionError):
+    status, code = 409, "not_active"
+
+
+class StepMismatch(SessionError):
+    status, code = 409, "step_mismatch"
+
+
+class NoPendingMove(SessionError):
+    status, code = 409, "no_pending_move"
+
+
+class TooManyEpisodes(SessionError):
+    status, code = 503, "too_many_episodes"
+
+
+class AgentFailed(SessionError):
+    """The agent raised; the step did not count (502 when its LLM failed, else 500)."""
+
+    status, code = 500, "agent_error"
+
+
+# -- the log ------------------------------------------------------------------------------------
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
+
+
+class EpisodeLog:
+    """An append-only JSONL file; each line is flushed and fsynced before ``append`` returns."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        line = json.dumps(record, default=_json_default, ensure_ascii=False)
+        with self.path.open("a", encoding="utf-8") as handle:
+            handle.write(line + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+
+    def read(self) -> list[dict[str, Any]]:
+        """Every complete record; a torn last line (a crash mid-write) is skipped."""
+        records = []
+        with self.path.open(encoding="utf-8") as handle:
+            for number, line in enumerate(handle, 1):
+                if not line.strip():
+                    continue
+                try:
+                    records.append(json.loads(line))
+                except json.JSONDecodeError:
+                    log.warning("%s:%d: unreadable log line skipped", self.path, number)
+        return records
+
+
+# -- sessions -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SessionConfig:
+    log_dir: Path
+    idle_timeout_s: float = 900.0
+    max_episodes: int = 8
+    max_decision_steps: int = 15
+    keep_ended: int = 256  # ended sessions kept in RAM (for retried final steps)
+
+
+@dataclass(eq=False)
+class Session:
+    episode_id: str
+    instruction: str
+    settings: EpisodeSettings
+    created_at: float
+    log: EpisodeLog
+    agent: ServedAgent | None
+    last_active: float = 0.0
+    status: EpisodeStatus = "active"
+    steps: int = 0
+    pending: MoveTo | None = None
+    last_reply: StepResponse | None = None
+    last_executed: ExecutedResponse | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+@dataclass(frozen=True)
+class StepInput:
+    """A validated panorama and its metadata, plus when the request arrived."""
+
+    panorama: Panorama
+    meta: StepMeta
+    received_at: float  # time.perf_counter() at the start of the request
+    read_s: float  # receiving the body
+    decode_s: float  # parsing, decoding and validating it
+
+
+class SessionManager:
+    """The live episodes of one server process, their agents and their logs."""
+
+    def __init__(self, agent_factory: AgentFactory, config: SessionConfig) -> None:
+        self.factory = agent_factory
+        self.config = config
+        self.config.log_dir.mkdir(parents=True, exist_ok=True)
+        self._sessions: OrderedDict[str, Session] = OrderedDict()
+        self._idle: list[ServedAgent] = []
+        self._reserved = 0
+        self._mutex = threading.Lock()
+
+    # -- agents -----------------------------------------------------------------------------
+    def prebuild(self, count: int = 1) -> None:
+        """Build agents now (a bad configuration then fails at start-up, not at episode 1)."""
+        for _ in range(count):
+            agent = self.factory()
+            with self._mutex:
+                self._idle.append(agent)
+
+    def _take_agent(self) -> ServedAgent:
+        with self._mutex:
+            if self._idle:
+                return self._idle.pop()
+        return self.factory()
+
+    @property
+    def active_count(self) -> int:
+        with self._mutex:
+            return sum(s.status == "active" for s in self._sessions.values())
+
+    # -- lookup -------------------------------------------------------------------------------
+    def log_path(self, episode_id: str) -> Path:
+        return self.config.log_dir / f"{episode_id}.jsonl"
+
+    def session(self, episode_id: str) -> Session:
+        """The session held by this process (live or recently ended)."""
+        with self._mutex:
+            session = self._sessions.get(episode_id)
+        if session is not None:
+            return session
+        if self.log_path(episode_id).is_file():
+            raise NotActive(
+                f"episode {episode_id} is not held by this server (it ended, expired, or an "
+                "earlier server process ran it): GET it for its history, start a new episode "
+                "to go on"
+            )
+        raise NotFound(f"no episode {episode_id}")
+
+    @contextmanager
+    def locked(self, session: Session) -> Iterator[Session]:
+        """Hold the session's lock, or raise :class:`Busy` at once if another request does."""
+        if not session.lock.acquire(blocking=False):
+            raise Busy(
+                f"episode {session.episode_id}: another request (a step, a report or a "
+                "DELETE) is being handled; retry when it has returned"
+            )
+        try:
+            yield session
+        finally:
+            session.lock.release()
+
+    # -- create ---------------------------------------------------------------------------------
+    def create(self, instruction: str, settings: EpisodeSettings) -> Session:
+        """Start an episode (blocking: may build an agent). Raises TooManyEpisodes."""
+        with self._mutex:
+            live = sum(s.status == "active" for s in self._sessions.values()) + self._reserved
+            if live >= self.config.max_episodes:
+                raise TooManyEpisodes(
+                    f"{live} episodes are active, the most this server runs at once "
+                    f"({self.config.max_episodes}); DELETE finished ones or wait for idle "
+                    f"ones to expire ({self.config.idle_timeout_s:g} s)"
+                )
+            self._reserved += 1
+        try:
+            agent = self._take_agent()
+            episode_id = uuid.uuid4().hex
+            try:
+                agent.start(episode_id, instruction, seed=settings.seed)
+            except Exception:
+                with self._mutex:
+                    self._idle.append(agent)
+                raise
+        finally:
+            with self._mutex:
+                self._reserved -= 1
+        now = time.time()
+        session = Session(episode_id, instruction, settings, now, EpisodeLog(
+            self.log_path(episode_id)), agent, last_active=now)  # fmt: skip
+        session.log.append({
+            "event": "start", "episode_id": episode_id, "instruction": instruction,
+            "settings": settings.model_dump(mode="json"), "time": now,
+            "max_decision_steps": self.config.max_decision_steps,
+        })  # fmt: skip
+        with self._mutex:
+            self._sessions[episode_id] = session
+        log.info("episode %s started (seed %d)", episode_id, settings.seed)
+        return session
+
+    # -- step -----------------------------------------------------------------------------------
+    def step(self, session: Session, data: StepInput) -> StepResponse:
+        """One decision (blocking; the caller holds the session's lock)."""
+        replay = _replay(session, data.meta.step)
+        if replay is not None:
+            return replay
+        agent = self._require_active(session)
+        if data.meta.step is not None and data.meta.step != session.steps:
+            raise StepMismatch(
+                f"episode {session.episode_id}: this is step {session.steps}, the request "
+                f"says step {data.meta.step}"
+            )
+        if session.pending is not None:
+            self._assume_executed(session, agent)
+        pose = data.meta.pose
+        observation = Observation(
+            panorama=data.panorama,
+            instruction=session.instruction,
+            pose=Pose(tuple(pose.position), pose.heading) if pose else Pose((0.0, 0.0, 0.0), 0.0),
+            step=session.steps,
+        )
+        t0 = time.perf_counter()
+        try:
+            action = agent.act(observation)
+        except Exception as exc:
+            raise _agent_failure(session, exc) from exc
+        agent_s = time.perf_counter() - t0
+        episode_log = agent.episode_log()
+        steps = episode_log.get("steps") or [{}]
+        record = steps[-1]
+        index = session.steps
+        end: str | None = None
+        if isinstance(action, Stop):
+            end = "stopped"
+        elif index + 1 >= self.config.max_decision_steps:
+            end = "truncated"
+        reply = build_step_response(
+            session.episode_id, index, action, record, episode_log,
+            semantics=data.panorama.semantic is not None, end_reason=end,
+        )  # fmt: skip
+        total_s = time.perf_counter() - data.received_at
+        reply.timings = StepTimings(
+            read_ms=_ms(data.read_s), decode_ms=_ms(data.decode_s), agent_ms=_ms(agent_s),
+            server_ms=_ms(total_s - agent_s - data.read_s), total_ms=_ms(total_s),
+            agent={k: float(v) for k, v in record.get("timings", {}).items()},
+        )  # fmt: skip
+        session.log.append({
+            "event": "step", "step": index, "time": time.time(),
+            "pose": pose.model_dump(mode="json") if pose else None,
+            "response": reply.model_dump(mode="json"), "record": record,
+        })  # fmt: skip
+        session.steps = index + 1
+        session.pending = action if isinstance(action, MoveTo) else None
+        session.last_reply = reply
+        session.last_active = time.time()
+        if end is not None:
+            self._end(session, end, episode_log)
+        return reply
+
+    def _require_active(self, session: Session) -> ServedAgent:
+        if session.status != "active" or session.agent is None:
+            raise NotActive(
+                f"episode {session.episode_id} has ended ({session.status}); start a new one"
+            )
+        return session.agent
+
+    def _assume_executed(self, session: Session, agent: ServedAgent) -> None:
+        """No report came: the move counts as executed in full, as decided."""
+        move = session.pending
+        assert move is not None
+        travelled = move.forward_steps * FORWARD_STEP
+        agent.report_executed(move.angle, travelled)
+        session.log.append({
+            "event": "executed", "step": session.steps - 1, "turned": move.angle,
+            "travelled": travelled, "assumed": True, "time": time.time(),
+        })  # fmt: skip
+        session.pending = None
+
+    # -- executed -------------------------------------------------------------------------------
+    def executed(self, session: Session, report: ExecutedRequest) -> ExecutedResponse:
+        """What the robot did with the last move (blocking; the caller holds the lock)."""
+        done = session.last_executed
+        if done is not None and report.step is not None and report.step == done.step:
+            return done  # a retried report
+        agent = self._require_active(session)
+        if session.pending is None:
+            what = "no step has been taken" if session.steps == 0 else "it was already reported"
+            raise NoPendingMove(f"episode {session.episode_id}: no move awaits a report ({what})")
+        index = session.steps - 1
+        if report.step is not None and report.step != index:
+            raise StepMismatch(
+                f"episode {session.episode_id}: the move awaiting a report is step {index}, "
+                f"the report says step {report.step}"
+            )
+        agent.report_executed(report.turned, report.travelled)
+        session.pending = None
+        session.last_active = time.time()
+        session.log.append({
+            "event": "executed", "step": index, "turned": report.turned,
+            "travelled": report.travelled, "assumed": False, "time": session.last_active,
+        })  # fmt: skip
+        session.last_executed = ExecutedResponse(
+            episode_id=session.episode_id, step=index, turned=report.turned,
+            travelled=report.travelled,
+        )  # fmt: skip
+        return session.last_executed
+
+    # -- end ------------------------------------------------------------------------------------
+    def _end(
+        self, session: Session, reason: EpisodeStatus, data: dict[str, Any] | None = None
+    ) -> None:
+        """Write the end record, return the agent to the pool (caller holds the lock)."""
+        agent = session.agent
+        if agent is not None and data is None:
+            data = agent.episode_log()
+        data = data or {}
+        session.log.append({
+            "event": "end", "reason": reason, "time": time.time(), "steps": session.steps,
+            "summary": {k: data.get(k) for k in ("counters", "localer", "globaler")},
+        })  # fmt: skip
+        session.status = reason
+        session.agent = None
+        session.pending = None
+        with self._mutex:
+            if agent is not None:
+                self._idle.append(agent)
+            self._sessions.move_to_end(session.episode_id)
+            ended = [k for k, s in self._sessions.items() if s.status != "active"]
+            for key in ended[: max(0, len(ended) - self.config.keep_ended)]:
+                del self._sessions[key]
+        log.info("episode %s ended: %s after %d steps", session.episode_id, reason, session.steps)
+
+    def delete(self, episode_id: str, *, purge: bool = False) -> DeleteResponse:
+        """End an episode (its log stays unless ``purge``)."""
+        with self._mutex:
+            session = self._sessions.get(episode_id)
+        path = self.log_path(episode_id)
+        if session is None and not path.is_file():
+            raise NotFound(f"no episode {episode_id}")
+        status: EpisodeStatus
+        if session is not None:
+            with self.locked(session):
+                if session.status == "active":
+                    self._end(session, "deleted")
+                status = session.status
+        else:
+            status = _status_from_log(EpisodeLog(path).read())
+        if purge:
+            with self._mutex:
+                self._sessions.pop(episode_id, None)
+            path.unlink(missing_ok=True)
+        return DeleteResponse(episode_id=episode_id, status=status, purged=purge)
+
+    def expire_idle(self, now: float | None = None) -> list[str]:
+        """End active episodes idle for longer than ``idle_timeout_s``; their ids."""
+        now = time.time() if now is None else now
+        with self._mutex:
+            stale = [
+                s for s in self._sessions.values()
+                if s.status == "active" and now - s.last_active > self.config.idle_timeout_s
+            ]  # fmt: skip
+        expired = []
+        for session in stale:
+            if not session.lock.acquire(blocking=False):
+                continue  # a request is running: it is not idle
+            try:
+                if session.status == "active":
+                    self._end(session, "expired")
+                    expired.append(session.episode_id)
+            finally:
+                session.lock.release()
+        return expired
+
+    # -- state ----------------------------------------------------------------------------------
+    def state(self, episode_id: str, *, records: bool = False) -> EpisodeState:
+        """State and history, read from the log (so it also works after a restart)."""
+        path = self.log_path(episode_id)
+        if not path.is_file():
+            raise NotFound(f"no episode {episode_id}")
+        events = EpisodeLog(path).read()
+        start = next((e for e in events if e.get("event") == "start"), None)
+        if start is None:
+            raise NotFound(f"episode {episode_id}: its log {path.name} has no start record")
+        history: dict[int, HistoryEntry] = {}
+        last_active = float(start.get("time", 0.0))
+        for event in events:
+            last_active = max(last_active, float(event.get("time", 0.0)))
+            _apply_event(history, event, records)
+        with self._mutex:
+            session = self._sessions.get(episode_id)
+        end = next((e for e in reversed(events) if e.get("event") == "end"), None)
+        status = session.status if session is not None else _status_from_log(events)
+        return EpisodeState(
+            episode_id=episode_id,
+            instruction=start["instruction"],
+            settings=EpisodeSettings.model_validate(start.get("settings", {})),
+            status=status,
+            live=session is not None and session.status == "active",
+            steps=len(history),
+            created_at=float(start.get("time", 0.0)),
+            last_active=last_active,
+            awaiting_executed=session is not None and session.pending is not None,
+            history=[history[k] for k in sorted(history)],
+            summary=end.get("summary") if end else None,
+        )
+
+
+def _agent_failure(session: Session, exc: Exception) -> AgentFailed:
+    if isinstance(exc, HiMemVLNError):  # e.g. the LLM server kept failing
+        log.warning("episode %s: the agent failed: %s", session.episode_id, exc)
+        failure = AgentFailed(f"the agent failed: {exc}")
+        failure.status = 502
+        return failure
+    log.error("episode %s: the agent crashed", session.episode_id, exc_info=exc)
+    return AgentFailed(f"the agent crashed: {type(exc).__name__}: {exc}")
+
+
+def _apply_event(history: dict[int, HistoryEntry], event: Mapping[str, Any], records: bool) -> None:
+    kind = event.get("event")
+    if kind == "step":
+        history[int(event["step"])] = HistoryEntry(
+            step=int(event["step"]),
+            pose=event.get("pose"),
+            response=StepResponse.model_validate(event["response"]),
+            record=event.get("record") if records else None,
+        )
+    elif kind == "executed" and int(event["step"]) in history:
+        entry = history[int(event["step"])]
+        entry.executed = ExecutedRequest(
+            turned=event["turned"], travelled=event["travelled"], step=event["step"]
+        )
+        entry.executed_assumed = bool(event.get("assumed", False))
+
+
+def _status_from_log(events: list[dict[str, Any]]) -> EpisodeStatus:
+    end = next((e for e in reversed(events) if e.get("event") == "end"), None)
+    return end["reason"] if end is not None else "interrupted"
+
+
+def _replay(session: Session, step: int | None) -> StepResponse | None:
+    last = session.last_reply
+    if step is None or last is None or last.step != step:
+        return None
+    log.info("episode %s: step %d retried; answered from memory", session.episode_id, step)
+    return last.model_copy(update={"replayed": True})
+
+
+def _ms(seconds: float) -> float:
+    return round(seconds * 1000.0, 3)
+
+
+def _finite(value: Any) -> float | None:
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+# -- replies ------------------------------------------------------------------------------------
+def build_step_response(
+    episode_id: str,
+    index: int,
+    action: Action,
+    record: Mapping[str, Any],
+    episode_log: Mapping[str, Any],
+    *,
+    semantics: bool,
+    end_reason: str | None,
+) -> StepResponse:
+    """The reply of a step, from the action and the agent's record of the step."""
+    decision = record.get("decision") or {}
+    rec = decision.get("record") or {}
+    choice = decision.get("decision")
+    localer = episode_log.get("localer")
+    globaler = episode_log.get("globaler")
+    localization = record.get("localization")
+    return StepResponse(
+        episode_id=episode_id,
+        step=index,
+        action=_action_model(action),
+        candidates=[
+            CandidateModel(
+                id=int(c["id"]),
+                angle=float(c["angle"]),
+                distance=float(c["distance"]),
+                direction=direction_word(float(c["angle"])),
+                text=str(c.get("text", "")),
+                novelty=_finite(c.get("novelty")),
+                priority=_finite(c.get("priority")),
+                points_back=bool(c.get("points_back", False)),
+            )
+            for c in record.get("candidates", [])
+        ],  # fmt: skip
+        reasoning=ReasoningModel.model_validate(decision.get("reasoning") or {}),
+        decision=DecisionModel(
+            choice=choice if isinstance(choice, int) else None,
+            parse_status=str(rec.get("parse_status", "no_llm")),
+            fallback_reason=rec.get("fallback_reason"),
+            error=rec.get("error"),
+            llm_calls=int(rec.get("llm_calls", 0)),
+            prompt_tokens=int(rec.get("prompt_tokens", 0)),
+            completion_tokens=int(rec.get("completion_tokens", 0)),
+            llm_latency_s=float(rec.get("latency_s", 0.0)),
+        ),  # fmt: skip
+        localer=LocalerSummary(
+            enabled=localer is not None,
+            text=record.get("localer_text"),
+            localization=_localization(localization),
+            revisits=int((localer or {}).get("revisits", 0)),
+        ),  # fmt: skip
+        globaler=GlobalerSummary(
+            enabled=globaler is not None,
+            text=record.get("globaler_text"),
+            navigation_schema=(globaler or {}).get("schema"),
+            came_from=(globaler or {}).get("came_from"),
+            origin=(globaler or {}).get("origin"),
+            moves=int((globaler or {}).get("moves", 0)),
+        ),  # fmt: skip
+        timings=StepTimings(read_ms=0.0, decode_ms=0.0, agent_ms=0.0, server_ms=0.0, total_ms=0.0),
+        semantics=semantics,
+        done=end_reason is not None,
+        end_reason=end_reason,
+    )
+
+
+def _localization(data: Mapping[str, Any] | None) -> dict[str, Any] | None:
+    if not data:
+        return None
+    out = dict(data)
+    out["similarity"] = _finite(out.get("similarity"))
+    if out["similarity"] is None:
+        out["similarity"] = -1.0
+    return out
+
+
+def _action_model(action: Action) -> ActionModel:
+    if isinstance(action, MoveTo):
+        return ActionModel(type="move_to", angle=action.angle, distance=action.distance,
+                           forward_steps=action.forward_steps)  # fmt: skip
+    return ActionModel(type="stop")
