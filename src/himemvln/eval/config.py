@@ -30,6 +30,7 @@ class EnvSettings(_Section):
     max_decision_steps: int = Field(15, ge=1, le=500)
     allow_sliding: bool = True
     scenes_dir: str | None = None  # habitat / mesh scenes
+    up_axis: Literal["auto", "y", "z"] = "auto"  # mesh scenes: Matterport's raw meshes are z-up
 
 
 class WaypointSettings(_Section):

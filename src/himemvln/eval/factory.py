@@ -78,6 +78,7 @@ def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
             depth_size=env.depth_size,
             semantic=env.semantic,
             max_decision_steps=env.max_decision_steps,
+            allow_sliding=env.allow_sliding,
         )
     from himemvln.envs.mesh import make_mesh_env
 
@@ -85,7 +86,10 @@ def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
         _scenes_dir(config, dataset),
         rgb_size=env.rgb_size,
         depth_size=env.depth_size,
+        semantic=env.semantic,
         max_decision_steps=env.max_decision_steps,
+        allow_sliding=env.allow_sliding,
+        up_axis=env.up_axis,
     )
 
 

@@ -1,0 +1,159 @@
+"""Semantic instance id -> :class:`ObjectLabel` (category, room) from a scene's annotations.
+
+habitat-sim's semantic camera writes, per pixel, the instance id of the object seen; the
+scene's ``semantic_scene.objects`` says what each object is. Here the objects are read
+duck-typed (nothing imports habitat-sim), with the attribute names of the bindings:
+
+* the instance id: ``obj.semantic_id`` (habitat-sim >= 0.2) or the last ``_`` field of
+  ``obj.id`` (0.1.7 Matterport ids are ``"<level>_<region>_<object>"``);
+* the category: ``obj.category.name(mapping)`` (Matterport: ``"mpcat40"`` gives the 40
+  coarse classes, ``"raw"`` the annotators' names; HM3D: its raw names);
+* the room: ``obj.region.category.name()``, a Matterport region name such as
+  ``"familyroom/lounge"``, turned into a plain room word (``"family room"``).
+
+The Matterport room table is shared with the mesh scenes (``.house`` files), which give
+region label codes (``'k'`` kitchen, ``'l'`` living room, ...).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from typing import Any, Literal
+
+from himemvln.core import ObjectLabel
+
+logger = logging.getLogger(__name__)
+
+CategoryMapping = Literal["mpcat40", "raw"]
+
+# Matterport3D region label codes (the .house file's R lines) -> the name habitat-sim reports
+# (esp/scene/Mp3dSemanticScene.cpp) and the plain room word the prompts use. 'Z' (junk:
+# mirror reflections, floating points) and '-' (unlabelled) have no room.
+MP3D_REGIONS: dict[str, tuple[str, str | None]] = {
+    "a": ("bathroom", "bathroom"),
+    "b": ("bedroom", "bedroom"),
+    "c": ("closet", "closet"),
+    "d": ("dining room", "dining room"),
+    "e": ("entryway/foyer/lobby", "entryway"),
+    "f": ("familyroom/lounge", "family room"),
+    "g": ("garage", "garage"),
+    "h": ("hallway", "hallway"),
+    "i": ("library", "library"),
+    "j": ("laundryroom/mudroom", "laundry room"),
+    "k": ("kitchen", "kitchen"),
+    "l": ("living room", "living room"),
+    "m": ("meetingroom/conferenceroom", "meeting room"),
+    "n": ("lounge", "lounge"),
+    "o": ("office", "office"),
+    "p": ("porch/terrace/deck", "porch"),
+    "r": ("rec/game", "game room"),
+    "s": ("stairs", "stairs"),
+    "t": ("toilet", "toilet"),
+    "u": ("utilityroom/toolroom", "utility room"),
+    "v": ("tv", "tv room"),
+    "w": ("workout/gym/exercise", "gym"),
+    "x": ("outdoor", "outdoor"),
+    "y": ("balcony", "balcony"),
+    "z": ("other room", "other room"),
+    "B": ("bar", "bar"),
+    "C": ("classroom", "classroom"),
+    "D": ("dining booth", "dining booth"),
+    "S": ("spa/sauna", "spa"),
+    "Z": ("junk", None),
+    "-": ("no label", None),
+}
+_ROOM_BY_HABITAT_NAME: dict[str, str | None] = {name: room for name, room in
+                                                MP3D_REGIONS.values()}  # fmt: skip
+
+
+def mp3d_room_from_code(code: str) -> str | None:
+    """Plain room word of a Matterport region label code (None: junk, unlabelled, unknown)."""
+    entry = MP3D_REGIONS.get(code[:1]) if code else None
+    return entry[1] if entry else None
+
+
+def room_from_region_name(name: str | None) -> str | None:
+    """Plain room word of a region category name as habitat-sim reports it."""
+    if not name:
+        return None
+    key = name.strip()
+    if key in _ROOM_BY_HABITAT_NAME:
+        return _ROOM_BY_HABITAT_NAME[key]
+    low = key.lower()
+    if low in ("", "unknown", "none", "no label"):
+        return None
+    return low.replace("_", " ")
+
+
+def clean_category(name: str) -> str:
+    """``"tv_monitor"`` -> ``"tv monitor"``; Matterport's ``#`` stands for a space."""
+    return " ".join(name.replace("_", " ").replace("#", " ").strip().lower().split())
+
+
+def semantic_instance_id(obj: Any) -> int | None:
+    """The id the semantic camera writes for this object (None if it cannot be told)."""
+    sid = getattr(obj, "semantic_id", None)
+    if isinstance(sid, int) and not isinstance(sid, bool) and sid >= 0:
+        return sid
+    raw = getattr(obj, "id", None)
+    if raw is None:
+        return None
+    try:
+        return int(str(raw).rsplit("_", 1)[-1])
+    except ValueError:
+        return None
+
+
+def category_name(category: Any, mapping: CategoryMapping = "mpcat40") -> str | None:
+    if category is None:
+        return None
+    try:
+        name = category.name(mapping)
+    except TypeError:  # bindings whose name() takes no mapping (HM3D, Replica)
+        name = category.name()
+    if not name and mapping == "raw":
+        return category_name(category, "mpcat40")
+    return clean_category(str(name)) if name else None
+
+
+def region_room(obj: Any) -> str | None:
+    region = getattr(obj, "region", None)
+    category = getattr(region, "category", None) if region is not None else None
+    if category is None:
+        return None
+    try:
+        return room_from_region_name(str(category.name()))
+    except Exception:  # noqa: BLE001 - a region without a category binding has no room
+        return None
+
+
+def labels_from_semantic_objects(
+    objects: Iterable[Any], *, mapping: CategoryMapping = "mpcat40"
+) -> dict[int, ObjectLabel]:
+    """``{instance id: ObjectLabel(category, room, instance)}`` for every annotated object.
+
+    ``None`` entries (habitat-sim lists holes as None) and objects without an id or a
+    category are skipped; their pixels then have no label, which the taggers ignore.
+    """
+    labels: dict[int, ObjectLabel] = {}
+    skipped = 0
+    for obj in objects:
+        if obj is None:
+            continue
+        inst = semantic_instance_id(obj)
+        cat = category_name(getattr(obj, "category", None), mapping)
+        if inst is None or not cat:
+            skipped += 1
+            continue
+        labels[inst] = ObjectLabel(cat, region_room(obj), instance=inst)
+    if skipped:
+        logger.debug("semantic scene: %d objects without an id or category skipped", skipped)
+    return labels
+
+
+__all__ = [
+    "MP3D_REGIONS", "CategoryMapping", "category_name", "clean_category",
+    "labels_from_semantic_objects", "mp3d_room_from_code", "region_room",
+    "room_from_region_name", "semantic_instance_id",
+]  # fmt: skip

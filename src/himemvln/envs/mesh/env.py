@@ -1,0 +1,375 @@
+"""``MeshEnv``: R2R-CE episodes in scene meshes (Matterport3D, HM3D, Replica) without habitat-sim.
+
+The scene mesh is loaded through trimesh (:mod:`.loader`), labelled from its annotation files
+when it has them (:mod:`.semantics`), rendered with the shared Embree renderer
+(:class:`~himemvln.envs.raycast.MeshRenderer`: textures where the mesh has them) and walked on
+the navigable grid found from the mesh itself (:mod:`.floors`): the level of an episode is
+the floor under its start position, stairs included.
+
+Motion is the house world's (:func:`himemvln.envs.grid.walk`): ``MoveTo(angle, distance)``
+turns in place to ``heading + angle``, then takes ``floor(distance / 0.25)`` forward sub-steps
+checked on the grid, sliding along obstacles (``allow_sliding``); slid and blocked sub-steps
+count as collisions. Each position is recorded on the floor (y is the floor height there)
+with its geodesic distance to the goal.
+
+Scenes: ``make_mesh_env(path)`` with a mesh file runs every episode in it; with a folder, an
+episode's ``scene_id`` names its file under the folder (VLN-CE's ``mp3d/{scan}/{scan}.glb``;
+a scene id without a suffix gets ``.glb``, ``.ply`` or ``.obj``).
+
+Up axis: episodes are in Habitat's y-up frame, but habitat-sim loads a ``.glb`` stage as
+z-up by default (Matterport3D's are, and it turns them), while glTF and the house world's
+exports are y-up. ``up_axis="auto"`` (the default) reads the mesh as y-up and, when no floor
+lies under the first episode's start that way, as z-up turned to y-up; ``"y"``/``"z"`` force
+it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from himemvln.core import (
+    Action,
+    Episode,
+    MoveTo,
+    ObjectLabel,
+    Observation,
+    Pose,
+    StepResult,
+    Stop,
+    TrajectoryRecord,
+    heading_from_quaternion,
+    wrap_angle,
+)
+from himemvln.envs.grid import GeodesicField, NavigableGrid, walk
+from himemvln.envs.habitat.labels import CategoryMapping
+from himemvln.envs.mesh.floors import (
+    FloorLayers,
+    FloorSettings,
+    floor_layers,
+    level_grid,
+    start_node,
+)
+from himemvln.envs.mesh.loader import MESH_SUFFIXES, UpAxis, load_surface_mesh, z_up_to_y_up
+from himemvln.envs.mesh.semantics import find_semantic_sources, scene_semantics
+from himemvln.envs.raycast import CameraConfig, Lighting, MeshRenderer, RayCaster, SurfaceMesh
+from himemvln.envs.recording import EpisodeRecorder
+from himemvln.errors import EnvError
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MeshEnvConfig:
+    """Settings of a :class:`MeshEnv`. The agent follows Habitat's (radius 0.1 m, height
+    1.5 m, climbs 0.2 m); the camera is the Open-Nav rig."""
+
+    rgb_size: int = 224
+    depth_size: int = 256
+    semantic: bool = True
+    hfov_deg: float = 90.0
+    camera_height: float = 1.25
+    max_depth: float = 10.0
+    max_decision_steps: int = 15
+    allow_sliding: bool = True
+    forward_step: float = 0.25
+    agent_radius: float = 0.1
+    agent_height: float = 1.5
+    max_step: float = 0.2
+    max_slope_deg: float = 45.0
+    grid_cell: float = 0.05
+    up_axis: UpAxis | Literal["auto"] = "auto"
+    lighting: Lighting = "auto"
+    category_mapping: CategoryMapping = "mpcat40"
+    start_snap: float = 0.3  # a start this close to the navigable area is moved onto it
+    render_threads: int = 0
+    scene_cache: int = 1  # scenes kept loaded (a Matterport scene is a few hundred MB)
+
+    def __post_init__(self) -> None:
+        if self.max_decision_steps < 1:
+            raise ValueError(f"max_decision_steps must be >= 1, got {self.max_decision_steps}")
+        if self.forward_step <= 0:
+            raise ValueError(f"forward_step must be positive, got {self.forward_step}")
+
+    def camera(self) -> CameraConfig:
+        return CameraConfig(self.rgb_size, self.depth_size, self.semantic, self.hfov_deg,
+                            self.camera_height, self.max_depth, self.render_threads)  # fmt: skip
+
+    def floors(self) -> FloorSettings:
+        return FloorSettings(cell=self.grid_cell, agent_radius=self.agent_radius,
+                             agent_height=self.agent_height, max_step=self.max_step,
+                             max_slope_deg=self.max_slope_deg)  # fmt: skip
+
+
+NOTHING = ObjectLabel("nothing")  # id 0: no surface, or one no annotation covers
+
+
+def with_semantics(mesh: SurfaceMesh, path: Path, mapping: CategoryMapping) -> SurfaceMesh:
+    """The mesh with instance ids and labels from the scene's annotation files, if any; id 0
+    is always in the table (as in the house world)."""
+    ids, labels = mesh.instance_ids, dict(mesh.labels)
+    sources = None if labels else find_semantic_sources(path)  # glTF extras carry their own
+    if sources is not None:
+        ids, labels = scene_semantics(mesh, sources, mapping=mapping)
+        logger.info("%s: %d labels from %s", path.name, len(labels), sources.labels_file.name)
+    labels.setdefault(0, NOTHING)
+    unknown = set(np.unique(ids).tolist()) - set(labels)
+    if unknown:  # ids in the file's extras without a label entry
+        ids = np.where(np.isin(ids, list(unknown)), 0, ids).astype(np.int32)
+    return SurfaceMesh(mesh.vertices, mesh.faces, mesh.face_colours, ids, labels, mesh.uvs,
+                       mesh.texture_ids, mesh.textures, mesh.name)  # fmt: skip
+
+
+class MeshScene:
+    """One loaded scene: the mesh, its renderer, floor candidates and level grids."""
+
+    def __init__(self, path: Path, config: MeshEnvConfig, up_axis: UpAxis = "y", *,
+                 mesh: SurfaceMesh | None = None) -> None:  # fmt: skip
+        """``mesh``: the file already loaded (y-up as read); ``up_axis`` turns it."""
+        self.path = path
+        self.up_axis = up_axis
+        if mesh is None:
+            mesh = load_surface_mesh(path, up_axis=up_axis)
+        elif up_axis == "z":
+            mesh = SurfaceMesh(z_up_to_y_up(mesh.vertices).astype(np.float32), mesh.faces,
+                               mesh.face_colours, mesh.instance_ids, mesh.labels, mesh.uvs,
+                               mesh.texture_ids, mesh.textures, mesh.name)  # fmt: skip
+        if config.semantic:
+            mesh = with_semantics(mesh, path, config.category_mapping)
+        self.mesh = mesh
+        self.caster = RayCaster(mesh.vertices, mesh.faces)
+        self.renderer = MeshRenderer(mesh, config.camera(), lighting=config.lighting,
+                                     caster=self.caster)  # fmt: skip
+        self._settings = config.floors()
+        self._layers: FloorLayers | None = None
+        self._levels: dict[int, NavigableGrid] = {}
+
+    @property
+    def labels(self) -> dict[int, ObjectLabel]:
+        return self.renderer.labels
+
+    @property
+    def layers(self) -> FloorLayers:
+        if self._layers is None:
+            self._layers = floor_layers(self.mesh, self._settings, caster=self.caster)
+        return self._layers
+
+    def has_floor(self, position: tuple[float, float, float]) -> bool:
+        """Whether a walkable floor lies under ``position`` (how the up axis is told)."""
+        try:
+            start_node(self.layers, position)
+        except EnvError:
+            return False
+        return True
+
+    def level(self, position: tuple[float, float, float]) -> NavigableGrid:
+        """The navigable grid of the level under ``position`` (cached per level)."""
+        layers = self.layers
+        comp = int(layers.component[start_node(layers, position)])
+        grid = self._levels.get(comp)
+        if grid is None:
+            grid = level_grid(layers, position, name=self.path.name)
+            self._levels[comp] = grid
+        return grid
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def resolve_scene_file(root: Path, scene_id: str) -> Path:
+    """The mesh file of ``scene_id`` under ``root`` (see the module doc)."""
+    sid = Path(scene_id)
+    bases = [root / sid, root / "mp3d" / sid]
+    if len(sid.parts) > 1:
+        bases.append(root / Path(*sid.parts[1:]))
+    tried = []
+    for base in bases:
+        options = [base] if base.suffix.lower() in MESH_SUFFIXES else \
+            [base.with_name(base.name + s) for s in MESH_SUFFIXES]  # fmt: skip
+        for p in options:
+            tried.append(p)
+            if p.is_file():
+                return p
+    raise EnvError(f"scene {scene_id!r}: no mesh file under {root} (tried "
+                   f"{', '.join(str(p) for p in tried[:6])})")  # fmt: skip
+
+
+class MeshEnv:
+    """Scene meshes as a :class:`himemvln.envs.base.NavEnv` (see the module doc)."""
+
+    def __init__(self, scene: str | Path, config: MeshEnvConfig | None = None) -> None:
+        self.config = config or MeshEnvConfig()
+        self.max_decision_steps = self.config.max_decision_steps
+        self.root = Path(scene)
+        if not self.root.exists():
+            raise EnvError(f"{self.root}: no such scene file or folder")
+        self._scenes: OrderedDict[Path, MeshScene] = OrderedDict()
+        self._scene: MeshScene | None = None
+        self._grid: NavigableGrid | None = None
+        self._field: GeodesicField | None = None
+        self._episode: Episode | None = None
+        self._recorder: EpisodeRecorder | None = None
+        self._obs: Observation | None = None
+
+    def scene_path(self, scene_id: str) -> Path:
+        return self.root if self.root.is_file() else resolve_scene_file(self.root, scene_id)
+
+    def scene(self, scene_id: str, start: tuple[float, float, float] | None = None) -> MeshScene:
+        """The loaded scene of ``scene_id`` (cached). With ``up_axis="auto"`` the first
+        episode's ``start`` tells the axis: the one that puts a floor under it (y first)."""
+        path = self.scene_path(scene_id)
+        hit = self._scenes.get(path)
+        if hit is not None:
+            self._scenes.move_to_end(path)
+            return hit
+        while len(self._scenes) >= max(self.config.scene_cache, 1):
+            _, old = self._scenes.popitem(last=False)
+            old.close()
+        scene = self._load(path, start)
+        self._scenes[path] = scene
+        return scene
+
+    def _load(self, path: Path, start: tuple[float, float, float] | None) -> MeshScene:
+        axis = self.config.up_axis
+        if axis != "auto":
+            return MeshScene(path, self.config, axis)
+        raw = load_surface_mesh(path, up_axis="y")
+        first = MeshScene(path, self.config, "y", mesh=raw)
+        if start is None or first.has_floor(start):
+            return first
+        turned = MeshScene(path, self.config, "z", mesh=raw)
+        if turned.has_floor(start):
+            logger.info("%s: z-up (a floor lies under the start only that way)", path.name)
+            first.close()
+            return turned
+        turned.close()
+        return first  # neither fits: reset reports the start is off every floor
+
+    # -- NavEnv -----------------------------------------------------------------------------
+
+    def reset(self, episode: Episode, *, seed: int | None = None) -> Observation:
+        """Place the agent at the start (the scene has no randomness: ``seed`` is unused)."""
+        del seed
+        if not episode.goals:
+            raise EnvError(f"episode {episode.episode_id}: the episode has no goal")
+        scene = self.scene(episode.scene_id, tuple(float(v) for v in episode.start_position))
+        where = f"{scene.path.name}: episode {episode.episode_id}"
+        try:
+            grid = scene.level(episode.start_position)
+        except EnvError as exc:
+            raise EnvError(f"{where}: start {episode.start_position}: {exc}") from exc
+        x, z = self._start_on_grid(grid, episode, where)
+        gx, gy, gz = episode.goal_position
+        try:
+            field = grid.geodesic_field((gx, gz))
+        except EnvError as exc:
+            raise EnvError(f"{where}: {exc}") from exc
+        if abs(grid.floor_height((gx, gz), gy) - gy) > 1.0:
+            logger.warning("%s: the goal (y=%.2f) is not on the start's level", where, gy)
+        d0 = field.distance_at((x, z))
+        if not math.isfinite(d0):
+            raise EnvError(f"{where}: no navigable path joins the start ({x:.2f}, {z:.2f}) to "
+                           f"the goal ({gx:.2f}, {gz:.2f})")  # fmt: skip
+        self._scene, self._grid, self._field, self._episode = scene, grid, field, episode
+        self._heading = heading_from_quaternion(episode.start_rotation)
+        self._recorder = EpisodeRecorder(episode.episode_id, self._position(x, z), d0,
+                                         self._heading, self.max_decision_steps)  # fmt: skip
+        self._obs = self._observe()
+        return self._obs
+
+    def _start_on_grid(self, grid: NavigableGrid, episode: Episode,
+                       where: str) -> tuple[float, float]:  # fmt: skip
+        x, _, z = (float(v) for v in episode.start_position)
+        if grid.is_navigable((x, z)):
+            return x, z
+        near = grid.nearest_navigable((x, z))
+        if near is None or math.dist(near, (x, z)) > self.config.start_snap:
+            hint = f"; the nearest navigable point is {math.dist(near, (x, z)):.2f} m away" \
+                if near else ""  # fmt: skip
+            raise EnvError(f"{where}: start ({x:.2f}, {z:.2f}) is off the navigable area{hint}")
+        return near
+
+    def _position(self, x: float, z: float) -> tuple[float, float, float]:
+        """A recorded position: on the floor of the current level."""
+        assert self._grid is not None
+        return (x, self._grid.floor_height((x, z)), z)
+
+    def _observe(self) -> Observation:
+        assert self._scene is not None and self._recorder is not None and self._episode is not None
+        pos = self._recorder.position
+        pano = self._scene.renderer.render(pos, self._heading)
+        return Observation(panorama=pano, instruction=self._episode.instruction.text,
+                           pose=Pose(pos, self._heading), step=self._recorder.steps)  # fmt: skip
+
+    def step(self, action: Action) -> StepResult:
+        if self._recorder is None or self._grid is None or self._field is None:
+            raise EnvError("MeshEnv.step before reset: call reset(episode) first")
+        rec = self._recorder
+        rec.check_running()
+        if isinstance(action, Stop):
+            rec.add_stop(self._heading)
+            assert self._obs is not None
+            self._obs = Observation(self._obs.panorama, self._obs.instruction,
+                                    Pose(rec.position, self._heading), rec.steps)  # fmt: skip
+            return StepResult(self._obs, stopped=True, truncated=False)
+        if not isinstance(action, MoveTo):
+            raise EnvError(f"MeshEnv.step takes MoveTo or Stop, got {type(action).__name__}")
+        if not (math.isfinite(action.angle) and math.isfinite(action.distance)) or \
+                action.distance < 0:  # fmt: skip
+            raise EnvError(f"invalid MoveTo(angle={action.angle}, distance={action.distance})")
+        self._heading = wrap_angle(self._heading + action.angle)
+        here = (rec.position[0], rec.position[2])
+        n = int(math.floor(action.distance / self.config.forward_step + 1e-6))
+        moved = walk(self._grid, here, self._heading, n, forward_step=self.config.forward_step,
+                     allow_sliding=self.config.allow_sliding)  # fmt: skip
+        positions = [self._position(px, pz) for px, pz in moved.points]
+        distances = [self._field.distance_at(p) for p in moved.points]
+        rec.add_move(positions, distances, moved.collisions, self._heading)
+        self._obs = self._observe()
+        return StepResult(self._obs, stopped=False, truncated=rec.truncated,
+                          collided=moved.collided, forward_steps_taken=len(positions))  # fmt: skip
+
+    def trajectory(self) -> TrajectoryRecord:
+        if self._recorder is None:
+            raise EnvError("MeshEnv.trajectory before reset: call reset(episode) first")
+        return self._recorder.record()
+
+    @property
+    def grid(self) -> NavigableGrid | None:
+        """The navigable grid of the current episode's level."""
+        return self._grid
+
+    def close(self) -> None:
+        for scene in self._scenes.values():
+            scene.close()
+        self._scenes.clear()
+        self._scene = self._grid = self._field = None
+        self._recorder = None
+        self._episode = None
+
+
+def make_mesh_env(
+    scene_path_or_dir: str | Path,
+    *,
+    rgb_size: int = 224,
+    depth_size: int = 256,
+    semantic: bool = True,
+    max_decision_steps: int = 15,
+    allow_sliding: bool = True,
+    up_axis: UpAxis | Literal["auto"] = "auto",
+    agent_radius: float = 0.1,
+) -> MeshEnv:
+    """The env ``himemvln eval --env mesh --scenes-dir PATH`` runs episodes in."""
+    cfg = MeshEnvConfig(rgb_size=rgb_size, depth_size=depth_size, semantic=semantic,
+                        max_decision_steps=max_decision_steps, allow_sliding=allow_sliding,
+                        up_axis=up_axis, agent_radius=agent_radius)  # fmt: skip
+    return MeshEnv(scene_path_or_dir, cfg)
+
+
+__all__ = ["MeshEnv", "MeshEnvConfig", "MeshScene", "make_mesh_env", "resolve_scene_file"]
