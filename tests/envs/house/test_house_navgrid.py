@@ -1,0 +1,75 @@
+"""Navigable space: erosion, geodesic fields, shortest paths."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+from house_fixtures import box_room, cube, two_rooms
+from scipy import ndimage
+
+from himemvln.envs.house.navgrid import NavGrid, path_length
+
+
+def test_grid_cells_and_erosion() -> None:
+    spec = box_room()
+    grid = NavGrid(spec, agent_radius=0.18)
+    assert grid.cell <= 0.05
+    clearance = ndimage.distance_transform_edt(grid.free) * grid.cell
+    assert np.all(clearance[grid.navigable] > 0.18)
+    # the room interior runs from 0.05 to 5.95 (walls 0.1 thick): about 0.23 m kept clear
+    assert grid.is_navigable((3.0, 2.0))
+    assert grid.is_navigable((0.35, 2.0)) and not grid.is_navigable((0.15, 2.0))
+    assert not grid.is_navigable((-1.0, 2.0))
+    assert grid.room_at((3.0, 2.0)) == 0 and grid.room_at((-1.0, 2.0)) is None
+
+
+def test_geodesic_equals_euclid_in_open_space() -> None:
+    grid = NavGrid(box_room(8.0, 8.0))
+    rng = random.Random(0)
+    for _ in range(20):
+        a, b = grid.sample_point(rng), grid.sample_point(rng)
+        d = math.dist(a, b)
+        if d > 0.5:
+            assert abs(grid.geodesic_distance(a, b) - d) <= 0.01 * d + 0.01
+
+
+def test_geodesic_goes_round_obstacles_and_through_doors() -> None:
+    grid = NavGrid(two_rooms())
+    a, b = (2.0, 3.0), (6.0, 3.0)
+    d = grid.geodesic_distance(a, b)
+    # through the doorway at (4, 1): at least the two straight legs
+    assert d >= math.dist(a, (4.0, 1.4)) + math.dist((4.0, 1.4), b) - 0.05
+    path = grid.shortest_path(a, b)
+    assert path[0] == a and path[-1] == b
+    assert all(grid.segment_free(p, q) for p, q in zip(path[:-1], path[1:], strict=True))
+    assert abs(path_length(path) - d) <= 0.02 * d
+    # the path goes through the doorway opening
+    assert any(abs(p[0] - 4.0) < 0.6 and abs(p[1] - 1.0) < 0.5 for p in path)
+
+
+def test_paths_track_the_field(house3, grid3) -> None:
+    rng = random.Random(1)
+    for _ in range(12):
+        a, b = grid3.sample_point(rng), grid3.sample_point(rng)
+        d = grid3.geodesic_distance(a, b)
+        path = grid3.shortest_path(a, b)
+        assert all(grid3.segment_free(p, q) for p, q in zip(path[:-1], path[1:], strict=True))
+        if d > 1.0:
+            assert abs(path_length(path) / d - 1.0) < 0.02
+
+
+def test_fields_are_cached_and_unreachable_is_inf() -> None:
+    spec = box_room(objects=(cube(0, 3.0, 2.0, 0.5),))
+    grid = NavGrid(spec)
+    f1 = grid.geodesic_field((1.0, 1.0))
+    assert grid.geodesic_field((1.0, 1.0)) is f1
+    assert not grid.is_navigable((3.0, 2.0))  # under the cube
+    assert math.isinf(f1.distance_at((3.0, 2.0)))
+    assert math.isinf(f1.distance_at((-5.0, 0.0)))
+    assert grid.shortest_path((-5.0, 0.0), (1.0, 1.0)) == []
+    # a goal just inside an obstacle's clearance snaps onto the grid
+    g = grid.geodesic_field((3.0, 1.62))
+    assert g.snapped_goal != (3.0, 1.62)
+    assert math.isfinite(g.distance_at((1.0, 1.0)))
