@@ -7,7 +7,17 @@ import importlib
 from typing import Any
 
 # Each module exposes ``register(subparsers)``, like the top-level commands.
-BENCH_MODULES: tuple[str, ...] = ()
+BENCH_MODULES: tuple[str, ...] = (
+    "himemvln.bench.eval",
+    "himemvln.bench.agent",
+    "himemvln.bench.memory",
+    "himemvln.bench.prompt",
+    "himemvln.bench.perception",
+    "himemvln.bench.waypoints",
+    "himemvln.bench.render",
+    "himemvln.bench.render_mesh",
+    "himemvln.bench.serve",
+)
 
 
 def register(subparsers: Any) -> None:

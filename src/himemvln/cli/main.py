@@ -18,9 +18,15 @@ from himemvln.errors import HiMemVLNError
 
 # Order is the order shown by --help.
 COMMAND_MODULES: tuple[str, ...] = (
+    "himemvln.cli.eval",
+    "himemvln.cli.compare",
     "himemvln.cli.dataset",
     "himemvln.cli.score",
     "himemvln.cli.episodes",
+    "himemvln.cli.render",
+    "himemvln.cli.calibrate",
+    "himemvln.cli.serve",
+    "himemvln.cli.drive",
     "himemvln.cli.bench",
 )
 

@@ -1,0 +1,388 @@
+"""``himemvln calibrate-localer``: measure revisit detection on rendered house walks.
+
+For each episode of a house split: the gt path (sampled every ``--gt-spacing`` metres, facing
+the way it goes) and a wandering path (a random walk of ``--wander-steps`` moves on the
+navigable grid from the start; with probability ``--back-prob`` a move heads back, which is
+how agents revisit). Each pose is rendered and its 12 views encoded; a step is a true revisit
+when it is within 0.5 m of an earlier step of the same path.
+
+Prints the same-place vs different-place similarity distributions of the location embedding,
+the threshold that separates them best for the encoder, and the Localer's revisit precision,
+recall and F1 at the configured schedule (and at the best constant threshold). Encoded walks
+are cached under ``$HIMEMVLN_CACHE/calibration/`` (keyed by the split's stamp, the encoder
+and the walk parameters), so retuning weights or thresholds re-renders nothing.
+
+Episodes are taken round-robin over houses, so ``--limit 10`` covers 10 houses, not 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+Pose2 = tuple[float, float, float]  # x, z, heading
+
+WEIGHT_PRESETS: dict[str, tuple[tuple[int, ...], tuple[float, ...]]] = {
+    "front": ((0,), (1.0,)),
+    "front3": ((0, 1, -1), (1.0, 0.5, 0.5)),
+    "forward5": ((0, 1, -1, 2, -2), (1.0, 0.7, 0.7, 0.35, 0.35)),
+    "wide": (
+        tuple(range(-5, 7)),
+        tuple(
+            round(0.25 + 0.75 * (1 + math.cos(math.radians(30 * k))) / 2, 3) for k in range(-5, 7)
+        ),
+    ),
+    "uniform": (tuple(range(12)), (1.0,) * 12),
+}
+
+
+def register(subparsers: Any) -> None:
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "calibrate-localer",
+        help="revisit detection of the Localer on rendered house walks: distributions, "
+        "best threshold, precision/recall/F1",
+        description=(__doc__ or "").split("\n\n")[0],
+    )
+    parser.add_argument("--split", default="house-val", help="house split (default house-val)")
+    parser.add_argument("--limit", type=int, default=10, help="episodes, round-robin over houses")
+    parser.add_argument("--encoder", default=None, help="image encoder (default: the default)")
+    parser.add_argument("--wander-steps", type=int, default=30, help="moves of a wandering path")
+    parser.add_argument("--gt-spacing", type=float, default=1.0, help="metres between gt poses")
+    parser.add_argument("--back-prob", type=float, default=0.3, help="chance a move heads back")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--weights", choices=sorted(WEIGHT_PRESETS), default=None,
+                        help="view-weight preset to score instead of the configured one")  # fmt: skip
+    parser.add_argument("--compare", action="store_true", help="score every weight preset too")
+    parser.add_argument("--no-cache", action="store_true", help="render and encode afresh")
+    parser.add_argument("--plot", metavar="FILE.png", help="histogram plot (matplotlib)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.set_defaults(func=run)
+
+
+# -- walks ------------------------------------------------------------------------------------
+def gt_poses(locations: Sequence[Sequence[float]], spacing: float) -> list[Pose2]:
+    """Poses every ``spacing`` metres of path length, each facing the next one."""
+    pts = [(float(p[0]), float(p[2])) for p in locations]
+    if not pts:
+        return []
+    kept = [pts[0]]
+    run = 0.0
+    for a, b in zip(pts, pts[1:], strict=False):
+        run += math.dist(a, b)
+        if run >= spacing - 1e-6:
+            kept.append(b)
+            run = 0.0
+    if kept[-1] != pts[-1] and math.dist(kept[-1], pts[-1]) > 0.25:
+        kept.append(pts[-1])
+    poses: list[Pose2] = []
+    heading = 0.0
+    for i, (x, z) in enumerate(kept):
+        if i + 1 < len(kept):
+            nx, nz = kept[i + 1]
+            heading = math.atan2(-(nx - x), -(nz - z))  # heading_towards(dx, dz)
+        poses.append((x, z, heading))
+    return poses
+
+
+def wander_poses(
+    free: Callable[[tuple[float, float], tuple[float, float]], bool],
+    start: Pose2,
+    steps: int,
+    rng: np.random.Generator,
+    back_prob: float,
+) -> list[Pose2]:
+    """A random walk of ``steps`` moves (12 directions x 1.0/1.5/2.0 m) where ``free`` says a
+    straight move is possible; with ``back_prob`` the move nearest to straight back."""
+    x, z, h = start
+    poses = [start]
+    for _ in range(steps):
+        options = []
+        for k in range(12):
+            a = k * math.pi / 6
+            for d in (1.0, 1.5, 2.0):
+                nh = h + a
+                nx, nz = x - d * math.sin(nh), z - d * math.cos(nh)
+                if free((x, z), (nx, nz)):
+                    options.append((abs(math.pi - a), nx, nz, nh))
+        if not options:
+            h += math.pi  # boxed in: turn around where it stands
+        elif rng.random() < back_prob:
+            _, x, z, h = min(options, key=lambda o: (o[0], rng.random()))
+        else:
+            _, x, z, h = options[int(rng.integers(len(options)))]
+        poses.append((x, z, math.remainder(h, 2 * math.pi)))
+    return poses
+
+
+def round_robin(episodes: Sequence[Any], limit: int) -> list[Any]:
+    """Episodes interleaved over scenes (first of each house, then second, ...)."""
+    by_scene: dict[str, list[Any]] = {}
+    for ep in episodes:
+        by_scene.setdefault(ep.scene_id, []).append(ep)
+    out: list[Any] = []
+    queues = list(by_scene.values())
+    while len(out) < limit and any(queues):
+        for q in queues:
+            if q and len(out) < limit:
+                out.append(q.pop(0))
+    return out
+
+
+# -- rendering and encoding, cached -----------------------------------------------------------
+class WalkEncoder:
+    """Renders poses in a house and encodes the 12 views; caches whole walks as .npz."""
+
+    def __init__(self, env: Any, encoder_name: str, cache_dir: Path | None, stamp: str) -> None:
+        self.env = env
+        self.encoder_name = encoder_name
+        self.cache_dir = cache_dir
+        self.stamp = stamp
+        self._encoder: Any = None
+
+    def _key(self, scene_id: str, poses: Sequence[Pose2]) -> str:
+        raw = json.dumps([self.stamp, self.encoder_name, scene_id,
+                          [[round(v, 4) for v in p] for p in poses]])  # fmt: skip
+        return hashlib.sha1(raw.encode()).hexdigest()[:16]
+
+    def encoder(self) -> Any:
+        if self._encoder is None:
+            from himemvln.perception.registry import make_encoder
+
+            self._encoder = make_encoder(self.encoder_name)
+        return self._encoder
+
+    def encode(
+        self, scene_id: str, poses: Sequence[Pose2], advance: Callable[[], None]
+    ) -> np.ndarray:
+        path = None
+        if self.cache_dir is not None:
+            path = self.cache_dir / f"{self._key(scene_id, poses)}.npz"
+            if path.is_file():
+                for _ in poses:
+                    advance()
+                return np.load(path)["views"].astype(np.float32)
+        scene = self.env.scene(scene_id)
+        views = []
+        for x, z, h in poses:
+            pano = scene.renderer.render((x, 0.0, z), h)
+            views.append(self.encoder().encode(pano.rgb))
+            advance()
+        out = np.stack(views).astype(np.float32)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, views=out.astype(np.float16), poses=np.array(poses))
+            tmp.replace(path)
+        return out
+
+
+def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from himemvln.core.geometry import heading_from_quaternion
+    from himemvln.datasets.r2r import load_episodes, load_ground_truth
+    from himemvln.datasets.splits import cache_root, resolve_split
+    from himemvln.envs.house.env import HouseEnv, house_spec_provider
+    from himemvln.errors import DatasetError
+    from himemvln.memory.calibration import Walk
+
+    files = resolve_split(args.split)
+    episodes = round_robin(load_episodes(files.episodes_path), args.limit)
+    gt = load_ground_truth(files.gt_path)
+    stamp_path = files.episodes_path.parent / "stamp.json"
+    stamp = stamp_path.read_text("utf-8") if stamp_path.is_file() else str(files.episodes_path)
+    cache = None if args.no_cache else cache_root() / "calibration" / args.split / encoder_name
+    env = HouseEnv(house_spec_provider(files.houses_dir))
+    enc = WalkEncoder(env, encoder_name, cache, stamp)
+    plans: list[tuple[str, str, list[Pose2]]] = []
+    for k, ep in enumerate(episodes):
+        if ep.episode_id not in gt:
+            raise DatasetError(f"{files.gt_path}: no gt path for episode {ep.episode_id}")
+        grid = env.scene(ep.scene_id).grid
+
+        def free(a: tuple[float, float], b: tuple[float, float], grid: Any = grid) -> bool:
+            return bool(grid.segment_free(a, b) and grid.component_of(b) == grid.component_of(a))
+
+        x, _, z = ep.start_position
+        start = (float(x), float(z), heading_from_quaternion(ep.start_rotation))
+        rng = np.random.default_rng([args.seed, k])
+        plans.append((f"{ep.episode_id}/gt", ep.scene_id,
+                      gt_poses(gt[ep.episode_id].locations, args.gt_spacing)))  # fmt: skip
+        plans.append((f"{ep.episode_id}/wander", ep.scene_id,
+                      wander_poses(free, start, args.wander_steps, rng, args.back_prob)))  # fmt: skip
+    walks = []
+    columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+               TimeElapsedColumn())  # fmt: skip
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("render + encode", total=sum(len(p) for _, _, p in plans))
+        for name, scene_id, poses in plans:
+            views = enc.encode(scene_id, poses, lambda: bar.advance(task))
+            positions = np.array([[p[0], p[1]] for p in poses], dtype=np.float64)
+            walks.append(Walk(name, views, positions))
+    env.close()
+    return walks
+
+
+# -- figures ----------------------------------------------------------------------------------
+def _histogram(values: np.ndarray, edges: np.ndarray) -> list[int]:
+    return np.histogram(values, bins=edges)[0].astype(int).tolist()
+
+
+def measure(walks: Sequence[Any], weights: Any, config: Any) -> dict[str, Any]:
+    """Every figure for one set of view weights: distributions, thresholds, scores."""
+    from himemvln.memory.calibration import (
+        best_pair_threshold,
+        pair_similarities,
+        score_walks,
+        sweep_constant_threshold,
+    )
+
+    cfg = replace(config, view_weights=weights)
+    same, near, diff = pair_similarities(walks, weights)
+    theta_pairs, f1_pairs = best_pair_threshold(same, np.concatenate([near, diff]))
+    sweep = sweep_constant_threshold(walks, cfg, np.round(np.arange(0.70, 0.995, 0.01), 3))
+    best_t, best_s = max(sweep, key=lambda ts: (ts[1].f1, -abs(ts[0] - 0.85)))
+    scores = score_walks(walks, cfg)
+
+    def stats(v: np.ndarray) -> dict[str, float]:
+        if v.size == 0:
+            return {"n": 0}
+        return {"n": int(v.size), "mean": round(float(v.mean()), 4),
+                "p05": round(float(np.percentile(v, 5)), 4),
+                "p50": round(float(np.median(v)), 4),
+                "p95": round(float(np.percentile(v, 95)), 4)}  # fmt: skip
+
+    return {
+        "weights": weights.describe(),
+        "pairs": {"same": stats(same), "near": stats(near), "different": stats(diff)},
+        "best_pair_threshold": round(theta_pairs, 4),
+        "best_pair_f1": round(f1_pairs, 4),
+        "best_constant_threshold": best_t,
+        "best_constant": best_s.to_json(),
+        "schedule": {
+            "thresholds": list(cfg.schedule.thresholds),
+            "sizes": list(cfg.schedule.sizes),
+        },
+        "localer": scores.to_json(),
+        "_arrays": (same, near, diff),
+    }
+
+
+def _print_report(
+    result: dict[str, Any], compare: list[dict[str, Any]], meta: dict[str, Any]
+) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    same, near, diff = result["_arrays"]
+    edges = np.round(np.arange(0.5, 1.0001, 0.025), 3)
+    hs, hn, hd = (_histogram(v, edges) for v in (same, near, diff))
+    width = 18
+    table = Table(title=f"cos(e_i, e_j) pairs: same place (<= 0.5 m) vs different (> 2 m); "
+                  f"{meta['encoder']}, {result['weights']}")  # fmt: skip
+    for col in ("bin", "same", "", "different", ""):
+        table.add_column(col)
+    top_s, top_d = max(hs) or 1, max(hd) or 1
+    for i in range(len(edges) - 1):
+        table.add_row(f"{edges[i]:.3f}", str(hs[i]), "[green]" + "#" * round(width * hs[i] / top_s),
+                      str(hd[i]), "[red]" + "#" * round(width * hd[i] / top_d))  # fmt: skip
+    console.print(table)
+    console.print(f"pairs below 0.5: same {int((same < 0.5).sum())}, different "
+                  f"{int((diff < 0.5).sum())}; near band (0.5-2 m): {near.size} pairs, median "
+                  f"{result['pairs']['near'].get('p50', float('nan'))}")  # fmt: skip
+    loc, best = result["localer"], result["best_constant"]
+    console.print(
+        f"walks {meta['walks']} ({meta['steps']} steps, {loc['true_revisits']} true revisits)\n"
+        f"best pair threshold {result['best_pair_threshold']:.3f} (pair F1 {result['best_pair_f1']:.3f})\n"
+        f"best constant Localer threshold {result['best_constant_threshold']:.2f}: "
+        f"P {best['precision']:.3f} R {best['recall']:.3f} F1 {best['f1']:.3f}\n"
+        f"configured schedule {result['schedule']['thresholds']} at sizes "
+        f"{result['schedule']['sizes']}: P {loc['precision']:.3f} R {loc['recall']:.3f} "
+        f"F1 {loc['f1']:.3f} (tp {loc['tp']}, fp {loc['fp']}, fn {loc['fn']}, wrong node "
+        f"{loc['wrong_node']})"
+    )
+    if compare:
+        t = Table(title="view-weight presets")
+        for col in ("preset", "pair thr", "pair F1", "best thr", "F1 at best", "F1 schedule"):
+            t.add_column(col, justify="right")
+        for r in compare:
+            t.add_row(r["preset"], f"{r['best_pair_threshold']:.3f}", f"{r['best_pair_f1']:.3f}",
+                      f"{r['best_constant_threshold']:.2f}", f"{r['best_constant']['f1']:.3f}",
+                      f"{r['localer']['f1']:.3f}")  # fmt: skip
+        console.print(t)
+
+
+def _plot(path: str, result: dict[str, Any], meta: dict[str, Any]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    same, near, diff = result["_arrays"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    bins = np.linspace(min(0.4, float(np.min(np.concatenate([same, diff, [1.0]])))), 1.0, 61)
+    ax.hist(diff, bins=bins, alpha=0.6, density=True, label=f"different place > 2 m ({diff.size})")
+    ax.hist(near, bins=bins, alpha=0.4, density=True, label=f"0.5-2 m ({near.size})")
+    ax.hist(same, bins=bins, alpha=0.6, density=True, label=f"same place <= 0.5 m ({same.size})")
+    ax.axvline(result["best_pair_threshold"], color="k", ls="--", label="best pair threshold")
+    ax.set_xlabel("cosine similarity of location embeddings")
+    ax.set_ylabel("density")
+    ax.set_title(f"{meta['split']}, {meta['encoder']}, {result['weights']}", fontsize=8)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from himemvln.cli.common import print_json
+    from himemvln.errors import ConfigError
+    from himemvln.memory import LocalerConfig, ViewWeights
+
+    if args.limit < 1 or args.wander_steps < 0 or args.gt_spacing <= 0:
+        raise ConfigError("calibrate-localer: --limit >= 1, --wander-steps >= 0, --gt-spacing > 0")
+    if not 0.0 <= args.back_prob <= 1.0:
+        raise ConfigError(f"calibrate-localer: --back-prob {args.back_prob} must be in [0, 1]")
+    if args.encoder is None:
+        from himemvln.perception.registry import DEFAULT_ENCODER
+
+        args.encoder = DEFAULT_ENCODER
+    walks = _walks(args, args.encoder)
+    config = LocalerConfig()
+    weights = config.view_weights
+    if args.weights:
+        weights = ViewWeights(*WEIGHT_PRESETS[args.weights])
+    result = measure(walks, weights, config)
+    compare = []
+    if args.compare:
+        for name, (offsets, w) in WEIGHT_PRESETS.items():
+            compare.append({"preset": name, **measure(walks, ViewWeights(offsets, w), config)})
+    meta = {"split": args.split, "encoder": args.encoder, "episodes": len(walks) // 2,
+            "walks": len(walks), "steps": sum(len(w) for w in walks)}  # fmt: skip
+    if args.plot:
+        _plot(args.plot, result, meta)
+    if args.json:
+        edges = np.round(np.arange(0.5, 1.0001, 0.025), 3)
+        same, near, diff = result.pop("_arrays")
+        result["histogram"] = {"edges": edges.tolist(), "same": _histogram(same, edges),
+                               "near": _histogram(near, edges),
+                               "different": _histogram(diff, edges)}  # fmt: skip
+        for r in compare:
+            r.pop("_arrays")
+        print_json({**meta, **result, "compare": compare})
+        return 0
+    _print_report(result, compare, meta)
+    return 0

@@ -1,0 +1,198 @@
+"""Scoring the Localer's revisit decisions against positions (numpy only, no simulator).
+
+A walk is the sequence of panoramas (as per-view embeddings) an agent saw and where it stood.
+Step t is a *true revisit* when it stands within ``radius`` (0.5 m) of an earlier step of the
+same walk. A revisit the Localer declares is correct when it is a true revisit and the node it
+matched was visited within ``radius`` of here; a revisit to the wrong node counts as a false
+positive *and* a missed revisit. ``himemvln calibrate-localer`` renders the walks; the tests
+feed hand-made ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from himemvln.memory.embedding import ViewWeights, fan_embeddings
+from himemvln.memory.localer import Localer, LocalerConfig, ThresholdSchedule
+
+REVISIT_RADIUS = 0.5  # metres
+
+
+@dataclass(frozen=True, eq=False)
+class Walk:
+    """``views`` [T, 12, D] per-view embeddings, ``positions`` [T, 2] floor (x, z) metres."""
+
+    name: str
+    views: np.ndarray
+    positions: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.views.ndim != 3 or self.views.shape[1] != 12:
+            raise ValueError(f"walk {self.name}: views must be [T, 12, D], got {self.views.shape}")
+        if self.positions.shape != (self.views.shape[0], 2):
+            raise ValueError(
+                f"walk {self.name}: positions must be [T, 2] for T={self.views.shape[0]}, "
+                f"got {self.positions.shape}"
+            )
+
+    def __len__(self) -> int:
+        return int(self.views.shape[0])
+
+
+@dataclass(frozen=True)
+class RevisitScores:
+    """Counts over every step of every walk, and the derived rates."""
+
+    steps: int
+    true_revisits: int
+    tp: int
+    fp: int
+    fn: int
+    wrong_node: int  # declared revisits of a true revisit, but to a node far from here
+
+    @property
+    def precision(self) -> float:
+        return self.tp / (self.tp + self.fp) if self.tp + self.fp else 0.0
+
+    @property
+    def recall(self) -> float:
+        return self.tp / (self.tp + self.fn) if self.tp + self.fn else 0.0
+
+    @property
+    def f1(self) -> float:
+        p, r = self.precision, self.recall
+        return 2 * p * r / (p + r) if p + r else 0.0
+
+    def __add__(self, other: RevisitScores) -> RevisitScores:
+        return RevisitScores(
+            self.steps + other.steps,
+            self.true_revisits + other.true_revisits,
+            self.tp + other.tp,
+            self.fp + other.fp,
+            self.fn + other.fn,
+            self.wrong_node + other.wrong_node,
+        )
+
+    def to_json(self) -> dict[str, float | int]:
+        return {
+            "steps": self.steps,
+            "true_revisits": self.true_revisits,
+            "tp": self.tp,
+            "fp": self.fp,
+            "fn": self.fn,
+            "wrong_node": self.wrong_node,
+            "precision": round(self.precision, 4),
+            "recall": round(self.recall, 4),
+            "f1": round(self.f1, 4),
+        }
+
+
+EMPTY_SCORES = RevisitScores(0, 0, 0, 0, 0, 0)
+
+
+def _distances(positions: np.ndarray) -> np.ndarray:
+    diff = positions[:, None, :] - positions[None, :, :]
+    return np.sqrt((diff**2).sum(-1))
+
+
+def true_revisits(positions: np.ndarray, radius: float = REVISIT_RADIUS) -> np.ndarray:
+    """[T] bool: step t stands within ``radius`` of some earlier step."""
+    d = _distances(np.asarray(positions, dtype=np.float64))
+    earlier = np.tril(np.ones_like(d, dtype=bool), k=-1)
+    return np.any((d <= radius) & earlier, axis=1)
+
+
+def score_walk(walk: Walk, config: LocalerConfig, radius: float = REVISIT_RADIUS) -> RevisitScores:
+    """Run a fresh Localer along one walk and count its revisit decisions."""
+    truth = true_revisits(walk.positions, radius)
+    dist = _distances(walk.positions)
+    localer = Localer(config)
+    visits: list[list[int]] = []  # node -> steps it was visited at
+    tp = fp = fn = wrong = 0
+    for t in range(len(walk)):
+        loc = localer.localize(t, walk.views[t])
+        if loc.is_revisit:
+            right = bool(truth[t]) and bool(min(dist[t, s] for s in visits[loc.node]) <= radius)
+            tp += right
+            fp += not right
+            fn += bool(truth[t]) and not right
+            wrong += bool(truth[t]) and not right
+            visits[loc.node].append(t)
+        else:
+            fn += bool(truth[t])
+            visits.append([t])
+    return RevisitScores(len(walk), int(truth.sum()), int(tp), int(fp), int(fn), int(wrong))
+
+
+def score_walks(
+    walks: Iterable[Walk], config: LocalerConfig, radius: float = REVISIT_RADIUS
+) -> RevisitScores:
+    total = EMPTY_SCORES
+    for walk in walks:
+        total = total + score_walk(walk, config, radius)
+    return total
+
+
+def location_embeddings(walk: Walk, weights: ViewWeights) -> np.ndarray:
+    """[T, D] e_t of every step of a walk."""
+    return np.stack([fan_embeddings(v, weights, [0])[0] for v in walk.views])
+
+
+def pair_similarities(
+    walks: Iterable[Walk],
+    weights: ViewWeights,
+    radius: float = REVISIT_RADIUS,
+    far: float = 2.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """cos(e_i, e_j) of every pair of steps of a walk: same place (<= radius), near
+    (between radius and ``far``: the ambiguous band), different place (> ``far``)."""
+    same, near, different = [], [], []
+    for walk in walks:
+        e = location_embeddings(walk, weights)
+        sims = e @ e.T
+        d = _distances(walk.positions)
+        iu = np.triu_indices(len(walk), k=1)
+        s, dd = sims[iu], d[iu]
+        same.append(s[dd <= radius])
+        near.append(s[(dd > radius) & (dd <= far)])
+        different.append(s[dd > far])
+
+    def cat(parts: list[np.ndarray]) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.float32)
+
+    return cat(same), cat(near), cat(different)
+
+
+def best_pair_threshold(same: np.ndarray, different: np.ndarray) -> tuple[float, float]:
+    """The threshold that best separates same-place from different-place pairs (by F1 of
+    'same'), and that F1. Candidate thresholds are the observed similarities."""
+    if same.size == 0:
+        return 1.0, 0.0
+    values = np.concatenate([same, different])
+    labels = np.concatenate([np.ones(same.size, bool), np.zeros(different.size, bool)])
+    order = np.argsort(-values, kind="stable")
+    values, labels = values[order], labels[order]
+    tp = np.cumsum(labels)
+    fp = np.cumsum(~labels)
+    f1 = 2 * tp / (tp + fp + same.size)
+    best = int(np.argmax(f1))
+    return float(values[best]), float(f1[best])
+
+
+def sweep_constant_threshold(
+    walks: Sequence[Walk],
+    config: LocalerConfig,
+    thresholds: Iterable[float],
+    radius: float = REVISIT_RADIUS,
+) -> list[tuple[float, RevisitScores]]:
+    """Localer scores with a constant threshold, for each threshold."""
+    return [
+        (
+            float(t),
+            score_walks(walks, replace(config, schedule=ThresholdSchedule.constant(t)), radius),
+        )
+        for t in thresholds
+    ]

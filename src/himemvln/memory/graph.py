@@ -1,0 +1,274 @@
+"""The visual graph memory G_t = (V_t, E_t) behind the Short-Term Localer.
+
+Each node i stores a unit embedding v_i, the step of its last visit tau_i, its visit count c_i,
+the step it was created at and, for plots only, the agent position if the caller gave one.
+Edges are undirected and join the nodes of consecutive steps.
+
+Embeddings live in one preallocated ``[capacity, D]`` float32 matrix that doubles when full,
+so the similarity of any number of queries against the whole memory is a single matmul over
+contiguous rows (the bench holds update + novelty at 10,000 nodes to <= 10 ms).
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from himemvln.core.types import Vec3
+
+_INITIAL_CAPACITY = 64
+_BLOCK_FROM_BYTES = 4 << 20  # below ~4 MB of embeddings one matmul is fastest
+_BLOCK_BYTES = 256 << 10
+
+
+def _encode_vector(v: np.ndarray) -> str:
+    return base64.b64encode(np.ascontiguousarray(v, dtype="<f4").tobytes()).decode("ascii")
+
+
+def _decode_vector(text: str, dim: int) -> np.ndarray:
+    v = np.frombuffer(base64.b64decode(text), dtype="<f4")
+    if v.shape != (dim,):
+        raise ValueError(f"graph JSON: an embedding has {v.size} values, expected dim={dim}")
+    return v.astype(np.float32)
+
+
+class VisualGraphMemory:
+    """Nodes (embedding, last visit, visit count) and undirected edges of consecutive steps."""
+
+    def __init__(self, dim: int | None = None, capacity: int = _INITIAL_CAPACITY) -> None:
+        self._dim = dim
+        self._n = 0
+        self._cap = max(1, capacity)
+        self._emb: np.ndarray | None = (
+            np.zeros((self._cap, dim), dtype=np.float32) if dim is not None else None
+        )
+        self._last_visit = np.zeros(self._cap, dtype=np.int64)
+        self._visits = np.zeros(self._cap, dtype=np.int64)
+        self._created = np.zeros(self._cap, dtype=np.int64)
+        self._positions = np.full((self._cap, 3), np.nan, dtype=np.float64)
+        self._edges: set[tuple[int, int]] = set()
+
+    # -- size and storage ---------------------------------------------------------------------
+    def __len__(self) -> int:
+        return self._n
+
+    @property
+    def dim(self) -> int | None:
+        return self._dim
+
+    def _grow(self, needed: int) -> None:
+        if needed <= self._cap:
+            return
+        cap = self._cap
+        while cap < needed:
+            cap *= 2
+        if self._emb is not None:
+            emb = np.zeros((cap, self._emb.shape[1]), dtype=np.float32)
+            emb[: self._n] = self._emb[: self._n]
+            self._emb = emb
+        for name in ("_last_visit", "_visits", "_created"):
+            old = getattr(self, name)
+            new = np.zeros(cap, dtype=old.dtype)
+            new[: self._n] = old[: self._n]
+            setattr(self, name, new)
+        pos = np.full((cap, 3), np.nan, dtype=np.float64)
+        pos[: self._n] = self._positions[: self._n]
+        self._positions = pos
+        self._cap = cap
+
+    def _check_embedding(self, embedding: np.ndarray) -> np.ndarray:
+        e = np.asarray(embedding, dtype=np.float32).reshape(-1)
+        if self._dim is None:
+            self._dim = int(e.shape[0])
+            self._emb = np.zeros((self._cap, self._dim), dtype=np.float32)
+        if e.shape[0] != self._dim:
+            raise ValueError(f"embedding has dim {e.shape[0]}, the memory holds dim {self._dim}")
+        return e
+
+    # -- nodes ----------------------------------------------------------------------------------
+    def add_node(self, embedding: np.ndarray, step: int, position: Vec3 | None = None) -> int:
+        """Store a new node visited once at ``step``; returns its id (0, 1, 2, ...)."""
+        e = self._check_embedding(embedding)
+        self._grow(self._n + 1)
+        i = self._n
+        assert self._emb is not None
+        self._emb[i] = e
+        self._last_visit[i] = step
+        self._created[i] = step
+        self._visits[i] = 1
+        if position is not None:
+            self._positions[i] = position
+        self._n += 1
+        return i
+
+    def revisit(
+        self,
+        node: int,
+        embedding: np.ndarray,
+        step: int,
+        momentum: float,
+        position: Vec3 | None = None,
+    ) -> None:
+        """v <- Norm((1 - alpha) v + alpha e), tau <- step, c <- c + 1.
+
+        ``position`` (plots only) is kept from the first visit: it marks where the place is.
+        """
+        self._check_node(node)
+        e = self._check_embedding(embedding)
+        assert self._emb is not None
+        v = (1.0 - momentum) * self._emb[node] + momentum * e
+        norm = float(np.linalg.norm(v))
+        self._emb[node] = v / norm if norm > 0 else e
+        self._last_visit[node] = step
+        self._visits[node] += 1
+        if position is not None and math.isnan(self._positions[node, 0]):
+            self._positions[node] = position  # a node keeps the position it was first seen at
+
+    def _check_node(self, node: int) -> None:
+        if not 0 <= node < self._n:
+            raise IndexError(f"node {node} does not exist (memory has {self._n} nodes)")
+
+    def embedding(self, node: int) -> np.ndarray:
+        self._check_node(node)
+        assert self._emb is not None
+        return self._emb[node].copy()
+
+    def embeddings(self) -> np.ndarray:
+        """A read-only ``[n, D]`` view of the stored embeddings."""
+        if self._emb is None:
+            return np.zeros((0, 0), dtype=np.float32)
+        view = self._emb[: self._n]
+        view.flags.writeable = False  # a view: protects the store, not a copy
+        return view
+
+    def visit_count(self, node: int) -> int:
+        self._check_node(node)
+        return int(self._visits[node])
+
+    def last_visit(self, node: int) -> int:
+        self._check_node(node)
+        return int(self._last_visit[node])
+
+    def created_step(self, node: int) -> int:
+        self._check_node(node)
+        return int(self._created[node])
+
+    def position(self, node: int) -> Vec3 | None:
+        self._check_node(node)
+        p = self._positions[node]
+        return None if math.isnan(p[0]) else (float(p[0]), float(p[1]), float(p[2]))
+
+    def visit_counts(self) -> np.ndarray:
+        return self._visits[: self._n].copy()
+
+    # -- similarity -----------------------------------------------------------------------------
+    def similarities(self, queries: np.ndarray) -> np.ndarray:
+        """Cosine similarities ``[n, q]`` of unit queries ``[q, D]`` (or ``[D]`` -> ``[n]``)
+        against every node: one matmul over the contiguous embedding rows."""
+        q = np.asarray(queries, dtype=np.float32)
+        single = q.ndim == 1
+        q2 = q[None, :] if single else q
+        if self._emb is None or self._n == 0:
+            out = np.zeros((0, q2.shape[0]), dtype=np.float32)
+        else:
+            if q2.shape[1] != self._dim:
+                raise ValueError(f"query dim {q2.shape[1]} != memory dim {self._dim}")
+            out = self._blocked_matmul(np.ascontiguousarray(q2.T))
+        return out[:, 0] if single else out
+
+    def _blocked_matmul(self, qt: np.ndarray) -> np.ndarray:
+        """``emb[:n] @ qt`` in row blocks of ~256 KB once the matrix outgrows the caches.
+
+        A skinny product ([n, D] x [D, <=13]) is memory-bound, and OpenBLAS's small-N sgemm
+        streams the big operand more than once; blocks that fit in L2 read it once (measured
+        1.6x faster at 10,000 x 1280 on one thread).
+        """
+        assert self._emb is not None
+        n, d = self._n, self._emb.shape[1]
+        emb = self._emb[:n]
+        if n * d * 4 <= _BLOCK_FROM_BYTES:
+            return emb @ qt
+        rows = max(16, _BLOCK_BYTES // (4 * d))
+        out = np.empty((n, qt.shape[1]), dtype=np.float32)
+        for start in range(0, n, rows):
+            np.matmul(emb[start : start + rows], qt, out=out[start : start + rows])
+        return out
+
+    # -- edges ----------------------------------------------------------------------------------
+    def add_edge(self, a: int, b: int) -> bool:
+        """Join two nodes (undirected); self-loops are ignored. True when the edge is new."""
+        self._check_node(a)
+        self._check_node(b)
+        if a == b:
+            return False
+        key = (min(a, b), max(a, b))
+        if key in self._edges:
+            return False
+        self._edges.add(key)
+        return True
+
+    @property
+    def edges(self) -> frozenset[tuple[int, int]]:
+        return frozenset(self._edges)
+
+    def neighbours(self, node: int) -> list[int]:
+        self._check_node(node)
+        return sorted({b if a == node else a for a, b in self._edges if node in (a, b)})
+
+    # -- serialisation --------------------------------------------------------------------------
+    def to_json(self, *, include_embeddings: bool = False) -> dict[str, Any]:
+        """Nodes (id, created, last visit, visits, position or null) and sorted edges.
+
+        Embeddings are off by default (a log line per step would carry n * D floats); with
+        ``include_embeddings`` they travel as base64 little-endian float32, exact to the bit.
+        """
+        nodes: list[dict[str, Any]] = []
+        for i in range(self._n):
+            pos = self.position(i)
+            node: dict[str, Any] = {
+                "id": i,
+                "created_step": int(self._created[i]),
+                "last_visit": int(self._last_visit[i]),
+                "visit_count": int(self._visits[i]),
+                "position": list(pos) if pos is not None else None,
+            }
+            if include_embeddings and self._emb is not None:
+                node["embedding_b64"] = _encode_vector(self._emb[i])
+            nodes.append(node)
+        return {
+            "dim": self._dim,
+            "num_nodes": self._n,
+            "nodes": nodes,
+            "edges": [list(e) for e in sorted(self._edges)],
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> VisualGraphMemory:
+        """Rebuild a memory written by ``to_json(include_embeddings=True)``."""
+        dim = data.get("dim")
+        nodes: Iterable[Mapping[str, Any]] = data.get("nodes", [])
+        nodes = list(nodes)
+        if nodes and (dim is None or any("embedding_b64" not in n for n in nodes)):
+            raise ValueError(
+                "graph JSON: nodes carry no 'embedding_b64'; write it with "
+                "to_json(include_embeddings=True) to round-trip"
+            )
+        mem = cls(dim=int(dim) if dim is not None else None, capacity=max(len(nodes), 1))
+        for expected, node in enumerate(nodes):
+            if int(node["id"]) != expected:
+                raise ValueError(f"graph JSON: node ids must be 0..n-1 in order, got {node['id']}")
+            pos = node.get("position")
+            i = mem.add_node(
+                _decode_vector(str(node["embedding_b64"]), int(dim)),  # type: ignore[arg-type]
+                int(node["created_step"]),
+                tuple(float(x) for x in pos) if pos is not None else None,  # type: ignore[arg-type]
+            )
+            mem._last_visit[i] = int(node["last_visit"])
+            mem._visits[i] = int(node["visit_count"])
+        for a, b in data.get("edges", []):
+            mem.add_edge(int(a), int(b))
+        return mem

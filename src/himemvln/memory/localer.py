@@ -1,0 +1,369 @@
+"""The Short-Term Localer: where am I in the visual graph, and which candidates look new.
+
+Each step: e_t (the forward-biased location embedding), s_i = cos(e_t, v_i), i* = argmax; a
+revisit of i* when s_i* >= theta_t (theta_t piecewise by graph size), else a new node. The
+decision uses images only; a position handed to ``localize`` is stored for plots, never read.
+
+Candidates get a novelty n(a) in [0, 1] from the largest similarity of the candidate's
+embedding to the memory, and a priority (soft constraint): a candidate that looks like a place
+visited many times is ranked down, never removed.
+
+Candidate embedding: the same forward-biased fan as e_t, centred on the view that looks at the
+candidate (``Waypoint.view_index()``), i.e. what the agent would store if it stood here facing
+the candidate, which is comparable with the nodes. The current node is excluded from the
+candidate comparison: the front candidate's fan *is* e_t, so it would always read as visited.
+
+One step costs one matmul: ``localize`` compares the memory against e_t and the fans of all 12
+views at once and keeps the result, so ``score_candidates`` on the same views is an argmax.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from himemvln.core.geometry import NUM_VIEWS
+from himemvln.core.types import Vec3
+from himemvln.memory.embedding import ViewWeights, fan_embeddings
+from himemvln.memory.graph import VisualGraphMemory
+
+PRIORITY_WORDS = ("high", "normal", "low")
+
+
+@dataclass(frozen=True)
+class ThresholdSchedule:
+    """theta_t piecewise constant in the graph size n (nodes before this step).
+
+    ``thresholds[0]`` while n < ``sizes[0]``, ``thresholds[i]`` while
+    ``sizes[i-1] <= n < sizes[i]``, the last one beyond. Strict while the graph is sparse
+    (few nodes: a false revisit early merges two of the only places known), relaxed as it
+    grows (a long episode returns to places seen from other angles and under other light).
+    """
+
+    thresholds: tuple[float, ...] = (0.85, 0.83, 0.81)
+    sizes: tuple[int, ...] = (10, 40)
+
+    def __post_init__(self) -> None:
+        if len(self.thresholds) != len(self.sizes) + 1:
+            raise ValueError(
+                f"ThresholdSchedule: {len(self.thresholds)} thresholds need "
+                f"{len(self.thresholds) - 1} sizes, got {len(self.sizes)}"
+            )
+        if any(b <= a for a, b in zip(self.sizes, self.sizes[1:], strict=False)):
+            raise ValueError(f"ThresholdSchedule: sizes {self.sizes} must increase")
+        if any(not -1.0 <= t <= 1.0 for t in self.thresholds):
+            raise ValueError(f"ThresholdSchedule: thresholds {self.thresholds} must be in [-1, 1]")
+        if any(b > a for a, b in zip(self.thresholds, self.thresholds[1:], strict=False)):
+            raise ValueError(
+                f"ThresholdSchedule: thresholds {self.thresholds} must not increase "
+                "(strict while sparse, relaxed as the graph grows)"
+            )
+
+    @classmethod
+    def constant(cls, threshold: float) -> ThresholdSchedule:
+        return cls(thresholds=(threshold,), sizes=())
+
+    def threshold(self, num_nodes: int) -> float:
+        i = 0
+        while i < len(self.sizes) and num_nodes >= self.sizes[i]:
+            i += 1
+        return self.thresholds[i]
+
+
+@dataclass(frozen=True)
+class LocalerConfig:
+    """Every number of the Localer. ``enabled=False`` is the ablation without it."""
+
+    enabled: bool = True
+    schedule: ThresholdSchedule = field(default_factory=ThresholdSchedule)
+    view_weights: ViewWeights = field(default_factory=ViewWeights)
+    candidate_weights: ViewWeights | None = None  # None: the same fan as the location
+    momentum: float = 0.15  # alpha of v <- Norm((1 - alpha) v + alpha e)
+    # Novelty n = clip((1 - s) / (1 - novelty_floor), 0, 1): a candidate whose best match is
+    # below the floor is entirely new (image features of two rooms rarely fall below ~0.5).
+    novelty_floor: float = 0.5
+    # Priority = n / (1 + visit_penalty * (c - 1)) when the candidate looks like a stored node
+    # (s >= theta_t) visited c times; otherwise priority = n.
+    visit_penalty: float = 0.5
+    high_priority: float = 0.5  # priority >= this: "high"
+    low_priority: float = 0.2  # priority < this: "low"
+    exclude_current: bool = True
+    recent_window: int = 5  # node ids of the last k steps in the prompt
+    top_visited: int = 3  # most-visited nodes named in the prompt
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.momentum <= 1.0:
+            raise ValueError(f"LocalerConfig.momentum {self.momentum} must be in [0, 1]")
+        if not -1.0 <= self.novelty_floor < 1.0:
+            raise ValueError(f"LocalerConfig.novelty_floor {self.novelty_floor} not in [-1, 1)")
+        if not 0.0 <= self.low_priority <= self.high_priority <= 1.0:
+            raise ValueError("LocalerConfig: need 0 <= low_priority <= high_priority <= 1")
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Localization:
+    """The outcome of one step: the discrete state u_t = ``node`` and why."""
+
+    step: int
+    node: int  # u_t; -1 when the Localer is disabled
+    is_revisit: bool
+    similarity: float  # s_i* (-1.0 when the memory was empty)
+    best_node: int | None  # i* before the decision (None when the memory was empty)
+    threshold: float  # theta_t used
+    visit_count: int  # c of u_t after this step
+    num_nodes: int  # |V_t| after this step
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class CandidateMemory:
+    """What the memory says about one candidate. ``index`` is its place in the input list."""
+
+    index: int
+    view_index: int
+    novelty: float
+    similarity: float  # best similarity to a stored node (-1.0 when none to compare)
+    matched_node: int | None
+    matched_visits: int
+    looks_visited: bool  # similarity >= theta_t: it would localise as matched_node
+    priority: float
+    priority_word: str  # high | normal | low
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Localer:
+    """Short-Term Localer over a :class:`VisualGraphMemory`. One instance per episode."""
+
+    def __init__(self, config: LocalerConfig | None = None) -> None:
+        self.config = config or LocalerConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.memory = VisualGraphMemory()
+        self.history: list[Localization] = []
+        self._revisits = 0
+        # (step, views, centre view -> column of similarities) kept by localize
+        self._cache: tuple[int, np.ndarray, dict[int, np.ndarray]] | None = None
+
+    # -- localisation ---------------------------------------------------------------------------
+    @property
+    def current(self) -> Localization | None:
+        return self.history[-1] if self.history else None
+
+    @property
+    def revisit_count(self) -> int:
+        return self._revisits
+
+    def _queries(self, view_embeddings: np.ndarray, centres: Sequence[int]) -> np.ndarray:
+        """[1 + len(centres), D]: the location embedding, then one candidate fan per centre."""
+        cfg = self.config
+        loc = fan_embeddings(view_embeddings, cfg.view_weights, [0])
+        fans = fan_embeddings(view_embeddings, cfg.candidate_weights or cfg.view_weights, centres)
+        return np.concatenate([loc, fans], axis=0)
+
+    def localize(
+        self,
+        step: int,
+        view_embeddings: np.ndarray,
+        position: Vec3 | None = None,
+        *,
+        candidate_views: Sequence[int] | None = None,
+    ) -> Localization:
+        """Localise the panorama of ``step``; ``position`` is stored for plots only.
+
+        ``candidate_views`` (default: all 12) are the views whose candidate fans ride along in
+        the same matmul, so a following ``score_candidates`` on them costs no second pass.
+        """
+        cfg = self.config
+        if not cfg.enabled:
+            loc = Localization(step, -1, False, -1.0, None, cfg.schedule.threshold(0), 0, 0)
+            self.history.append(loc)
+            return loc
+        centres = sorted({int(v) % NUM_VIEWS for v in (candidate_views or range(NUM_VIEWS))})
+        queries = self._queries(view_embeddings, centres)
+        sims = self.memory.similarities(queries)  # [n, 1 + k], the one matmul of the step
+        n = len(self.memory)
+        theta = cfg.schedule.threshold(n)
+        e_t = queries[0]
+        if n:
+            best = int(np.argmax(sims[:, 0]))
+            s_best = float(sims[best, 0])
+        else:
+            best, s_best = None, -1.0
+        revisit = best is not None and s_best >= theta
+        if revisit:
+            assert best is not None
+            node = best
+            self.memory.revisit(node, e_t, step, cfg.momentum, position)
+            self._revisits += 1
+        else:
+            node = self.memory.add_node(e_t, step, position)
+        prev = self.current
+        if prev is not None and prev.node >= 0:
+            self.memory.add_edge(prev.node, node)
+        columns = {c: sims[:, 1 + k] for k, c in enumerate(centres)}
+        self._cache = (step, np.array(view_embeddings, copy=True), columns)
+        loc = Localization(
+            step=step,
+            node=node,
+            is_revisit=revisit,
+            similarity=s_best,
+            best_node=best,
+            threshold=theta,
+            visit_count=self.memory.visit_count(node),
+            num_nodes=len(self.memory),
+        )
+        self.history.append(loc)
+        return loc
+
+    # -- candidates -----------------------------------------------------------------------------
+    def _candidate_sims(self, view_embeddings: np.ndarray, views: Sequence[int]) -> np.ndarray:
+        """[n, len(views)] similarities of the candidate fans; reuses localize's matmul."""
+        cur = self.current
+        if self._cache is not None and cur is not None and self._cache[0] == cur.step:
+            _, cached_views, columns = self._cache
+            if all(v in columns for v in views) and np.array_equal(cached_views, view_embeddings):
+                return np.stack([columns[v] for v in views], axis=1)
+        return self.memory.similarities(self._queries(view_embeddings, views)[1:])
+
+    def score_candidates(
+        self, candidate_view_indices: Sequence[int], view_embeddings: np.ndarray
+    ) -> list[CandidateMemory]:
+        """Novelty and priority of each candidate, in input order (none is ever dropped)."""
+        cfg = self.config
+        views = [int(v) % NUM_VIEWS for v in candidate_view_indices]
+        if not views:  # a dead end: nothing to score
+            return []
+        if not cfg.enabled:
+            return [
+                CandidateMemory(i, v, 1.0, -1.0, None, 0, False, 1.0, "normal")
+                for i, v in enumerate(views)
+            ]
+        sims = self._candidate_sims(view_embeddings, views)
+        cur = self.current
+        if cfg.exclude_current and cur is not None and 0 <= cur.node < sims.shape[0]:
+            sims[cur.node] = -np.inf  # a fresh array on both paths of _candidate_sims
+        theta = cur.threshold if cur is not None else cfg.schedule.threshold(len(self.memory))
+        return [self._score_one(i, v, sims[:, i], theta) for i, v in enumerate(views)]
+
+    def _score_one(
+        self, index: int, view: int, column: np.ndarray, theta: float
+    ) -> CandidateMemory:
+        cfg = self.config
+        if column.size == 0 or not np.isfinite(column.max()):
+            return CandidateMemory(index, view, 1.0, -1.0, None, 0, False, 1.0, "high")
+        j = int(np.argmax(column))
+        s = float(column[j])
+        novelty = float(np.clip((1.0 - s) / (1.0 - cfg.novelty_floor), 0.0, 1.0))
+        visits = self.memory.visit_count(j)
+        looks_visited = s >= theta
+        priority = novelty
+        if looks_visited:
+            priority = novelty / (1.0 + cfg.visit_penalty * (visits - 1))
+        if priority >= cfg.high_priority:
+            word = "high"
+        elif priority < cfg.low_priority:
+            word = "low"
+        else:
+            word = "normal"
+        return CandidateMemory(index, view, novelty, s, j, visits, looks_visited, priority, word)
+
+    def step(
+        self,
+        step: int,
+        view_embeddings: np.ndarray,
+        candidate_view_indices: Sequence[int],
+        position: Vec3 | None = None,
+    ) -> tuple[Localization, list[CandidateMemory]]:
+        """``localize`` then ``score_candidates`` on the same views (one matmul in all)."""
+        loc = self.localize(step, view_embeddings, position, candidate_views=candidate_view_indices)
+        return loc, self.score_candidates(candidate_view_indices, view_embeddings)
+
+    # -- prompt ---------------------------------------------------------------------------------
+    def prompt_text(
+        self,
+        candidates: Sequence[CandidateMemory],
+        candidate_ids: Sequence[int | str] | None = None,
+    ) -> str:
+        """The Localer's part of the prompt: a fixed number of lines, each of bounded length.
+
+        ``candidate_ids`` names candidates as the navigator numbers them (default: index).
+        """
+        cfg = self.config
+        cur = self.current
+        if not cfg.enabled or cur is None:
+            return ""
+        ids = list(candidate_ids) if candidate_ids is not None else [c.index for c in candidates]
+        n = len(self.memory)
+        lines = [
+            f"Visual memory: {n} places explored in {len(self.history)} steps, "
+            f"{self._revisits} revisits so far.",
+            self._current_line(cur),
+            self._recent_line(),
+        ]
+        for cid, cand in zip(ids[:NUM_VIEWS], candidates[:NUM_VIEWS], strict=False):
+            lines.append(self._candidate_line(cid, cand))
+        lines.append(
+            "Prefer high-priority candidates (unexplored directions) and avoid low-priority ones "
+            "(places already visited several times), but never at the cost of violating the "
+            "instruction."
+        )
+        return "\n".join(lines)
+
+    def _current_line(self, cur: Localization) -> str:
+        c = cur.visit_count
+        if cur.is_revisit:
+            first = self.memory.created_step(cur.node)
+            return (
+                f"Current place: {cur.node}, a revisit (visit {c}, first seen at step {first}, "
+                f"similarity {cur.similarity:.2f})."
+            )
+        return f"Current place: {cur.node}, new (not seen before)."
+
+    def _recent_line(self) -> str:
+        k = self.config.recent_window
+        recent = [str(loc.node) for loc in self.history[-k:]]
+        counts = self.memory.visit_counts()
+        top = np.argsort(-counts, kind="stable")[: self.config.top_visited]
+        busy = [f"{int(i)} ({int(counts[i])}x)" for i in top if counts[i] > 1]
+        text = f"Last {len(recent)} places: {' -> '.join(recent)}."
+        return text + (f" Most visited: {', '.join(busy)}." if busy else "")
+
+    @staticmethod
+    def _candidate_line(cid: int | str, c: CandidateMemory) -> str:
+        if c.matched_node is None:
+            seen = "nothing similar in memory"
+        elif c.looks_visited:
+            seen = f"looks like place {c.matched_node}, visited {c.matched_visits}x"
+        else:
+            seen = f"closest place {c.matched_node} (similarity {c.similarity:.2f})"
+        return f"Candidate {cid}: {c.priority_word} priority (novelty {c.novelty:.2f}; {seen})."
+
+    # -- serialisation --------------------------------------------------------------------------
+    def to_json(self, *, include_embeddings: bool = False) -> dict[str, Any]:
+        """The graph plus the per-step localisations (u_t sequence) for logs and plots."""
+        return {
+            "enabled": self.config.enabled,
+            "revisits": self._revisits,
+            "graph": self.memory.to_json(include_embeddings=include_embeddings),
+            "steps": [loc.to_json() for loc in self.history],
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any], config: LocalerConfig | None = None) -> Localer:
+        """Rebuild from ``to_json(include_embeddings=True)``; continue the episode from there."""
+        loc = cls(config)
+        loc.memory = VisualGraphMemory.from_json(data["graph"])
+        loc.history = [Localization(**s) for s in data.get("steps", [])]
+        loc._revisits = int(data.get("revisits", sum(s.is_revisit for s in loc.history)))
+        return loc

@@ -1,0 +1,326 @@
+"""Taggers: which objects a view shows (and the room, when known).
+
+* :class:`SimSemanticsTagger` reads the simulator's instance ids: the embedded stand-in for
+  RAM, exact and free.
+* :class:`VLMTagger` asks an OpenAI-compatible vision model to list the objects: for robots,
+  where no labels exist. It takes the chat call as a plain callable so perception does not
+  depend on the navigator's client.
+* :class:`RAMTagger` runs Recognize-Anything when ``recognize-anything`` is installed.
+
+Distances and left/ahead/right come from :class:`~.spatial.SpatialDescriber` over the depth.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import logging
+import re
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from himemvln.core import VIEW_SPACING, Panorama, Waypoint, wrap_angle
+from himemvln.errors import CheckpointError, ConfigError, MissingExtraError
+from himemvln.perception.describe.spatial import RELATIONS, SpatialDescriber
+
+logger = logging.getLogger(__name__)
+
+# Structure, not landmarks: naming them in every candidate line only adds tokens.
+STRUCTURAL_CATEGORIES = frozenset(
+    {"wall", "floor", "ceiling", "doorway", "door frame", "doorframe", "door_frame", "void",
+     "misc", "unknown", "objects", "beam", "column", "railing"}
+)  # fmt: skip
+ROOM_WORDS = frozenset(
+    {"kitchen", "living room", "bedroom", "bathroom", "dining room", "office", "hallway",
+     "corridor", "laundry room", "closet", "garage", "study", "toilet", "lobby", "foyer",
+     "entryway", "family room", "lounge", "stairs", "balcony", "porch"}
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class VisibleObject:
+    """One object seen in a view. Fields a tagger cannot know are None."""
+
+    category: str
+    distance: float | None = None  # floor-plane range, metres
+    relation: str | None = None  # left | ahead | right within the view
+    share: float | None = None  # fraction of the view's pixels
+    instance: int | None = None
+
+
+@dataclass(frozen=True)
+class ViewTags:
+    objects: tuple[VisibleObject, ...] = ()
+    room: str | None = None
+
+
+@runtime_checkable
+class Tagger(Protocol):
+    """``tag(panorama, view, target)`` -> the objects in view ``view`` (largest first).
+
+    ``target``, when given, is the waypoint the view was chosen for: a tagger that can tell
+    which room the waypoint lands in reports that room.
+    """
+
+    def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags: ...
+
+
+class SimSemanticsTagger:
+    """Objects from the panorama's instance ids and label table (the stand-in for RAM)."""
+
+    name = "sim"
+
+    def __init__(
+        self,
+        *,
+        min_share: float = 0.003,
+        max_objects: int = 8,
+        skip: Sequence[str] = tuple(sorted(STRUCTURAL_CATEGORIES)),
+        describer: SpatialDescriber | None = None,
+    ) -> None:
+        self.min_share = min_share
+        self.max_objects = max_objects
+        self.skip = frozenset(s.lower() for s in skip)
+        self.describer = describer or SpatialDescriber()
+
+    def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags:
+        if panorama.semantic is None:
+            raise ConfigError(
+                "SimSemanticsTagger needs Panorama.semantic (instance ids); this panorama has "
+                "none: use the 'vlm' or 'ram' tagger on real images"
+            )
+        sem = panorama.semantic[view]
+        ids, counts = np.unique(sem, return_counts=True)
+        total = float(sem.size)
+        objects = []
+        for inst, count in sorted(zip(ids.tolist(), counts.tolist(), strict=True),
+                                  key=lambda ic: -ic[1]):  # fmt: skip
+            label = panorama.labels.get(int(inst))
+            share = count / total
+            if label is None or share < self.min_share or label.category.lower() in self.skip:
+                continue
+            fact = self.describer.locate(panorama.depth[view], sem == inst, panorama.hfov_deg)
+            objects.append(
+                VisibleObject(label.category, fact.distance, fact.relation, share, int(inst))
+            )
+            if len(objects) >= self.max_objects:
+                break
+        return ViewTags(tuple(objects), self._room(panorama, view, target))
+
+    def _room(self, panorama: Panorama, view: int, target: Waypoint | None) -> str | None:
+        """The room of the floor where the target lands; else the view's most-seen room."""
+        assert panorama.semantic is not None
+        sem = panorama.semantic[view]
+        rooms = {i: lab.room for i, lab in panorama.labels.items() if lab.room}
+        if not rooms:
+            return None
+        floor_ids = [
+            i for i, lab in panorama.labels.items() if lab.category == "floor" and lab.room
+        ]
+        if target is not None and floor_ids:
+            room = self._floor_room_at(panorama, view, target, floor_ids)
+            if room is not None:
+                return room
+        w = sem.shape[1]
+        centre = sem[:, w // 3 : 2 * w // 3]
+        pool = centre[np.isin(centre, floor_ids)] if floor_ids else centre.ravel()
+        if pool.size == 0:
+            pool = centre[np.isin(centre, list(rooms))]
+        counts = Counter(rooms[int(i)] for i in pool.tolist() if int(i) in rooms)
+        return counts.most_common(1)[0][0] if counts else None
+
+    def _floor_room_at(
+        self, panorama: Panorama, view: int, target: Waypoint, floor_ids: list[int]
+    ) -> str | None:
+        assert panorama.semantic is not None
+        sem = panorama.semantic[view]
+        depth = panorama.depth[view]
+        floor = _resample(np.isin(sem, floor_ids), depth.shape)
+        ids = _resample_ids(sem, depth.shape)
+        h, w = depth.shape
+        f = (w / 2.0) / np.tan(np.radians(panorama.hfov_deg) / 2.0)
+        bearing = wrap_angle(target.angle - view * VIEW_SPACING)
+        col = int(np.clip(round(w / 2.0 - f * np.tan(bearing) - 0.5), 0, w - 1))
+        band = slice(max(0, col - w // 32), min(w, col + w // 32 + 1))
+        rows, cols = np.nonzero(floor[:, band])
+        if rows.size == 0:
+            return None
+        cols = cols + band.start
+        rng = depth[rows, cols] * np.sqrt(1.0 + ((cols + 0.5 - w / 2.0) / f) ** 2)
+        best = int(np.argmin(np.abs(rng - target.distance)))
+        label = panorama.labels.get(int(ids[rows[best], cols[best]]))
+        return label.room if label is not None else None
+
+
+def _resample(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    return _resample_ids(mask, shape).astype(bool)
+
+
+def _resample_ids(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    if a.shape == shape:
+        return a
+    rows = np.arange(shape[0]) * a.shape[0] // shape[0]
+    cols = np.arange(shape[1]) * a.shape[1] // shape[1]
+    return a[np.ix_(rows, cols)]
+
+
+VLM_SYSTEM = (
+    "You list what an indoor robot camera sees. Answer with one JSON object and nothing else."
+)
+VLM_PROMPT = (
+    "List the distinct objects and furniture visible in this image (not walls, floor or "
+    "ceiling), at most {max_objects}, largest first, and the room type if you can tell. For "
+    'each object give its position in the image: "left", "ahead" (centre) or "right". '
+    'Format: {{"room": "kitchen" or null, "objects": [{{"name": "fridge", "position": "left"}}]}}'
+)
+
+
+def png_data_url(image: np.ndarray) -> str:
+    """An RGB uint8 image as a ``data:image/png;base64,...`` URL for OpenAI-style messages."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG")
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def parse_vlm_objects(text: str) -> tuple[str | None, list[tuple[str, str | None]]]:
+    """(room, [(name, position)]) from a VLM answer: the first JSON object if there is one,
+    else a comma- or line-separated list of names."""
+    match = re.search(r"\{.*\}", text, flags=re.DOTALL)
+    if match:
+        try:
+            data = json.loads(match.group(0))
+        except json.JSONDecodeError:
+            data = None
+        if isinstance(data, dict):
+            room = data.get("room")
+            room = room.strip().lower() if isinstance(room, str) and room.strip() else None
+            items = []
+            for obj in data.get("objects") or []:
+                if isinstance(obj, str):
+                    items.append((obj.strip().lower(), None))
+                elif isinstance(obj, dict) and isinstance(obj.get("name"), str):
+                    pos = obj.get("position")
+                    pos = pos.strip().lower() if isinstance(pos, str) else None
+                    items.append((obj["name"].strip().lower(), pos if pos in RELATIONS else None))
+            return room, [(n, p) for n, p in items if n]
+    names = [n.strip(" -*.\t").lower() for n in re.split(r"[,\n]", text)]
+    return None, [(n, None) for n in names if n and len(n) <= 40]
+
+
+class VLMTagger:
+    """Objects listed by an OpenAI-compatible vision model, placed with the depth.
+
+    ``chat`` takes OpenAI chat ``messages`` (with the view as an ``image_url`` part) and
+    returns the answer text; the navigator's LLM client provides one. Answers are cached per
+    (panorama, view), since a view can hold several candidates.
+    """
+
+    name = "vlm"
+
+    def __init__(
+        self,
+        chat: Callable[[list[dict[str, Any]]], str],
+        *,
+        max_objects: int = 6,
+        describer: SpatialDescriber | None = None,
+    ) -> None:
+        if not callable(chat):
+            raise ConfigError("VLMTagger needs chat=callable(messages) -> str")
+        self.chat = chat
+        self.max_objects = max_objects
+        self.describer = describer or SpatialDescriber()
+        self._cache: dict[tuple[int, int], ViewTags] = {}
+
+    def messages(self, image: np.ndarray) -> list[dict[str, Any]]:
+        return [
+            {"role": "system", "content": VLM_SYSTEM},
+            {"role": "user", "content": [
+                {"type": "text", "text": VLM_PROMPT.format(max_objects=self.max_objects)},
+                {"type": "image_url", "image_url": {"url": png_data_url(image)}},
+            ]},
+        ]  # fmt: skip
+
+    def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags:
+        key = (id(panorama), view)
+        if key in self._cache:
+            return self._cache[key]
+        answer = self.chat(self.messages(panorama.rgb[view]))
+        room, items = parse_vlm_objects(answer)
+        if not items:
+            logger.warning("VLMTagger: no objects parsed from the answer %r", answer[:200])
+        objects = []
+        for name, pos in items[: self.max_objects]:
+            if name in STRUCTURAL_CATEGORIES:
+                continue
+            if pos is None:
+                objects.append(VisibleObject(name))
+                continue
+            fact = self.describer.locate_region(panorama.depth[view], pos, panorama.hfov_deg)
+            objects.append(VisibleObject(name, fact.distance, pos))
+        tags = ViewTags(tuple(objects), room)
+        if len(self._cache) > 64:  # one panorama's views at a time is what matters
+            self._cache.clear()
+        self._cache[key] = tags
+        return tags
+
+
+RAM_INSTALL = "pip install git+https://github.com/xinyu1205/recognize-anything.git"
+
+
+class RAMTagger:
+    """Recognize-Anything (RAM / RAM++) tags; room words among them become the room.
+
+    Tags carry no location, so objects have no distance or relation.
+    """
+
+    name = "ram"
+
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        *,
+        model: str = "ram_plus",
+        image_size: int = 384,
+        device: str = "cpu",
+    ) -> None:
+        try:
+            import ram as ram_pkg
+            from ram import models as ram_models
+        except ImportError as exc:
+            raise MissingExtraError("RAMTagger (Recognize-Anything tags)", RAM_INSTALL) from exc
+        if checkpoint is None or not Path(checkpoint).is_file():
+            raise CheckpointError(
+                f"RAMTagger: checkpoint {checkpoint!r} not found; download "
+                "ram_plus_swin_large_14m.pth (huggingface.co/xinyu1205/recognize-anything-plus-"
+                "model) and pass checkpoint=PATH"
+            )
+        if model not in ("ram_plus", "ram"):
+            raise ConfigError(f"RAMTagger model {model!r}: use 'ram_plus' or 'ram'")
+        import torch
+
+        builder = getattr(ram_models, model)
+        self.device = torch.device(device)
+        self._model = builder(pretrained=str(checkpoint), image_size=image_size, vit="swin_l")
+        self._model = self._model.eval().to(self.device)
+        self._transform = ram_pkg.get_transform(image_size=image_size)
+        self._inference = ram_pkg.inference_ram
+
+    def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags:
+        from PIL import Image
+
+        image = self._transform(Image.fromarray(panorama.rgb[view])).unsqueeze(0)
+        english, _ = self._inference(image.to(self.device), self._model)
+        tags = [t.strip().lower() for t in str(english).split("|") if t.strip()]
+        room = next((t for t in tags if t in ROOM_WORDS), None)
+        objects = tuple(
+            VisibleObject(t) for t in tags if t not in ROOM_WORDS and t not in STRUCTURAL_CATEGORIES
+        )
+        return ViewTags(objects, room)

@@ -1,0 +1,34 @@
+"""The waypoint-predictor contract and the CWP heatmap layout it shares.
+
+A predictor turns a panorama into at most K candidate waypoints (angle CCW from the heading,
+distance in metres). Both predictors score the same grid as the candidate waypoint predictor
+(CWP) of Discrete-Continuous-VLN: 120 angles of 3 degrees by 12 distances of 0.25 m, so their
+candidates are interchangeable downstream.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from himemvln.core import Panorama, Waypoint
+
+NUM_ANGLES = 120  # 3 degrees per bin
+NUM_DISTANCES = 12  # 0.25 m .. 3.0 m
+ANGLE_BIN = 2.0 * math.pi / NUM_ANGLES
+DISTANCE_STEP = 0.25
+DISTANCES = DISTANCE_STEP * np.arange(1, NUM_DISTANCES + 1)  # metres, bin j -> (j + 1) * 0.25
+MAX_CANDIDATES = 5
+
+
+@runtime_checkable
+class WaypointPredictor(Protocol):
+    """Panorama -> up to ``max_candidates`` waypoints, best first."""
+
+    max_candidates: int
+
+    def predict(self, panorama: Panorama) -> list[Waypoint]:
+        """Candidate waypoints, sorted by descending score."""
+        ...

@@ -1,0 +1,161 @@
+"""Polar free space from the 12 depth views: how far the floor is clear in each direction.
+
+Every depth pixel is lifted to a floor-plane range and a height above the floor (pinhole with
+a horizontal optical axis, square pixels, camera ``camera_height`` above the floor). A pixel is
+an *obstacle* when its height lies between ``min_obstacle_height`` and ``max_obstacle_height``
+(or below ``-min_obstacle_height``: a drop), *floor* when it lies lower. Per direction:
+
+    free = min(nearest obstacle range, farthest floor seen)
+
+so a direction is never called clear further than the floor was actually seen, and a low
+obstacle in front of a visible floor still counts. Pixels at the sensor's max range are seen
+free space, not obstacles; pixels with no reading (0) are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from himemvln.core import CAMERA_HEIGHT, NUM_VIEWS, VIEW_SPACING
+
+FINE_BINS = 720  # half a degree: 1.7 cm of arc at 2 m
+
+
+@dataclass(frozen=True)
+class FreeSpaceConfig:
+    camera_height: float = CAMERA_HEIGHT
+    min_obstacle_height: float = 0.1  # below this a point is floor (sensor noise, rugs)
+    max_obstacle_height: float = 1.6  # above this nothing blocks the agent (it is 1.5 m tall)
+    row_stride: int = 2  # use every 2nd image row: enough for 3-degree bins, half the cost
+    occlusion_rows: int = 8  # sampled rows between the two that test for a flat surface
+    flat_tolerance: float = 0.05  # metres of height difference that still count as flat
+    occluded_fraction: float = 0.0  # 0: a hidden near edge may touch the agent
+    fine_bins: int = FINE_BINS
+
+
+@lru_cache(maxsize=8)
+def _pixel_geometry(
+    height: int, width: int, hfov_deg: float, row_stride: int, fine_bins: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per column: 1/cos(alpha) and the fine bin of each (view, column); per row: v / f."""
+    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    u = np.arange(width, dtype=np.float64) + 0.5 - width / 2.0  # positive to the right
+    alpha_right = np.arctan(u / f)
+    inv_cos = 1.0 / np.cos(alpha_right)
+    rows = np.arange(0, height, row_stride, dtype=np.float64) + 0.5 - height / 2.0
+    v_over_f = rows / f  # positive below the horizon
+    # Column 0 is the LEFT of the image, so CCW angles grow towards column 0.
+    angles = np.arange(NUM_VIEWS)[:, None] * VIEW_SPACING - alpha_right[None, :]
+    bins = np.round(angles / (2 * math.pi / fine_bins)).astype(np.int64) % fine_bins
+    return inv_cos, v_over_f, bins
+
+
+def free_range_profile(
+    depth: np.ndarray, hfov_deg: float, max_depth: float, config: FreeSpaceConfig
+) -> np.ndarray:
+    """Free range (m) per fine angle bin, bin b at ``b * 360 / fine_bins`` degrees CCW.
+
+    ``depth`` is the panorama's z-depth [12, H, W]; a direction no pixel saw gets 0.
+    """
+    _, height, width = depth.shape
+    inv_cos, v_over_f, bins = _pixel_geometry(
+        height, width, float(hfov_deg), config.row_stride, config.fine_bins
+    )
+    z = depth[:, :: config.row_stride, :].astype(np.float64)  # [12, R, W]
+    valid = z > 0.0
+    far = z >= 0.99 * max_depth
+    rng = z * inv_cos[None, None, :]
+    h = config.camera_height - z * v_over_f[None, :, None]
+    obstacle = valid & ~far & ((h > config.min_obstacle_height) & (h < config.max_obstacle_height))
+    obstacle |= valid & ~far & (h < -config.min_obstacle_height)
+    seen_free = valid & (far | (np.abs(h) <= config.min_obstacle_height))
+    obstacle_min = np.where(obstacle, rng, np.inf).min(axis=1)  # [12, W]
+    hidden = _occluded_near(obstacle, h, z, rng, v_over_f, config)
+    obstacle_min = np.minimum(obstacle_min, hidden).ravel()
+    floor_max = np.where(seen_free, rng, -np.inf).max(axis=1).ravel()
+    flat_bins = bins.ravel()
+    obs = np.full(config.fine_bins, np.inf)
+    np.minimum.at(obs, flat_bins, obstacle_min)
+    seen = np.full(config.fine_bins, -np.inf)
+    np.maximum.at(seen, flat_bins, floor_max)
+    free = np.minimum(obs, np.where(np.isfinite(seen), seen, np.inf))
+    free = np.where(np.isfinite(free), free, 0.0)
+    sampled = np.zeros(config.fine_bins, bool)
+    sampled[flat_bins] = True
+    return _fill_gaps(free, sampled)
+
+
+def _occluded_near(
+    obstacle: np.ndarray, h: np.ndarray, z: np.ndarray, rng: np.ndarray,
+    v_over_f: np.ndarray, config: FreeSpaceConfig,
+) -> np.ndarray:  # fmt: skip
+    """Per (view, column): where a low obstacle may reach, nearer than any pixel saw it.
+
+    The lowest image row looks 45 degrees down, so the floor within ~1.25 m is never seen and
+    a low obstacle there (a coffee table, a bathtub) shows only its top surface, from the
+    range where the lowest ray meets it. A column whose bottom row and the row
+    ``occlusion_rows`` above it both hit one horizontal surface (same height, z-depth growing
+    as 1/v, where a vertical face keeps z constant) hides that surface's near edge: it is then
+    put ``occluded_fraction`` of the way from the agent to the nearest pixel that saw it.
+    """
+    i, j = -1, -1 - config.occlusion_rows
+    both = obstacle[:, i, :] & obstacle[:, j, :]
+    same_height = np.abs(h[:, i, :] - h[:, j, :]) < config.flat_tolerance
+    horizontal_ratio = v_over_f[i] / v_over_f[j]  # z_j / z_i for a horizontal surface
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = z[:, j, :] / z[:, i, :]
+    horizontal = ratio > 0.5 * (1.0 + horizontal_ratio)
+    near = rng[:, i, :] * config.occluded_fraction
+    return np.where(both & same_height & horizontal, near, np.inf)
+
+
+def _fill_gaps(values: np.ndarray, sampled: np.ndarray) -> np.ndarray:
+    """Give bins no column fell into (narrow images) the smaller of their sampled neighbours'
+    values, going round the circle: conservative, never clearer than either side."""
+    if sampled.all() or not sampled.any():
+        return values
+    n = values.size
+    idx = np.arange(2 * n)
+    marks = np.concatenate([sampled, sampled])
+    prev = np.maximum.accumulate(np.where(marks, idx, -1))[n:] % n  # last sampled at/before
+    nxt = np.minimum.accumulate(np.where(marks, idx, 2 * n)[::-1])[::-1][:n] % n  # first after
+    filled = np.minimum(values[prev % n], values[nxt])
+    return np.where(sampled, values, filled)
+
+
+def corridor_reach(
+    free: np.ndarray,
+    query_angles: np.ndarray,
+    clearance: float,
+    clearance_per_metre: float = 0.0,
+) -> np.ndarray:
+    """How far a disc can slide straight along each query angle before touching anything.
+
+    Every fine bin's free-range end is an obstacle point. The disc's radius grows with the
+    point's range, ``clearance + clearance_per_metre * R``, because a bearing error of a
+    fraction of a degree moves a far point sideways by more. A point at range R and angle
+    offset delta blocks the corridor when its lateral offset ``R |sin delta|`` is under that
+    radius c; the disc then stops ``sqrt(c^2 - lat^2)`` before the point's along-track
+    distance ``R cos delta``. Points behind the agent never block. A point already inside the
+    disc (the agent stands next to a wall) blocks every move that goes towards it at all,
+    and no move that goes away from it. Along the query direction itself nothing is clear
+    beyond what was seen.
+    """
+    n = free.shape[0]
+    point_angles = np.arange(n) * (2 * math.pi / n)
+    delta = point_angles[None, :] - query_angles[:, None]  # [Q, n]
+    radius = clearance + clearance_per_metre * free[None, :]  # [1, n]
+    along = free[None, :] * np.cos(delta)
+    lateral = np.abs(free[None, :] * np.sin(delta))
+    inside = free[None, :] <= radius
+    blocks = (along > 1e-3) & (lateral < radius)
+    stop = along - np.sqrt(np.maximum(radius**2 - lateral**2, 0.0))
+    stop = np.where(inside, 0.0, stop)
+    reach = np.where(blocks, stop, np.inf).min(axis=1)
+    own = np.round(query_angles / (2 * math.pi / n)).astype(np.int64) % n
+    reach = np.minimum(reach, free[own] - clearance)
+    return np.maximum(reach, 0.0)

@@ -1,0 +1,122 @@
+"""Revisit scoring against positions, and the calibration walks (no simulator needed)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from himemvln.cli.calibrate import gt_poses, round_robin, wander_poses
+from himemvln.cli.main import main
+from himemvln.memory import LocalerConfig, ThresholdSchedule, ViewWeights
+from himemvln.memory.calibration import (
+    Walk,
+    best_pair_threshold,
+    pair_similarities,
+    score_walk,
+    sweep_constant_threshold,
+    true_revisits,
+)
+
+D = 12
+FRONT = LocalerConfig(view_weights=ViewWeights((0,), (1.0,)))
+
+
+def place(i: int) -> np.ndarray:
+    v = np.zeros((12, D), dtype=np.float32)
+    v[:, i] = 1.0
+    return v
+
+
+def walk(places: list[int], xs: list[float]) -> Walk:
+    views = np.stack([place(p) for p in places])
+    positions = np.array([[x, 0.0] for x in xs])
+    return Walk("w", views, positions)
+
+
+def test_true_revisits_from_positions() -> None:
+    pos = np.array([[0.0, 0.0], [2.0, 0.0], [0.3, 0.2], [5.0, 0.0], [2.4, 0.0]])
+    assert true_revisits(pos).tolist() == [False, False, True, False, True]
+
+
+def test_perfect_localer_scores_one() -> None:
+    # places 0, 1, 0, 2, 1 at x = 0, 2, 0, 4, 2: revisits at steps 2 and 4
+    s = score_walk(walk([0, 1, 0, 2, 1], [0, 2, 0, 4, 2]), FRONT)
+    assert (s.tp, s.fp, s.fn, s.true_revisits) == (2, 0, 0, 2)
+    assert s.f1 == 1.0
+
+
+def test_false_revisit_and_missed_revisit_are_counted() -> None:
+    # step 2 looks like place 0 but stands 3 m away (fp); step 3 is back at x=2 but looks new (fn)
+    s = score_walk(walk([0, 1, 0, 3], [0, 2, 3, 2]), FRONT)
+    assert (s.tp, s.fp, s.fn) == (0, 1, 1)
+    assert s.precision == 0.0 and s.recall == 0.0 and s.f1 == 0.0
+
+
+def test_revisit_to_the_wrong_node_is_a_fp_and_a_fn() -> None:
+    # step 2 is back at x=0 (true revisit) but looks like the place seen at x=2
+    s = score_walk(walk([0, 1, 1], [0, 2, 0]), FRONT)
+    assert (s.tp, s.fp, s.fn, s.wrong_node) == (0, 1, 1, 1)
+
+
+def test_pair_similarities_and_best_threshold() -> None:
+    w = walk([0, 1, 0, 2], [0, 1, 0.2, 5])
+    same, near, diff = pair_similarities([w], ViewWeights((0,), (1.0,)))
+    assert same.tolist() == [1.0]  # steps 0 and 2
+    assert near.size == 2 and diff.size == 3
+    theta, f1 = best_pair_threshold(np.array([0.95, 0.9, 0.7]), np.array([0.8, 0.6, 0.5]))
+    assert theta == pytest.approx(0.7) and f1 == pytest.approx(6 / 7)  # tp 3, fp 1, fn 0
+
+
+def test_sweep_finds_the_separating_threshold() -> None:
+    rng = np.random.default_rng(0)
+    base = [rng.standard_normal(D) for _ in range(3)]
+    views = []
+    for p in [0, 1, 2, 0, 1]:
+        noisy = base[p] + 0.3 * rng.standard_normal(D)
+        views.append(np.repeat(noisy[None, :], 12, axis=0))
+    w = Walk("n", np.stack(views).astype(np.float32),
+             np.array([[0, 0], [3, 0], [6, 0], [0, 0], [3, 0]], dtype=float))  # fmt: skip
+    sweep = dict(sweep_constant_threshold([w], FRONT, [0.99, 0.5]))
+    assert sweep[0.5].f1 > sweep[0.99].f1
+    strict = LocalerConfig(schedule=ThresholdSchedule.constant(0.999))
+    assert score_walk(w, strict).recall == 0.0
+
+
+def test_gt_poses_face_the_way_ahead() -> None:
+    locs = [(0.0, 0.0, -0.25 * k) for k in range(9)]  # 2 m straight along -z
+    poses = gt_poses(locs, spacing=1.0)
+    assert [round(p[1], 2) for p in poses] == [0.0, -1.0, -2.0]
+    assert all(abs(p[2]) < 1e-9 for p in poses)  # heading 0 looks along -z
+
+
+def test_wander_stays_free_and_heads_back_when_told() -> None:
+    def free(a: tuple[float, float], b: tuple[float, float]) -> bool:
+        return abs(b[0]) <= 3.0 and abs(b[1]) <= 3.0  # a 6 m square room
+
+    rng = np.random.default_rng(0)
+    poses = wander_poses(free, (0.0, 0.0, 0.0), 40, rng, back_prob=0.0)
+    assert len(poses) == 41 and all(abs(x) <= 3 and abs(z) <= 3 for x, z, _ in poses)
+    back = wander_poses(free, (0.0, 0.0, 0.0), 2, np.random.default_rng(1), back_prob=1.0)
+    (x0, z0, h0), (x1, z1, h1), (x2, z2, _) = back
+    assert math.isclose(abs(math.remainder(h1 - h0, 2 * math.pi)), math.pi, abs_tol=1e-9)
+    assert math.dist((x0, z0), (x2, z2)) < 1.5  # there and back again
+    stuck = wander_poses(lambda a, b: False, (1.0, 1.0, 0.0), 1, rng, 0.5)
+    assert stuck[1][:2] == (1.0, 1.0)
+
+
+def test_round_robin_interleaves_houses() -> None:
+    class Ep:
+        def __init__(self, scene: str, i: int) -> None:
+            self.scene_id, self.i = scene, i
+
+    eps = [Ep("a", 0), Ep("a", 1), Ep("a", 2), Ep("b", 0), Ep("b", 1)]
+    assert [(e.scene_id, e.i) for e in round_robin(eps, 4)] == [
+        ("a", 0), ("b", 0), ("a", 1), ("b", 1),
+    ]  # fmt: skip
+
+
+def test_calibrate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["calibrate-localer", "--limit", "0"]) == 2
+    assert "--limit" in capsys.readouterr().err

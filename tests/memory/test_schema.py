@@ -1,0 +1,132 @@
+"""The rule-based schema extractor on the 100 real R2R instructions and on hand-made ones.
+
+``data/final_targets.json`` holds FinalTarget labels written by hand, one instruction at a
+time, before the extractor was tuned: {episode_id: {"target": ..., "accept": [...]}}.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from himemvln.memory.schema import (
+    extract_directions,
+    extract_final_target,
+    rule_schema,
+    split_clauses,
+)
+
+LABELS = Path(__file__).parent / "data" / "final_targets.json"
+# A head noun ends where the first modifier phrase starts: "the table under the mirror".
+_CUT = frozenset(
+    "of to on in at near by with under before after behind beside between from into leading "
+    "exiting that which directly straight where for above below across inside outside past "
+    "around".split()
+)
+_DETS = frozenset("the a an this that your another its".split())
+
+
+def head_noun(phrase: str) -> str:
+    """Last word before the first modifier ("next" only as "next to"), plural 's' dropped."""
+    words = re.findall(r"[a-z0-9']+", phrase.lower())
+    kept: list[str] = []
+    for i, w in enumerate(words):
+        if w in _CUT or (w == "next" and words[i + 1 : i + 2] == ["to"]):
+            break
+        kept.append(w)
+    kept = [w for w in kept if w not in _DETS]
+    if not kept:
+        return ""
+    head = kept[-1]
+    return head[:-1] if len(head) > 3 and head.endswith("s") and not head.endswith("ss") else head
+
+
+def matches(extracted: str, label: dict[str, object]) -> bool:
+    """Head noun equal to (or containing) the label's head noun or an accepted phrasing's."""
+    got = head_noun(extracted)
+    wanted = [head_noun(str(label["target"]))] + [head_noun(str(a)) for a in label["accept"]]  # type: ignore[attr-defined]
+    return bool(got) and any(w and (got == w or w in got) for w in wanted)
+
+
+def test_head_noun_rules() -> None:
+    assert head_noun("the corner of the bar") == "corner"
+    assert head_noun("the end table next to the couch") == "table"
+    assert head_noun("the next set of doors") == "set"
+    assert head_noun("the glass info panes") == "pane"
+    assert head_noun("the doorway straight ahead") == "doorway"
+    assert not matches("the hallway", {"target": "the bedroom", "accept": []})
+    assert matches("the bedroom door", {"target": "the door", "accept": []})
+
+
+def load_episodes(path: Path) -> list[dict[str, object]]:
+    with gzip.open(path, "rt", encoding="utf-8") as fh:
+        return json.load(fh)["episodes"]  # type: ignore[no-any-return]
+
+
+def test_labels_cover_the_100_real_episodes(r2r_episodes_path: Path) -> None:
+    labels = json.loads(LABELS.read_text("utf-8"))
+    ids = {str(e["episode_id"]) for e in load_episodes(r2r_episodes_path)}
+    assert set(labels) == ids and len(ids) == 100
+    assert all(v["target"].strip() and isinstance(v["accept"], list) for v in labels.values())
+
+
+def test_rule_extractor_final_target_on_real_instructions(r2r_episodes_path: Path) -> None:
+    labels = json.loads(LABELS.read_text("utf-8"))
+    wrong = []
+    for ep in load_episodes(r2r_episodes_path):
+        eid = str(ep["episode_id"])
+        text = ep["instruction"]["instruction_text"]  # type: ignore[index]
+        got = extract_final_target(text)
+        if not matches(got, labels[eid]):
+            wrong.append(f"{eid}: got {got!r}, label {labels[eid]['target']!r}")
+    assert len(wrong) <= 10, "\n".join(wrong)
+
+
+@pytest.mark.parametrize(
+    ("instruction", "head"),
+    [
+        ("Walk down the hallway and turn left into the kitchen. Stop in front of the fridge.",
+         "fridge"),
+        ("Go up the stairs, turn right and wait by the window on your left.", "window"),
+        ("Walk out of the bedroom. Walk straight down the hall until you reach the bathroom.",
+         "bathroom"),
+        ("Exit the office and go left. You will end up in the dining room. Wait there.", "room"),
+        ("Walk to the sofa and stop. Then turn right and go into the study.", "study"),
+        ("Walk into the kitchen. Stop once you are inside this room.", "kitchen"),
+        ("Head towards the lamp. Stop before going outside.", "lamp"),
+        ("Stop at the top of the stairs, that's your goal.", "top"),
+    ],
+)  # fmt: skip
+def test_final_target_on_hand_made_instructions(instruction: str, head: str) -> None:
+    assert head_noun(extract_final_target(instruction)) == head
+
+
+def test_directions_in_order_without_descriptions() -> None:
+    text = ("Turn around and walk straight. Take a slight left at the couch, keep the lamp on "
+            "your right, go up the stairs and make a sharp right.")  # fmt: skip
+    assert extract_directions(text) == (
+        "around", "straight", "slight left", "up the stairs", "sharp right",
+    )  # fmt: skip
+    assert extract_directions("Wait by the door on your left.") == ()
+
+
+def test_clauses_split_on_verbs_not_on_noun_lists() -> None:
+    assert split_clauses("Walk between the bar and chairs and stop at the door, then wait.") == [
+        "walk between the bar and chairs", "stop at the door", "wait",
+    ]  # fmt: skip
+
+
+def test_rule_schema_fields_are_short_and_ordered() -> None:
+    s = rule_schema(
+        "Go straight past the pool. Walk between the bar and chairs. Stop when you get to the "
+        "corner of the bar. That's where you will wait."
+    )
+    assert s.final_target == "the corner of the bar" and s.source == "rules"
+    assert s.primary_dir == "straight" and s.directions == ("straight",)
+    assert s.nav_pattern == "pool -> bar and chairs -> corner of bar"
+    empty = rule_schema("")
+    assert empty.final_target == "not specified" and empty.primary_dir == "not specified"

@@ -1,0 +1,116 @@
+"""The weight-free depth waypoint predictor on analytic panoramas with known geometry."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from himemvln.core import angle_difference
+from himemvln.errors import ConfigError
+from himemvln.perception.synthetic import Scene, box, render_panorama
+from himemvln.perception.waypoints import DepthWaypointPredictor, WaypointPredictor
+from himemvln.perception.waypoints.freespace import FreeSpaceConfig, free_range_profile
+
+from ._scenes import corridor, move_clearance, room_with_door, wall_ahead
+
+RADIUS = 0.1
+
+
+def _predict(scene: Scene, position: tuple[float, float], heading: float = 0.0):
+    pano = render_panorama(scene, position, heading, depth_size=128, rgb_size=16)
+    pred = DepthWaypointPredictor(agent_radius=RADIUS)
+    return pred, pano, pred.predict(pano)
+
+
+def _assert_reachable(scene: Scene, position, heading, waypoints) -> None:
+    for wp in waypoints:
+        clearance = move_clearance(scene, position, heading, wp)
+        assert clearance >= RADIUS, (
+            f"candidate {math.degrees(wp.angle):.0f} deg {wp.distance} m passes "
+            f"{clearance:.2f} m from an obstacle (radius {RADIUS})"
+        )
+
+
+def test_free_range_profile_is_counter_clockwise() -> None:
+    # Agent 0.5 m right of the centre of a 4 m room: the left wall (CCW 90) is 2.5 m away.
+    scene = wall_ahead(2.0)
+    scene = Scene(
+        scene.segments + tuple(box(-2.0, -2.0, -1.99, 2.0, 2.6, 20))
+        + tuple(box(1.99, -2.0, 2.0, 2.0, 2.6, 21)) + tuple(box(-2.0, 1.99, 2.0, 2.0, 2.6, 22)),
+    )  # fmt: skip
+    pano = render_panorama(scene, (0.5, 0.0), 0.0, depth_size=128, rgb_size=16)
+    free = free_range_profile(pano.depth, pano.hfov_deg, pano.max_depth, FreeSpaceConfig())
+    per_deg = free.size / 360
+    assert free[0] == pytest.approx(2.0, abs=0.05)  # ahead
+    assert free[int(90 * per_deg)] == pytest.approx(2.5, abs=0.05)  # left
+    assert free[int(270 * per_deg)] == pytest.approx(1.49, abs=0.05)  # right
+    assert free[int(45 * per_deg)] == pytest.approx(2.0 * math.sqrt(2), abs=0.08)
+
+
+def test_corridor_candidates_follow_the_corridor() -> None:
+    scene = corridor(width=1.5, length=12.0)
+    pred, pano, wps = _predict(scene, (0.0, 0.0))
+    assert isinstance(pred, WaypointPredictor)
+    assert 1 <= len(wps) <= 5
+    best = wps[0]
+    assert angle_difference(best.angle, 0.0) < math.radians(6)
+    assert best.distance == pytest.approx(3.0)
+    assert all(0.25 <= w.distance <= 3.0 and 0.0 <= w.angle < 2 * math.pi for w in wps)
+    assert [w.score for w in wps] == sorted((w.score for w in wps), reverse=True)
+    _assert_reachable(scene, (0.0, 0.0), 0.0, wps)
+
+
+def test_doorway_gets_a_candidate_through_it() -> None:
+    scene = room_with_door()
+    position = (0.5, 0.5)  # the doorway (x = -2, z in [0, 1]) is straight to the left
+    _, _, wps = _predict(scene, position)
+    through = [w for w in wps if angle_difference(w.angle, math.pi / 2) < math.radians(8)]
+    assert through, [(round(math.degrees(w.angle)), w.distance) for w in wps]
+    assert through[0].distance > 2.5  # beyond the door line, inside the living room
+    assert wps[0] is through[0]  # the opening is the most attractive direction
+    _assert_reachable(scene, position, 0.0, wps)
+
+
+@pytest.mark.parametrize("heading", [0.0, 1.0, 4.0])
+def test_doorway_found_at_any_heading(heading: float) -> None:
+    scene = room_with_door()
+    _, _, wps = _predict(scene, (0.5, 0.5), heading)
+    door = (math.pi / 2 - heading) % (2 * math.pi)  # world direction -x, relative to heading
+    assert any(angle_difference(w.angle, door) < math.radians(8) for w in wps)
+    _assert_reachable(scene, (0.5, 0.5), heading, wps)
+
+
+def test_wall_ahead_blocks_candidates_beyond_it() -> None:
+    scene = wall_ahead(1.5)
+    _, _, wps = _predict(scene, (0.0, 0.0))
+    assert wps
+    for w in wps:
+        along = w.distance * math.cos(w.angle)  # metres towards the wall
+        assert along <= 1.5 - RADIUS, (math.degrees(w.angle), w.distance)
+    _assert_reachable(scene, (0.0, 0.0), 0.0, wps)
+
+
+def test_low_obstacle_counts() -> None:
+    # A 0.3 m high box 2 m ahead across a corridor: no move may run through it.
+    base = corridor(width=1.5)
+    scene = Scene(base.segments + tuple(box(-0.75, -2.4, 0.75, -2.0, 0.3, 40)), base.labels)
+    _, _, wps = _predict(scene, (0.0, 0.0))
+    for w in wps:
+        if angle_difference(w.angle, 0.0) < math.radians(30):
+            assert w.distance * math.cos(w.angle) <= 2.0 - RADIUS
+    _assert_reachable(scene, (0.0, 0.0), 0.0, wps)
+
+
+def test_every_candidate_reachable_across_positions() -> None:
+    scene = room_with_door()
+    for position in [(0.0, 0.0), (1.2, 1.2), (-1.4, 0.5), (-0.5, -1.0), (-4.0, 2.0)]:
+        for heading in (0.0, 2.5):
+            _, _, wps = _predict(scene, position, heading)
+            assert wps, position
+            _assert_reachable(scene, position, heading, wps)
+
+
+def test_unknown_option_is_refused() -> None:
+    with pytest.raises(ConfigError, match="agent_radiuss"):
+        DepthWaypointPredictor(agent_radiuss=0.2)
