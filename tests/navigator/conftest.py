@@ -6,9 +6,9 @@ from collections.abc import Callable, Iterator
 
 import pytest
 from navtest_helpers import API_KEY, API_KEY_ENV
-from scripted_server import Reply, ScriptedServer
 
 from himemvln.navigator.text_similarity import MiniLMSimilarity
+from scripted_server import Reply, ScriptedServer
 
 
 @pytest.fixture(scope="session")

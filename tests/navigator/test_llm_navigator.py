@@ -9,10 +9,10 @@ import socket
 import numpy as np
 import pytest
 from navtest_helpers import API_KEY, API_KEY_ENV, EPISODE, candidate, step_context
-from scripted_server import Reply, ScriptedServer, json_answer
 
 from himemvln.errors import LLMError
 from himemvln.navigator import LLMConfig, LLMNavigator, StepContext
+from scripted_server import Reply, ScriptedServer, json_answer
 
 
 def make_nav(srv: ScriptedServer, **overrides: object) -> LLMNavigator:

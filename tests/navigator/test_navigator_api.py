@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 from navtest_helpers import API_KEY_ENV, EPISODE, candidate, step_context
-from scripted_server import Reply, json_answer
 
 from himemvln.errors import ConfigError, UnknownNameError
 from himemvln.navigator import (
@@ -21,6 +20,7 @@ from himemvln.navigator import (
     make_navigator,
 )
 from himemvln.navigator.base import CandidateInfo
+from scripted_server import Reply, json_answer
 
 
 def test_unknown_navigator_lists_the_available_ones():
