@@ -132,12 +132,17 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
 
     encoder = None
     if config.localer.enabled:
+        import torch
+
         enc = config.encoder
-        enc_cfg: dict[str, object] = {}
+        # The runner sets one torch thread per worker process before building the agent.
+        enc_cfg: dict[str, object] = {"threads": torch.get_num_threads()}
         if enc.name == "openclip":
-            enc_cfg = {"checkpoint": enc.checkpoint, "model": enc.model}
-        if enc.projection_dim is not None:
-            enc_cfg["projection_dim"] = enc.projection_dim
+            if enc.model is not None:
+                enc_cfg["model"] = enc.model
+            enc_cfg["checkpoint"] = enc.checkpoint
+        elif enc.projection_dim is not None:
+            enc_cfg["project_to"] = enc.projection_dim
         encoder = make_encoder(enc.name, **enc_cfg)
 
     navigator = build_navigator(config)
