@@ -399,6 +399,21 @@ def _resolve_anaphora(
     return clauses[index], phrase
 
 
+# A goal named up front and referred back to by the stop ("Your destination is the office
+# chair in the study. ... stop when you reach it."): "it" is the goal, not the last room.
+_GOAL_STATEMENT = re.compile(
+    r"^\s*(?:your (?:goal|destination|target) is|find|go to|head to|make your way to)\s+"
+    r"((?:the|a|an) [^.,;]+)",
+    re.IGNORECASE,
+)
+
+
+def _goal_statement(instruction: str) -> str | None:
+    first = normalize_instruction(instruction).split(".", 1)[0]
+    match = _GOAL_STATEMENT.match(first)
+    return match.group(1).strip() if match else None
+
+
 def extract_final_target(instruction: str) -> str:
     """The place where the instruction ends, as a short phrase ("the corner of the bar")."""
     clauses = [_analyse(c) for c in split_clauses(instruction)]
@@ -410,6 +425,9 @@ def extract_final_target(instruction: str) -> str:
     if level > 0:
         last_stop = max(i for i, c in enumerate(clauses) if c.stop == level)
         obj = _stop_object(clauses[last_stop])
+        goal = _goal_statement(instruction)
+        if obj is None and goal is not None and "it" in clauses[last_stop].tokens:
+            return goal
         if obj is not None and not _is_gerund(obj.tokens[-1]):
             chosen = _resolve_anaphora(clauses, last_stop, obj)
         else:
