@@ -7,7 +7,14 @@ import math
 import numpy as np
 
 from himemvln.core import ObjectLabel, Waypoint, forward_vector
-from himemvln.perception.synthetic import FloorRegion, Scene, Segment, box, wall_with_gaps
+from himemvln.perception.synthetic import (
+    FloorRegion,
+    Scene,
+    Segment,
+    box,
+    box_top,
+    wall_with_gaps,
+)
 
 
 def corridor(width: float = 1.5, length: float = 12.0) -> Scene:
@@ -48,7 +55,12 @@ def room_with_door() -> Scene:
         31: ObjectLabel("floor", "living room"),
     }
     floors = (FloorRegion(-2.0, -2.0, 2.0, 2.0, 30), FloorRegion(-8.0, -4.0, -2.0, 4.0, 31))
-    return Scene(tuple(segs), labels, floors)
+    tops = (
+        box_top(0.8, -1.9, 1.9, -0.4, 0.6, 20),
+        box_top(-1.9, -1.9, -1.5, -1.5, 0.7, 21),
+        box_top(-6.0, -1.0, -4.0, 0.0, 0.8, 22),
+    )
+    return Scene(tuple(segs), labels, floors, tops=tops)
 
 
 def wall_ahead(distance: float = 1.5) -> Scene:

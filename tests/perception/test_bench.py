@@ -23,8 +23,9 @@ class FakeScene:
 
     def __init__(self, scene) -> None:
         self.renderer = SimpleNamespace(
-            render=lambda here, heading: render_panorama(scene, here, heading, depth_size=64,
-                                                         rgb_size=8)  # fmt: skip
+            render=lambda here, heading: render_panorama(
+                scene, here, heading, depth_size=64, rgb_size=8
+            )  # fmt: skip
         )
 
         def segment_free(a, b) -> bool:
@@ -66,6 +67,7 @@ def test_recall_and_reachability_are_counted() -> None:
     t = score_episode(scene, ahead, episode, gt, stride=4)
     assert t.positions == 6 and t.recalled == 6  # 20 deg off the gt direction: within 30
     assert t.candidates == 12 and t.reachable == 6  # 2 m to the left hits the wall
+    assert t.feasible == 6  # the corridor ahead is open
     off = Fixed(Waypoint(math.radians(40), 0.5))
     t = score_episode(scene, off, episode, gt, stride=4)
     assert t.recalled == 0 and t.reachable == t.candidates

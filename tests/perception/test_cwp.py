@@ -141,7 +141,7 @@ def test_attention_is_restricted_to_neighbours() -> None:
 def test_heatmap_is_rolled_by_the_offset() -> None:
     head = BinaryDistPredictorTRM("depth")
 
-    class Raw(torch.nn.Module):  # classifier output = its row index, per view
+    class Raw(torch.nn.Module):  # heatmap row r (before the roll) holds the value r
         def forward(self, x: torch.Tensor) -> torch.Tensor:
             rows = torch.arange(120, dtype=x.dtype).repeat_interleave(12).reshape(12, 120)
             return rows.expand(x.shape[0], 12, 120)
@@ -150,9 +150,10 @@ def test_heatmap_is_rolled_by_the_offset() -> None:
     with torch.inference_mode():
         out = head.eval()(None, torch.zeros(12, 128, 4, 4))
     assert out.shape == (1, 120, 12)
-    raw_rows = out[0, :, 0].tolist()  # raw row r holds r // 12 (view-major)
-    assert raw_rows[0] == (0 * 12 + 5 * 12) // 12  # map row 0 is raw row 5
-    assert raw_rows[-1] == (4 * 12) // 12  # map row 119 is raw row 4
+    raw_rows = out[0, :, 0].tolist()
+    assert raw_rows[0] == 5  # the heading is the centre row of view 0's ten
+    assert raw_rows[1] == 6 and raw_rows[-1] == 4  # rows then run clockwise, wrapping
+    assert (out[0, 7] == 12).all()
 
 
 def test_ddppo_depth_encoder_names_and_output() -> None:

@@ -8,7 +8,7 @@ import pytest
 
 from himemvln.core import angle_difference
 from himemvln.errors import ConfigError
-from himemvln.perception.synthetic import Scene, box, render_panorama
+from himemvln.perception.synthetic import Scene, box, box_top, render_panorama
 from himemvln.perception.waypoints import DepthWaypointPredictor, WaypointPredictor
 from himemvln.perception.waypoints.freespace import FreeSpaceConfig, free_range_profile
 
@@ -114,3 +114,24 @@ def test_every_candidate_reachable_across_positions() -> None:
 def test_unknown_option_is_refused() -> None:
     with pytest.raises(ConfigError, match="agent_radiuss"):
         DepthWaypointPredictor(agent_radiuss=0.2)
+
+
+def test_hidden_near_edge_of_a_low_table_is_assumed_closer() -> None:
+    # A coffee table (0.45 m) from 0.4 m to 1.5 m ahead: the lowest ray (45 deg down) first
+    # meets its top at about 0.8 m, so the near edge is never seen.
+    base = wall_ahead(5.0)
+    scene = Scene(
+        base.segments + tuple(box(-0.5, -1.5, 0.5, -0.4, 0.45, 40)), base.labels,
+        tops=(box_top(-0.5, -1.5, 0.5, -0.4, 0.45, 40),),
+    )  # fmt: skip
+    pano = render_panorama(scene, (0.0, 0.0), 0.0, depth_size=128, rgb_size=16)
+    seen_only = FreeSpaceConfig(occluded_fraction=1.0)
+    free_seen = free_range_profile(pano.depth, 90.0, 10.0, seen_only)
+    free = free_range_profile(pano.depth, 90.0, 10.0, FreeSpaceConfig())
+    assert free_seen[0] == pytest.approx(0.8, abs=0.06)  # what the pixels show
+    assert free[0] == pytest.approx(0.7 * free_seen[0], abs=0.02)  # the hidden edge assumed
+    # A wall 0.3 m ahead is vertical, not a hidden table top: it stays where it is seen.
+    wall = render_panorama(wall_ahead(0.3), (0.0, 0.0), 0.0, depth_size=128, rgb_size=16)
+    assert free_range_profile(wall.depth, 90.0, 10.0, FreeSpaceConfig())[0] == pytest.approx(
+        0.3, abs=0.02
+    )

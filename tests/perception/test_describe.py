@@ -68,7 +68,9 @@ def test_text_line() -> None:
         image=np.zeros((4, 4, 3), np.uint8), room="kitchen",
         objects=(VisibleObject("fridge", 3.14, "ahead"), VisibleObject("counter", 2.4, "left")),
     )  # fmt: skip
-    assert desc.text() == "[2] front-left 30°, 2.25 m: kitchen; fridge 3.1 m ahead, counter 2.4 m left"
+    assert (
+        desc.text() == "[2] front-left 30°, 2.25 m: kitchen; fridge 3.1 m ahead, counter 2.4 m left"
+    )
     right = CandidateDescription(3, math.radians(300), 1.0, "front-right", 10, desc.image)
     assert right.text() == "[3] front-right 60°, 1.00 m"
     tags_only = CandidateDescription(

@@ -77,7 +77,9 @@ def test_openclip_hub_name_without_local_file_says_how(tmp_path) -> None:
     assert architecture_name("hf-hub:timm/ViT-B-16-SigLIP") == "ViT-B-16-SigLIP"
 
 
-@pytest.mark.skipif(importlib.util.find_spec("open_clip") is not None, reason="open_clip is installed")
+@pytest.mark.skipif(
+    importlib.util.find_spec("open_clip") is not None, reason="open_clip is installed"
+)
 def test_openclip_missing_extra_names_the_install(tmp_path) -> None:
     weights = tmp_path / "open_clip_pytorch_model.bin"
     weights.write_bytes(b"not really weights")

@@ -12,6 +12,13 @@ heading at the start), and the predictor's candidates are scored:
   the same test the env's forward sub-steps pass).
 
 Targets: reference_recall >= 0.9, reachable >= 0.95.
+
+Also reported, to read those two against: ``oracle_recall``, the share of positions where
+*some* straight move of at least 0.5 m within 30 degrees of that direction is navigable on
+the grid, an upper bound on the recall of any predictor whose candidates are all reachable.
+It is below 1 because gt paths are shortest paths: they hug door frames and furniture at
+exactly the agent radius, so where a path bends round a corner the straight line to the point
+2 m on cuts through the corner, and so does everything near it.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ TARGETS = {"reference_recall": 0.9, "reachable": 0.95}
 LOOKAHEAD_M = 2.0
 RECALL_ANGLE_DEG = 30.0
 GT_STEP_M = 0.25
+ORACLE_MOVE_M = 0.5
 
 
 def register(subparsers: Any) -> None:
@@ -52,6 +60,7 @@ class Tally:
     candidates: int = 0
     reachable: int = 0
     empty: int = 0  # positions with no candidate at all
+    feasible: int = 0  # positions where some reachable move lies within 30 deg (oracle)
 
     def add(self, other: Tally) -> None:
         for name in self.__dataclass_fields__:
@@ -104,7 +113,19 @@ def score_episode(scene: Any, predictor: Any, episode: Any, gt: Any, stride: int
             tally.candidates += 1
             tally.reachable += bool(scene.grid.segment_free(here, end))
         tally.recalled += hit
+        tally.feasible += _feasible(scene.grid, here, target)
     return tally
+
+
+def _feasible(grid: Any, here: tuple[float, float], target: float) -> bool:
+    """Is some straight 0.5 m move within 30 degrees of ``target`` navigable (3-degree steps)?"""
+    from himemvln.core import forward_vector
+
+    for k in range(-10, 11):
+        dx, dz = forward_vector(target + math.radians(3.0 * k))
+        if grid.segment_free(here, (here[0] + ORACLE_MOVE_M * dx, here[1] + ORACLE_MOVE_M * dz)):
+            return True
+    return False
 
 
 def measure(split: str, limit: int | None, stride: int, predictor_name: str) -> dict[str, Any]:
@@ -154,6 +175,7 @@ def measure(split: str, limit: int | None, stride: int, predictor_name: str) -> 
         "positions_without_candidates": total.empty,
         "reference_recall": recall,
         "reachable": reachable,
+        "oracle_recall": total.feasible / total.positions if total.positions else float("nan"),
         "targets": TARGETS,
         "meets_targets": recall >= TARGETS["reference_recall"]
         and reachable >= TARGETS["reachable"],
@@ -201,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
     for metric, target in TARGETS.items():
         value = report[metric]
         table.add_row(metric, f"{value:.3f}", f">= {target}", "yes" if value >= target else "NO")
+    table.add_row("oracle_recall (upper bound)", f"{report['oracle_recall']:.3f}", "", "")
     table.add_row("candidates / position", f"{report['candidates_per_position']:.2f}", "", "")
     table.add_row("predict median ms", f"{report['predict_median_ms']:.1f}", "", "")
     Console().print(table)

@@ -22,7 +22,8 @@ BENCH_MODULES: tuple[str, ...] = (
 
 def register(subparsers: Any) -> None:
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        "bench", help="benchmarks: speed and quality figures",
+        "bench",
+        help="benchmarks: speed and quality figures",
         description="Benchmarks print measured figures and the targets they are held to.",
     )
     bench_sub = parser.add_subparsers(dest="bench", metavar="BENCH")

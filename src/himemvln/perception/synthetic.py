@@ -55,17 +55,34 @@ class FloorRegion:
 
 
 @dataclass(frozen=True)
+class Top:
+    """The horizontal top face of a box: an axis-aligned rectangle at ``height``."""
+
+    x0: float
+    z0: float
+    x1: float
+    z1: float
+    height: float
+    instance: int
+
+
+@dataclass(frozen=True)
 class Scene:
     segments: tuple[Segment, ...]
     labels: Mapping[int, ObjectLabel] = field(default_factory=dict)
     floors: tuple[FloorRegion, ...] = ()
     ceiling_height: float = CEILING_HEIGHT
+    tops: tuple[Top, ...] = ()
 
 
 def box(x0: float, z0: float, x1: float, z1: float, top: float, instance: int) -> list[Segment]:
-    """The four sides of an axis-aligned box (furniture)."""
+    """The four sides of an axis-aligned box (furniture); add :func:`box_top` for its lid."""
     corners = [(x0, z0), (x1, z0), (x1, z1), (x0, z1)]
     return [Segment(corners[i], corners[(i + 1) % 4], top, instance) for i in range(4)]
+
+
+def box_top(x0: float, z0: float, x1: float, z1: float, top: float, instance: int) -> Top:
+    return Top(min(x0, x1), min(z0, z1), max(x0, x1), max(z0, z1), top, instance)
 
 
 def wall_with_gaps(
@@ -135,11 +152,27 @@ def _render_view(
     with np.errstate(divide="ignore"):
         floor = np.where(slope > 0, camera_height / slope, np.inf)
         ceiling = np.where(slope < 0, (camera_height - scene.ceiling_height) / slope, np.inf)
+    for top in scene.tops:
+        rng, inst = _hit_top(top, origin, dirs, slope, camera_height, rng, inst)
     inst = np.where(floor < rng, _floor_ids(scene, origin, dirs, floor), inst)
     rng = np.minimum(rng, floor)
     inst = np.where(ceiling < rng, CEILING_ID, inst)
     rng = np.minimum(rng, ceiling)
     return rng * np.cos(alpha)[None, :], inst.astype(np.int32)
+
+
+def _hit_top(
+    top: Top, origin: np.ndarray, dirs: np.ndarray, slope: np.ndarray, camera_height: float,
+    rng: np.ndarray, inst: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Where a descending ray meets the top face before anything else, it hits the top."""
+    with np.errstate(divide="ignore"):
+        r = np.where(slope > 0, (camera_height - top.height) / slope, np.inf)
+    finite = np.isfinite(r)
+    x = origin[0] + dirs[None, :, 0] * np.where(finite, r, 0.0)
+    z = origin[1] + dirs[None, :, 1] * np.where(finite, r, 0.0)
+    inside = finite & (x >= top.x0) & (x <= top.x1) & (z >= top.z0) & (z <= top.z1) & (r < rng)
+    return np.where(inside, r, rng), np.where(inside, top.instance, inst)
 
 
 def _floor_ids(scene: Scene, origin: np.ndarray, dirs: np.ndarray, floor: np.ndarray) -> np.ndarray:
@@ -236,4 +269,5 @@ def demo_scene() -> Scene:
         FLOOR_ID: ObjectLabel("floor"), CEILING_ID: ObjectLabel("ceiling"),
     }  # fmt: skip
     floors = (FloorRegion(-2.0, -2.0, 2.0, 2.0, 30), FloorRegion(-3.0, -7.0, 3.0, -2.0, 31))
-    return Scene(tuple(segs), labels, floors)
+    tops = (box_top(1.3, -1.0, 1.9, 1.0, 0.9, 21), box_top(-2.5, -6.9, -0.5, -6.0, 0.8, 22))
+    return Scene(tuple(segs), labels, floors, tops=tops)

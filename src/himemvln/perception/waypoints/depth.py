@@ -6,7 +6,8 @@ allowed only if a straight move of that length keeps the agent's disc clear (see
 prefers open directions, openings (a direction much clearer than its neighbours: a doorway,
 the continuation of a corridor) and longer moves. NMS with a wide angular window then spreads
 the K picks over distinct directions, because a navigator needs choices, not five variants of
-the same one.
+the same one: each pick is the direction whose neighbourhood (30 degrees either side) holds
+the most not-yet-covered open space, plus its heatmap score.
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from himemvln.perception.waypoints.freespace import (
     corridor_reach,
     free_range_profile,
 )
-from himemvln.perception.waypoints.nms import nms_circular
 
 logger = logging.getLogger(__name__)
 
@@ -40,7 +40,7 @@ class DepthWaypointConfig:
     """Knobs of :class:`DepthWaypointPredictor`; the defaults were tuned on ``house-val``."""
 
     agent_radius: float = 0.18  # the house env's agent (VLN-CE's is 0.1: smaller is safe)
-    lateral_margin: float = 0.02  # beyond the radius: the house grid's 5 cm cells
+    lateral_margin: float = 0.0  # extra side clearance at the agent (gt paths hug walls at r)
     margin_per_metre: float = 0.01  # bearing error (about half a degree) grows with range
     stop_margin: float = 0.1  # stop this far before the first contact along the move
     open_cap: float = 5.0  # ranges beyond this count as fully open
@@ -48,14 +48,30 @@ class DepthWaypointConfig:
     w_open: float = 1.0
     w_opening: float = 1.0
     w_distance: float = 0.5
-    min_distance: float = 0.5  # shorter moves are not worth a decision step
-    nms_angle_deg: float = 45.0  # half-width of the angular suppression window
+    min_distance: float = 0.25  # one step: a cramped direction (a door frame) still counts
+    cover_deg: float = 30.0  # a candidate stands for the directions within this of it
+    weight_cap: float = 3.0  # free range (m) beyond which a direction is fully worth covering
+    weight_spread_deg: float = 15.0  # a direction is worth what its clearest neighbour is
+    w_heat: float = 0.25  # weight of the heatmap score against the coverage gain
+    min_separation_deg: float = 15.0  # no two candidates closer than this
     max_candidates: int = MAX_CANDIDATES
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
 
 
+@dataclass(frozen=True, eq=False)
+class DepthAnalysis:
+    """The intermediate maps of one prediction, for inspection and plots."""
+
+    free: np.ndarray  # [720] free range per half degree, CCW from the heading
+    reach: np.ndarray  # [120] safe straight-move length per heatmap angle
+    heat: np.ndarray  # [120, 12] scores, 0 where the move is not allowed
+    weights: np.ndarray  # [120] how much each direction is worth covering
+
+
 class DepthWaypointPredictor:
-    """Waypoints from the depth views; every candidate is reachable by a straight move."""
+    """Waypoints from the depth views: each is a straight move the depth shows clear for the
+    agent's disc (up to what the cameras cannot see: the floor within ~1.25 m, where a low
+    obstacle's near edge is estimated, see :class:`FreeSpaceConfig`)."""
 
     name = "depth"
 
@@ -79,25 +95,22 @@ class DepthWaypointPredictor:
             panorama.depth, panorama.hfov_deg, panorama.max_depth, self.config.free_space
         )
 
-    def reach(self, panorama: Panorama) -> np.ndarray:
-        """Per heatmap angle (3-degree bins, CCW): the longest safe straight move, metres."""
+    def _reach(self, free: np.ndarray) -> np.ndarray:
         c = self.config
-        free = self.free_space(panorama)
         reach = corridor_reach(
             free, self._angles, c.agent_radius + c.lateral_margin, c.margin_per_metre
         )
         return np.maximum(reach - c.stop_margin, 0.0)
 
-    def heatmap(self, panorama: Panorama) -> np.ndarray:
-        """Scores [120, 12], row a at ``a * 3`` degrees CCW, column j at ``(j + 1) * 0.25`` m.
+    def reach(self, panorama: Panorama) -> np.ndarray:
+        """Per heatmap angle (3-degree bins, CCW): the longest safe straight move, metres."""
+        return self._reach(self.free_space(panorama))
 
-        Zero where the move is not allowed.
-        """
+    def _heat(self, reach: np.ndarray) -> np.ndarray:
         c = self.config
-        reach = self.reach(panorama)
         openness = np.minimum(reach, c.open_cap) / c.open_cap
-        half = max(1, int(round(c.opening_window_deg / math.degrees(ANGLE_BIN))))
-        neighbours = np.stack([np.roll(reach, s) for s in range(-half, half + 1) if s != 0], axis=0)
+        half = _bins(c.opening_window_deg)
+        neighbours = np.stack([np.roll(reach, s) for s in range(-half, half + 1) if s != 0])
         # An opening is clearer than most of what lies beside it: compare with the median.
         contrast = np.minimum(reach, c.open_cap) - np.minimum(np.median(neighbours, 0), c.open_cap)
         opening = np.clip(contrast / 2.0, 0.0, 1.0)
@@ -108,8 +121,53 @@ class DepthWaypointPredictor:
         score = base[:, None] + c.w_distance * (DISTANCES[None, :] / DISTANCES[-1]) + 1e-3
         return np.where(allowed, score, 0.0)
 
+    def _weights(self, free: np.ndarray) -> np.ndarray:
+        """Worth of covering each heatmap direction: how far one could see there, taking the
+        clearest direction within ``weight_spread_deg`` (a path that grazes a door frame heads
+        for the frame's edge, whose own range is short)."""
+        c = self.config
+        per_bin = free.reshape(NUM_ANGLES, -1).max(axis=1)
+        w = np.minimum(per_bin, c.weight_cap) / c.weight_cap
+        spread = _bins(c.weight_spread_deg)
+        return np.max([np.roll(w, s) for s in range(-spread, spread + 1)], axis=0)
+
+    def analyse(self, panorama: Panorama) -> DepthAnalysis:
+        free = self.free_space(panorama)
+        reach = self._reach(free)
+        return DepthAnalysis(free, reach, self._heat(reach), self._weights(free))
+
+    def heatmap(self, panorama: Panorama) -> np.ndarray:
+        """Scores [120, 12], row a at ``a * 3`` degrees CCW, column j at ``(j + 1) * 0.25`` m.
+
+        Zero where the move is not allowed.
+        """
+        return self.analyse(panorama).heat
+
     def predict(self, panorama: Panorama) -> list[Waypoint]:
-        heat = self.heatmap(panorama)
-        window = max(1, int(round(self.config.nms_angle_deg / math.degrees(ANGLE_BIN))))
-        picks = nms_circular(heat, self.max_candidates, window, heat.shape[1])
-        return [Waypoint(a * ANGLE_BIN, float(DISTANCES[d]), value) for a, d, value in picks]
+        """Greedy coverage: each pick maximises the not-yet-covered worth of the directions
+        within ``cover_deg`` of it plus its heatmap score, at its best distance."""
+        a = self.analyse(panorama)
+        c = self.config
+        best_d = a.heat.argmax(axis=1)
+        best = a.heat.max(axis=1)
+        heat_norm = best / max(float(best.max()), 1e-9)
+        cover = np.arange(-_bins(c.cover_deg), _bins(c.cover_deg) + 1)
+        sep = np.arange(-_bins(c.min_separation_deg), _bins(c.min_separation_deg) + 1)
+        uncovered = np.ones(NUM_ANGLES)
+        open_mask = best > 0.0
+        window = (np.arange(NUM_ANGLES)[:, None] + cover[None, :]) % NUM_ANGLES  # [120, C]
+        picks: list[Waypoint] = []
+        for _ in range(self.max_candidates):
+            if not open_mask.any():
+                break
+            gain = (a.weights[window] * uncovered[window]).mean(axis=1) + c.w_heat * heat_norm
+            gain = np.where(open_mask, gain, -np.inf)
+            k = int(np.argmax(gain))
+            picks.append(Waypoint(k * ANGLE_BIN, float(DISTANCES[best_d[k]]), float(gain[k])))
+            uncovered[window[k]] = 0.0
+            open_mask[(k + sep) % NUM_ANGLES] = False
+        return picks
+
+
+def _bins(degrees: float) -> int:
+    return max(1, int(round(degrees / math.degrees(ANGLE_BIN))))

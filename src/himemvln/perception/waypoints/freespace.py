@@ -9,7 +9,9 @@ an *obstacle* when its height lies between ``min_obstacle_height`` and ``max_obs
 
 so a direction is never called clear further than the floor was actually seen, and a low
 obstacle in front of a visible floor still counts. Pixels at the sensor's max range are seen
-free space, not obstacles; pixels with no reading (0) are ignored.
+free space, not obstacles; pixels with no reading (0) are ignored. The cameras never see the
+floor within ~1.25 m (the lowest row looks 45 degrees down), so a low obstacle whose top is
+all they see there has its near edge estimated (:func:`_occluded_near`).
 """
 
 from __future__ import annotations
@@ -27,13 +29,15 @@ FINE_BINS = 720  # half a degree: 1.7 cm of arc at 2 m
 
 @dataclass(frozen=True)
 class FreeSpaceConfig:
+    """How depth pixels become free space; the defaults were tuned on ``house-val``."""
+
     camera_height: float = CAMERA_HEIGHT
     min_obstacle_height: float = 0.1  # below this a point is floor (sensor noise, rugs)
     max_obstacle_height: float = 1.6  # above this nothing blocks the agent (it is 1.5 m tall)
     row_stride: int = 2  # use every 2nd image row: enough for 3-degree bins, half the cost
     occlusion_rows: int = 8  # sampled rows between the two that test for a flat surface
     flat_tolerance: float = 0.05  # metres of height difference that still count as flat
-    occluded_fraction: float = 0.0  # 0: a hidden near edge may touch the agent
+    occluded_fraction: float = 0.7  # 0: a hidden near edge may touch the agent; 1: ignore
     fine_bins: int = FINE_BINS
 
 
