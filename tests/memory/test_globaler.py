@@ -202,8 +202,17 @@ def test_consistency_prefers_the_planned_turn_and_not_the_way_back(tmp_path: Pat
     assert all(0.0 <= g.consistency(a) <= 1.0 for a in (0.0, left, back, right))
 
 
-def test_globaler_prompt_is_constant_size(tmp_path: Path) -> None:
+def test_schema_is_named_once_per_episode_not_every_step(tmp_path: Path) -> None:
     g = globaler(tmp_path, None)
+    g.reset("Go straight past the pool. Stop when you get to the corner of the bar.")
+    text = g.prompt_text()
+    # the schema leads the prompt (the episode part); the step text points to it
+    assert "corner of the bar" not in text and "schema above" in text
+    assert "next planned direction: straight" in text
+
+
+def test_globaler_prompt_is_constant_size(tmp_path: Path) -> None:
+    g = globaler(tmp_path, None, repeat_schema=True)
     g.reset("Go straight past the pool. Walk between the bar and chairs. Stop when you get to "
             "the corner of the bar. That's where you will wait.")  # fmt: skip
     start = g.prompt_text()

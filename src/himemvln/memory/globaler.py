@@ -71,6 +71,10 @@ class GlobalerConfig:
     turn_threshold_deg: float = 50.0  # an executed move turning more counts as a turn
     direction_weight: float = 0.6  # consistency = w * direction term + (1 - w) * not-back term
     max_field_chars: int = 90  # each schema field in the prompt is cut to this
+    # The schema is constant within an episode, so the agent puts it once at the head of the
+    # prompt (the part a server's prefix cache reuses) and the per-step text points to it.
+    # True repeats it in every step's text (the paper's wording, verbatim).
+    repeat_schema: bool = False
 
     def __post_init__(self) -> None:
         if self.last_k < 1:
@@ -354,11 +358,19 @@ class Globaler:
             if candidate_angles is not None:
                 back = self.came_from_candidate(candidate_angles)
                 came += f"; candidate {back} leads back" if back is not None else ""
+        if self.config.repeat_schema:
+            state = (
+                f"primary direction: {_cut(s.primary_dir, limit)}; final target: "
+                f"{_cut(s.final_target, limit)}; navigation pattern: {_cut(s.nav_pattern, limit)}"
+            )
+        else:
+            state = "the PrimaryDir, FinalTarget and NavPattern of the schema above"
+        expected = self.expected_direction()
+        if expected is not None:
+            state += f" (next planned direction: {expected[0]})"
         first = (
             f"Review the direction you came from ({came}), and check whether the current "
-            f"direction aligns with the global state: primary direction: "
-            f"{_cut(s.primary_dir, limit)}; final target: {_cut(s.final_target, limit)}; "
-            f"navigation pattern: {_cut(s.nav_pattern, limit)}."
+            f"direction aligns with the global state: {state}."
         )
         moves = self.reckoning.recent_summary()
         second = (
