@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,18 +92,28 @@ def test_gt_poses_face_the_way_ahead() -> None:
     assert all(abs(p[2]) < 1e-9 for p in poses)  # heading 0 looks along -z
 
 
-def test_wander_stays_free_and_heads_back_when_told() -> None:
+def test_wander_stays_free_and_backtracks_when_told() -> None:
     def free(a: tuple[float, float], b: tuple[float, float]) -> bool:
         return abs(b[0]) <= 3.0 and abs(b[1]) <= 3.0  # a 6 m square room
 
-    rng = np.random.default_rng(0)
-    poses = wander_poses(free, (0.0, 0.0, 0.0), 40, rng, back_prob=0.0)
-    assert len(poses) == 41 and all(abs(x) <= 3 and abs(z) <= 3 for x, z, _ in poses)
-    back = wander_poses(free, (0.0, 0.0, 0.0), 2, np.random.default_rng(1), back_prob=1.0)
-    (x0, z0, h0), (x1, z1, h1), (x2, z2, _) = back
-    assert math.isclose(abs(math.remainder(h1 - h0, 2 * math.pi)), math.pi, abs_tol=1e-9)
-    assert math.dist((x0, z0), (x2, z2)) < 1.5  # there and back again
-    stuck = wander_poses(lambda a, b: False, (1.0, 1.0, 0.0), 1, rng, 0.5)
+    for mode in ("agent", "uniform"):
+        poses = wander_poses(free, (0.0, 0.0, 0.0), 40, np.random.default_rng(0), 0.0, mode)
+        assert len(poses) == 41 and all(abs(x) <= 3 and abs(z) <= 3 for x, z, _ in poses)
+    # agent: the second move walks back to the start, facing the other way
+    (x0, z0, _), (x1, z1, h1), (x2, z2, h2) = wander_poses(
+        free, (0.0, 0.0, 0.0), 2, np.random.default_rng(1), back_prob=1.0
+    )
+    assert math.dist((x1, z1), (x0, z0)) >= 1.0 and (x2, z2) == (x0, z0)
+    assert math.isclose(abs(math.remainder(h2 - h1, 2 * math.pi)), math.pi, abs_tol=1e-9)
+    # agent without backtracking: every move within 90 deg of the heading while free
+    fwd = wander_poses(lambda a, b: True, (0.0, 0.0, 0.0), 30, np.random.default_rng(2), 0.0)
+    assert all(abs(math.remainder(b[2] - a[2], 2 * math.pi)) <= math.pi / 2 + 1e-9
+               for a, b in zip(fwd, fwd[1:], strict=False))  # fmt: skip
+    # uniform: back_prob 1 takes the move nearest straight back
+    (_, _, g0), (_, _, g1) = wander_poses(free, (0.0, 0.0, 0.0), 1, np.random.default_rng(1), 1.0,
+                                          "uniform")  # fmt: skip
+    assert math.isclose(abs(math.remainder(g1 - g0, 2 * math.pi)), math.pi, abs_tol=1e-9)
+    stuck = wander_poses(lambda a, b: False, (1.0, 1.0, 0.0), 1, np.random.default_rng(0), 0.5)
     assert stuck[1][:2] == (1.0, 1.0)
 
 
@@ -120,3 +131,36 @@ def test_round_robin_interleaves_houses() -> None:
 def test_calibrate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["calibrate-localer", "--limit", "0"]) == 2
     assert "--limit" in capsys.readouterr().err
+
+
+class _ColourEncoder:
+    """A weight-free stand-in for the image encoder: mean colour of 4x4 tiles."""
+
+    dim = 48
+
+    def encode(self, images: np.ndarray) -> np.ndarray:
+        n, h, w, _ = images.shape
+        tiles = images.reshape(n, 4, h // 4, 4, w // 4, 3).mean(axis=(2, 4)).reshape(n, -1)
+        return (tiles / np.linalg.norm(tiles, axis=1, keepdims=True)).astype(np.float32)
+
+
+@pytest.mark.slow
+def test_calibrate_runs_end_to_end_on_the_house_split(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """Renders a short gt and wander walk in a real house (encoder faked for speed)."""
+    import json
+
+    from himemvln.cli import calibrate
+
+    monkeypatch.setattr(calibrate.WalkEncoder, "encoder", lambda self: _ColourEncoder())
+    plot = tmp_path / "hist.png"
+    argv = ["calibrate-localer", "--limit", "1", "--wander-steps", "3", "--gt-spacing", "3",
+            "--no-cache", "--json", "--plot", str(plot)]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["walks"] == 2 and out["steps"] >= 6
+    assert out["schedule"]["thresholds"] == list(LocalerConfig().schedule.thresholds)
+    assert 0.0 <= out["localer"]["f1"] <= 1.0
+    assert len(out["histogram"]["same"]) == len(out["histogram"]["edges"]) - 1
+    assert plot.stat().st_size > 1000

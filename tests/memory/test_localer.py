@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from himemvln.memory import Localer, LocalerConfig, ThresholdSchedule, ViewWeights
+from himemvln.memory.localer import PAPER_SCHEDULE
 
 D = 16
 FRONT_ONLY = ViewWeights(offsets=(0,), weights=(1.0,))
@@ -32,8 +33,18 @@ def panorama(front: np.ndarray, others: dict[int, np.ndarray] | None = None) -> 
     return views
 
 
+def front_config(**kw: object) -> LocalerConfig:
+    """Single-view fans, novelty = 1 - s and the paper's schedule (0.85 while sparse): every
+    number below can be worked out by hand."""
+    base: dict[str, object] = dict(
+        view_weights=FRONT_ONLY, candidate_weights=FRONT_ONLY, novelty_new=0.0,
+        novelty_seen=1.0, candidate_visited=0.85, schedule=PAPER_SCHEDULE,
+    )  # fmt: skip
+    return LocalerConfig(**{**base, **kw})  # type: ignore[arg-type]
+
+
 def front_localer(**kw: object) -> Localer:
-    return Localer(LocalerConfig(view_weights=FRONT_ONLY, **kw))  # type: ignore[arg-type]
+    return Localer(front_config(**kw))
 
 
 def test_new_place_then_revisit_then_new() -> None:
@@ -67,7 +78,9 @@ def test_threshold_schedule_piecewise_and_validated() -> None:
     assert [s.threshold(n) for n in (0, 9, 10, 39, 40, 10_000)] == [
         0.85, 0.85, 0.83, 0.83, 0.80, 0.80,
     ]  # fmt: skip
-    assert ThresholdSchedule().threshold(0) == pytest.approx(0.85)
+    default = ThresholdSchedule()
+    assert default.threshold(0) == max(default.thresholds) > default.threshold(10_000)
+    assert PAPER_SCHEDULE.threshold(0) == pytest.approx(0.85)
     assert ThresholdSchedule.constant(0.9).threshold(123) == 0.9
     with pytest.raises(ValueError, match="sizes"):
         ThresholdSchedule(thresholds=(0.85, 0.8), sizes=())
@@ -112,19 +125,18 @@ def test_edges_and_counts_follow_consecutive_steps() -> None:
     assert loc.memory.last_visit(0) == 5 and loc.memory.neighbours(0) == [1, 2]
 
 
-def test_default_fan_weights_the_front_view_most() -> None:
-    """Changing the front view moves e_t more than changing a 60-degree flank view."""
-    base = panorama(unit(0))
-    loc = Localer()
-    loc.localize(0, base)
-    front = loc.localize(1, panorama(unit(0), {0: unit(5)}))
-    flank = Localer()
-    flank.localize(0, base)
-    side = flank.localize(1, panorama(unit(0), {2: unit(5)}))
-    back = Localer()
-    back.localize(0, base)
-    behind = back.localize(1, panorama(unit(0), {6: unit(5)}))
-    assert front.similarity < side.similarity < behind.similarity == pytest.approx(1.0)
+def test_default_location_ring_weights_the_front_view_most() -> None:
+    """Changing one view moves e_t the more, the nearer that view is to the front; every
+    view counts (the ring is nearly heading-invariant), the one behind least."""
+    sims = []
+    for k in (0, 2, 4, 6):
+        loc = Localer()
+        loc.localize(0, panorama(unit(0)))
+        sims.append(loc.localize(1, panorama(unit(0), {k: unit(5)})).similarity)
+    assert sims == sorted(sims) and len(set(sims)) == 4
+    assert sims[-1] < 1.0
+    w = LocalerConfig().view_weights.vector(0)
+    assert w.argmax() == 0 and w.min() == w[6] > 0
 
 
 def three_place_localer() -> tuple[Localer, np.ndarray]:
@@ -166,8 +178,7 @@ def test_novelty_orders_candidates_and_priority_never_removes() -> None:
 
 def test_visit_count_lowers_priority_not_novelty() -> None:
     """Two candidates equally similar to a node: the much-visited one gets lower priority."""
-    cfg = LocalerConfig(view_weights=FRONT_ONLY, novelty_floor=0.0)
-    loc = Localer(cfg)
+    loc = front_localer()
     a, b = unit(0), unit(1)
     for t, v in enumerate([a, b, a, b, a, unit(2)]):
         loc.localize(t, panorama(v))

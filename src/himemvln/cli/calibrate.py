@@ -9,10 +9,11 @@ when it is within 0.5 m of an earlier step of the same path.
 Prints the same-place vs different-place similarity distributions of the location embedding,
 the threshold that separates them best for the encoder, and the Localer's revisit precision,
 recall and F1 at the configured schedule (and at the best constant threshold). Encoded walks
-are cached under ``$HIMEMVLN_CACHE/calibration/`` (keyed by the split's stamp, the encoder
-and the walk parameters), so retuning weights or thresholds re-renders nothing.
+are cached under ``$HIMEMVLN_CACHE/calibration/`` (keyed by the house spec file's content, the
+encoder and the poses; pass ``--no-cache`` after changing the renderer), so retuning weights or thresholds re-renders nothing.
 
-Episodes are taken round-robin over houses, so ``--limit 10`` covers 10 houses, not 2.
+Episodes are taken round-robin over houses, so ``--limit 20`` (the default) covers the 20
+houses of house-val once each, not 4 houses 5 times.
 """
 
 from __future__ import annotations
@@ -55,11 +56,13 @@ def register(subparsers: Any) -> None:
         description=(__doc__ or "").split("\n\n")[0],
     )
     parser.add_argument("--split", default="house-val", help="house split (default house-val)")
-    parser.add_argument("--limit", type=int, default=10, help="episodes, round-robin over houses")
+    parser.add_argument("--limit", type=int, default=20, help="episodes, round-robin over houses")
     parser.add_argument("--encoder", default=None, help="image encoder (default: the default)")
     parser.add_argument("--wander-steps", type=int, default=30, help="moves of a wandering path")
     parser.add_argument("--gt-spacing", type=float, default=1.0, help="metres between gt poses")
     parser.add_argument("--back-prob", type=float, default=0.3, help="chance a move heads back")
+    parser.add_argument("--wander-mode", choices=("agent", "uniform"), default="agent",
+                        help="agent: forward moves and backtracking; uniform: any direction")  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--weights", choices=sorted(WEIGHT_PRESETS), default=None,
                         help="view-weight preset to score instead of the configured one")  # fmt: skip
@@ -95,32 +98,64 @@ def gt_poses(locations: Sequence[Sequence[float]], spacing: float) -> list[Pose2
     return poses
 
 
+def _moves(
+    free: Callable[[tuple[float, float], tuple[float, float]], bool],
+    x: float,
+    z: float,
+    h: float,
+    sectors: Sequence[int],
+) -> list[tuple[float, float, float]]:
+    out = []
+    for k in sectors:
+        nh = h + k * math.pi / 6
+        for d in (1.0, 1.5, 2.0):
+            nx, nz = x - d * math.sin(nh), z - d * math.cos(nh)
+            if free((x, z), (nx, nz)):
+                out.append((nx, nz, nh))
+    return out
+
+
+FORWARD_SECTORS = (0, 1, 2, 3, 9, 10, 11)  # -90..+90 deg: where waypoint candidates mostly are
+
+
 def wander_poses(
     free: Callable[[tuple[float, float], tuple[float, float]], bool],
     start: Pose2,
     steps: int,
     rng: np.random.Generator,
     back_prob: float,
+    mode: str = "agent",
 ) -> list[Pose2]:
-    """A random walk of ``steps`` moves (12 directions x 1.0/1.5/2.0 m) where ``free`` says a
-    straight move is possible; with ``back_prob`` the move nearest to straight back."""
+    """A random walk of ``steps`` moves of 1.0 / 1.5 / 2.0 m where ``free`` says a straight
+    move is possible.
+
+    ``agent`` (default), shaped like a VLN agent that forgets: with ``back_prob`` it walks back
+    to the previous position (and faces the other way: the A-B-A-B oscillation the Localer must
+    catch), otherwise a move within +-90 deg of its heading (all around when boxed in).
+    ``uniform``: any of the 12 directions, and with ``back_prob`` the one nearest straight back.
+    """
     x, z, h = start
     poses = [start]
+    prev: tuple[float, float] | None = None
     for _ in range(steps):
-        options = []
-        for k in range(12):
-            a = k * math.pi / 6
-            for d in (1.0, 1.5, 2.0):
-                nh = h + a
-                nx, nz = x - d * math.sin(nh), z - d * math.cos(nh)
-                if free((x, z), (nx, nz)):
-                    options.append((abs(math.pi - a), nx, nz, nh))
-        if not options:
-            h += math.pi  # boxed in: turn around where it stands
-        elif rng.random() < back_prob:
-            _, x, z, h = min(options, key=lambda o: (o[0], rng.random()))
+        back = rng.random() < back_prob
+        if mode == "agent" and back and prev is not None and free((x, z), prev):
+            nh = math.atan2(-(prev[0] - x), -(prev[1] - z))
+            prev, (x, z, h) = (x, z), (prev[0], prev[1], nh)
         else:
-            _, x, z, h = options[int(rng.integers(len(options)))]
+            sectors = FORWARD_SECTORS if mode == "agent" else range(12)
+            options = _moves(free, x, z, h, sectors) or _moves(free, x, z, h, range(12))
+            if not options:
+                h += math.pi  # boxed in: turn around where it stands
+            else:
+                if mode != "agent" and back:
+                    pick = min(
+                        options,
+                        key=lambda o: (-abs(math.remainder(o[2] - h, 2 * math.pi)), rng.random()),
+                    )
+                else:
+                    pick = options[int(rng.integers(len(options)))]
+                prev, (x, z, h) = (x, z), pick
         poses.append((x, z, math.remainder(h, 2 * math.pi)))
     return poses
 
@@ -143,15 +178,19 @@ def round_robin(episodes: Sequence[Any], limit: int) -> list[Any]:
 class WalkEncoder:
     """Renders poses in a house and encodes the 12 views; caches whole walks as .npz."""
 
-    def __init__(self, env: Any, encoder_name: str, cache_dir: Path | None, stamp: str) -> None:
+    def __init__(
+        self, env: Any, encoder_name: str, cache_dir: Path | None, houses_dir: Path
+    ) -> None:
         self.env = env
         self.encoder_name = encoder_name
         self.cache_dir = cache_dir
-        self.stamp = stamp
+        self.houses_dir = houses_dir
         self._encoder: Any = None
 
     def _key(self, scene_id: str, poses: Sequence[Pose2]) -> str:
-        raw = json.dumps([self.stamp, self.encoder_name, scene_id,
+        spec = self.houses_dir / f"{scene_id.rsplit('/', 1)[-1]}.json"
+        house = hashlib.sha1(spec.read_bytes()).hexdigest() if spec.is_file() else scene_id
+        raw = json.dumps([house, self.encoder_name, scene_id,
                           [[round(v, 4) for v in p] for p in poses]])  # fmt: skip
         return hashlib.sha1(raw.encode()).hexdigest()[:16]
 
@@ -201,11 +240,9 @@ def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
     files = resolve_split(args.split)
     episodes = round_robin(load_episodes(files.episodes_path), args.limit)
     gt = load_ground_truth(files.gt_path)
-    stamp_path = files.episodes_path.parent / "stamp.json"
-    stamp = stamp_path.read_text("utf-8") if stamp_path.is_file() else str(files.episodes_path)
     cache = None if args.no_cache else cache_root() / "calibration" / args.split / encoder_name
     env = HouseEnv(house_spec_provider(files.houses_dir))
-    enc = WalkEncoder(env, encoder_name, cache, stamp)
+    enc = WalkEncoder(env, encoder_name, cache, files.houses_dir)
     plans: list[tuple[str, str, list[Pose2]]] = []
     for k, ep in enumerate(episodes):
         if ep.episode_id not in gt:
@@ -218,10 +255,10 @@ def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
         x, _, z = ep.start_position
         start = (float(x), float(z), heading_from_quaternion(ep.start_rotation))
         rng = np.random.default_rng([args.seed, k])
-        plans.append((f"{ep.episode_id}/gt", ep.scene_id,
-                      gt_poses(gt[ep.episode_id].locations, args.gt_spacing)))  # fmt: skip
-        plans.append((f"{ep.episode_id}/wander", ep.scene_id,
-                      wander_poses(free, start, args.wander_steps, rng, args.back_prob)))  # fmt: skip
+        route = gt_poses(gt[ep.episode_id].locations, args.gt_spacing)
+        wander = wander_poses(free, start, args.wander_steps, rng, args.back_prob, args.wander_mode)
+        plans += [(f"{ep.episode_id}/gt", ep.scene_id, route),
+                  (f"{ep.episode_id}/wander", ep.scene_id, wander)]  # fmt: skip
     walks = []
     columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn())  # fmt: skip
@@ -236,6 +273,9 @@ def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
 
 
 # -- figures ----------------------------------------------------------------------------------
+HIST_EDGES = np.round(np.arange(0.70, 1.0001, 0.015), 3)  # pooled CNN features live up here
+
+
 def _histogram(values: np.ndarray, edges: np.ndarray) -> list[int]:
     return np.histogram(values, bins=edges)[0].astype(int).tolist()
 
@@ -288,7 +328,7 @@ def _print_report(
 
     console = Console()
     same, near, diff = result["_arrays"]
-    edges = np.round(np.arange(0.5, 1.0001, 0.025), 3)
+    edges = HIST_EDGES
     hs, hn, hd = (_histogram(v, edges) for v in (same, near, diff))
     width = 18
     table = Table(title=f"cos(e_i, e_j) pairs: same place (<= 0.5 m) vs different (> 2 m); "
@@ -300,8 +340,9 @@ def _print_report(
         table.add_row(f"{edges[i]:.3f}", str(hs[i]), "[green]" + "#" * round(width * hs[i] / top_s),
                       str(hd[i]), "[red]" + "#" * round(width * hd[i] / top_d))  # fmt: skip
     console.print(table)
-    console.print(f"pairs below 0.5: same {int((same < 0.5).sum())}, different "
-                  f"{int((diff < 0.5).sum())}; near band (0.5-2 m): {near.size} pairs, median "
+    lo = HIST_EDGES[0]
+    console.print(f"pairs below {lo}: same {int((same < lo).sum())}, different "
+                  f"{int((diff < lo).sum())}; near band (0.5-2 m): {near.size} pairs, median "
                   f"{result['pairs']['near'].get('p50', float('nan'))}")  # fmt: skip
     loc, best = result["localer"], result["best_constant"]
     console.print(
@@ -375,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         _plot(args.plot, result, meta)
     if args.json:
-        edges = np.round(np.arange(0.5, 1.0001, 0.025), 3)
+        edges = HIST_EDGES
         same, near, diff = result.pop("_arrays")
         result["histogram"] = {"edges": edges.tolist(), "same": _histogram(same, edges),
                                "near": _histogram(near, edges),

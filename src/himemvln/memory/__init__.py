@@ -1,7 +1,13 @@
 """The hierarchical memory: the Short-Term Localer and the Long-Term Globaler (core only)."""
 
 from himemvln.memory.directions import DeadReckoning, MoveRecord, OriginEstimate
-from himemvln.memory.embedding import ViewWeights, fan_embeddings, location_embedding
+from himemvln.memory.embedding import (
+    CANDIDATE_WEIGHTS,
+    LOCATION_WEIGHTS,
+    ViewWeights,
+    fan_embeddings,
+    location_embedding,
+)
 from himemvln.memory.globaler import (
     Globaler,
     GlobalerConfig,
@@ -14,6 +20,7 @@ from himemvln.memory.globaler import (
 )
 from himemvln.memory.graph import VisualGraphMemory
 from himemvln.memory.localer import (
+    PAPER_SCHEDULE,
     CandidateMemory,
     Localer,
     LocalerConfig,
@@ -23,7 +30,7 @@ from himemvln.memory.localer import (
 from himemvln.memory.schema import NavigationSchema, extract_final_target, rule_schema
 
 __all__ = [
-    "CandidateMemory", "DeadReckoning", "Globaler", "GlobalerConfig", "GlobalerStats",
+    "CANDIDATE_WEIGHTS", "LOCATION_WEIGHTS", "PAPER_SCHEDULE", "CandidateMemory", "DeadReckoning", "Globaler", "GlobalerConfig", "GlobalerStats",
     "Localer", "LocalerConfig", "Localization", "MoveRecord", "NavigationSchema",
     "OriginEstimate", "SchemaCache", "SchemaLLM", "ThresholdSchedule", "ViewWeights",
     "VisualGraphMemory", "default_cache_path", "extract_final_target", "fan_embeddings",

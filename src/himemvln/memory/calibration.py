@@ -19,6 +19,7 @@ from himemvln.memory.embedding import ViewWeights, fan_embeddings
 from himemvln.memory.localer import Localer, LocalerConfig, ThresholdSchedule
 
 REVISIT_RADIUS = 0.5  # metres
+_EPS = 1e-6  # "within 0.5 m" includes 0.5 m: walks of 1.0 and 1.5 m moves land exactly there
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,7 +103,7 @@ def true_revisits(positions: np.ndarray, radius: float = REVISIT_RADIUS) -> np.n
     """[T] bool: step t stands within ``radius`` of some earlier step."""
     d = _distances(np.asarray(positions, dtype=np.float64))
     earlier = np.tril(np.ones_like(d, dtype=bool), k=-1)
-    return np.any((d <= radius) & earlier, axis=1)
+    return np.any((d <= radius + _EPS) & earlier, axis=1)
 
 
 def score_walk(walk: Walk, config: LocalerConfig, radius: float = REVISIT_RADIUS) -> RevisitScores:
@@ -115,7 +116,9 @@ def score_walk(walk: Walk, config: LocalerConfig, radius: float = REVISIT_RADIUS
     for t in range(len(walk)):
         loc = localer.localize(t, walk.views[t])
         if loc.is_revisit:
-            right = bool(truth[t]) and bool(min(dist[t, s] for s in visits[loc.node]) <= radius)
+            right = bool(truth[t]) and bool(
+                min(dist[t, s] for s in visits[loc.node]) <= radius + _EPS
+            )
             tp += right
             fp += not right
             fn += bool(truth[t]) and not right
@@ -156,8 +159,8 @@ def pair_similarities(
         d = _distances(walk.positions)
         iu = np.triu_indices(len(walk), k=1)
         s, dd = sims[iu], d[iu]
-        same.append(s[dd <= radius])
-        near.append(s[(dd > radius) & (dd <= far)])
+        same.append(s[dd <= radius + _EPS])
+        near.append(s[(dd > radius + _EPS) & (dd <= far)])
         different.append(s[dd > far])
 
     def cat(parts: list[np.ndarray]) -> np.ndarray:

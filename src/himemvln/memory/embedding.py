@@ -4,15 +4,23 @@ e_t = Norm(sum_{d in D_k} w_d * Norm(phi(I_t^d))): each view embedding is normal
 view with a large activation norm (a bright window, a textured wall) cannot dominate the sum,
 then the weighted sum is normalised again so cosine similarity is a plain dot product.
 
-The paper gives no numbers. The default is a forward-biased fan of five views, -60..+60 deg
-(view k looks at heading + k*30 deg CCW, so the fan is views 10, 11, 0, 1, 2), with weights
-1.0 / 0.7 / 0.35 falling off from the front: the front view carries about a third of the mass,
-enough to make the embedding say "where I am looking" while the flanks smooth over the 30 deg
-quantisation of headings between two visits of the same place.
+The paper gives no numbers; these come from ``himemvln calibrate-localer`` (house-val, 20
+episodes, EfficientNet-Lite0). Two fans, because the two questions differ:
+
+* Location (``LOCATION_WEIGHTS``): all 12 views, the front weighted 1.0 falling as
+  (1 + cos) / 2 to 0.6 behind. Revisits come back from other headings (an agent that
+  backtracks faces the other way), and a -60..+60 deg fan (views 10, 11, 0, 1, 2; view k looks
+  at heading + k*30 deg CCW) then sees another scene: revisit F1 0.58 at its best threshold
+  with that fan, 0.87 with this ring (uniform weights: 0.88), which keeps the front highest.
+* Candidates (``CANDIDATE_WEIGHTS``): the -60..+60 deg fan 1.0 / 0.7 / 0.35 centred on the
+  candidate's view, since it must say what lies in *that* direction: it ranks candidates
+  leading to a visited place above those leading somewhere new with AUC 0.82 (0.77 for the
+  single view, 0.73 for the ring).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -46,6 +54,15 @@ class ViewWeights:
             raise ValueError(f"ViewWeights: weights {self.weights} must be >= 0, sum > 0")
 
     @classmethod
+    def ring(cls, back_weight: float) -> ViewWeights:
+        """All 12 views, weight 1 at the front falling as (1 + cos) / 2 to ``back_weight``."""
+        weights = tuple(
+            round(back_weight + (1.0 - back_weight) * (1.0 + math.cos(k * math.pi / 6)) / 2, 4)
+            for k in range(NUM_VIEWS)
+        )
+        return cls(offsets=tuple(range(NUM_VIEWS)), weights=weights)
+
+    @classmethod
     def uniform(cls) -> ViewWeights:
         """All 12 views, equal weights: a heading-invariant embedding (for comparison)."""
         return cls(offsets=tuple(range(NUM_VIEWS)), weights=(1.0,) * NUM_VIEWS)
@@ -62,8 +79,15 @@ class ViewWeights:
         return np.stack([self.vector(c) for c in centres]) if centres else np.zeros((0, 12))
 
     def describe(self) -> str:
+        if len(self.offsets) == NUM_VIEWS:
+            w = self.vector(0)
+            return f"12 views: front {w[0]:g}, sides {w[3]:g}/{w[9]:g}, back {w[6]:g}"
         parts = [f"{o * 30:+d}deg:{w:g}" for o, w in zip(self.offsets, self.weights, strict=True)]
         return " ".join(parts)
+
+
+LOCATION_WEIGHTS = ViewWeights.ring(0.6)
+CANDIDATE_WEIGHTS = ViewWeights()
 
 
 def normalize_rows(x: np.ndarray) -> np.ndarray:
@@ -98,4 +122,4 @@ def location_embedding(
     view_embeddings: np.ndarray, weights: ViewWeights | None = None
 ) -> np.ndarray:
     """e_t: the fan centred on the front view (view 0), unit norm, shape ``[D]``."""
-    return fan_embeddings(view_embeddings, weights or ViewWeights(), [0])[0]
+    return fan_embeddings(view_embeddings, weights or LOCATION_WEIGHTS, [0])[0]

@@ -8,13 +8,15 @@ Candidates get a novelty n(a) in [0, 1] from the largest similarity of the candi
 embedding to the memory, and a priority (soft constraint): a candidate that looks like a place
 visited many times is ranked down, never removed.
 
-Candidate embedding: the same forward-biased fan as e_t, centred on the view that looks at the
-candidate (``Waypoint.view_index()``), i.e. what the agent would store if it stood here facing
-the candidate, which is comparable with the nodes. The current node is excluded from the
-candidate comparison: the front candidate's fan *is* e_t, so it would always read as visited.
+Candidate embedding: the narrow -60..+60 deg fan centred on the view that looks at the
+candidate (``Waypoint.view_index()``): what lies in that direction, compared with the stored
+location embeddings (see :mod:`himemvln.memory.embedding` for both fans and their figures).
+The current node is excluded from that comparison: it is where the agent stands, and every
+direction from here resembles it.
 
-One step costs one matmul: ``localize`` compares the memory against e_t and the fans of all 12
-views at once and keeps the result, so ``score_candidates`` on the same views is an argmax.
+One step costs one matmul: ``localize`` compares the memory against e_t and the fans of the
+candidate views (all 12 unless told) at once and keeps the result, so ``score_candidates`` on
+the same views is an argmax.
 """
 
 from __future__ import annotations
@@ -27,7 +29,12 @@ import numpy as np
 
 from himemvln.core.geometry import NUM_VIEWS
 from himemvln.core.types import Vec3
-from himemvln.memory.embedding import ViewWeights, fan_embeddings
+from himemvln.memory.embedding import (
+    CANDIDATE_WEIGHTS,
+    LOCATION_WEIGHTS,
+    ViewWeights,
+    fan_embeddings,
+)
 from himemvln.memory.graph import VisualGraphMemory
 
 PRIORITY_WORDS = ("high", "normal", "low")
@@ -41,10 +48,16 @@ class ThresholdSchedule:
     ``sizes[i-1] <= n < sizes[i]``, the last one beyond. Strict while the graph is sparse
     (few nodes: a false revisit early merges two of the only places known), relaxed as it
     grows (a long episode returns to places seen from other angles and under other light).
+
+    The default is measured (``himemvln calibrate-localer``, house-val, EfficientNet-Lite0):
+    pooled CNN features of one house are all alike (different places > 2 m apart: median
+    cosine 0.90 with the location ring), so the paper's start at 0.85 would merge every
+    room; the best constant threshold is 0.975-0.98. ``PAPER_SCHEDULE`` keeps the paper's
+    shape (0.85 start) for encoders whose similarities spread wider.
     """
 
-    thresholds: tuple[float, ...] = (0.85, 0.83, 0.81)
-    sizes: tuple[int, ...] = (10, 40)
+    thresholds: tuple[float, ...] = (0.985, 0.9775, 0.975)
+    sizes: tuple[int, ...] = (5, 20)
 
     def __post_init__(self) -> None:
         if len(self.thresholds) != len(self.sizes) + 1:
@@ -73,20 +86,27 @@ class ThresholdSchedule:
         return self.thresholds[i]
 
 
+PAPER_SCHEDULE = ThresholdSchedule(thresholds=(0.85, 0.83, 0.81), sizes=(10, 40))
+
+
 @dataclass(frozen=True)
 class LocalerConfig:
     """Every number of the Localer. ``enabled=False`` is the ablation without it."""
 
     enabled: bool = True
     schedule: ThresholdSchedule = field(default_factory=ThresholdSchedule)
-    view_weights: ViewWeights = field(default_factory=ViewWeights)
-    candidate_weights: ViewWeights | None = None  # None: the same fan as the location
+    view_weights: ViewWeights = LOCATION_WEIGHTS
+    candidate_weights: ViewWeights = CANDIDATE_WEIGHTS
     momentum: float = 0.15  # alpha of v <- Norm((1 - alpha) v + alpha e)
-    # Novelty n = clip((1 - s) / (1 - novelty_floor), 0, 1): a candidate whose best match is
-    # below the floor is entirely new (image features of two rooms rarely fall below ~0.5).
-    novelty_floor: float = 0.5
-    # Priority = n / (1 + visit_penalty * (c - 1)) when the candidate looks like a stored node
-    # (s >= theta_t) visited c times; otherwise priority = n.
+    # Novelty n = clip((novelty_seen - s) / (novelty_seen - novelty_new), 0, 1) of the best
+    # similarity s of the candidate's fan to a stored node. Measured with EfficientNet-Lite0
+    # (house-val, 10-90th percentiles): candidates leading to visited places s 0.89-0.95,
+    # to new ones 0.80-0.93; mean novelty 0.29 vs 0.64.
+    novelty_new: float = 0.85  # s at or below: novelty 1
+    novelty_seen: float = 0.95  # s at or above: novelty 0
+    # A candidate "looks visited" (its place is that node) at s >= candidate_visited; then
+    # priority = n / (1 + visit_penalty * (c - 1)) for a node visited c times, else n.
+    candidate_visited: float = 0.94
     visit_penalty: float = 0.5
     high_priority: float = 0.5  # priority >= this: "high"
     low_priority: float = 0.2  # priority < this: "low"
@@ -97,8 +117,11 @@ class LocalerConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.momentum <= 1.0:
             raise ValueError(f"LocalerConfig.momentum {self.momentum} must be in [0, 1]")
-        if not -1.0 <= self.novelty_floor < 1.0:
-            raise ValueError(f"LocalerConfig.novelty_floor {self.novelty_floor} not in [-1, 1)")
+        if not -1.0 <= self.novelty_new < self.novelty_seen <= 1.0:
+            raise ValueError(
+                f"LocalerConfig: need -1 <= novelty_new ({self.novelty_new}) < novelty_seen "
+                f"({self.novelty_seen}) <= 1"
+            )
         if not 0.0 <= self.low_priority <= self.high_priority <= 1.0:
             raise ValueError("LocalerConfig: need 0 <= low_priority <= high_priority <= 1")
 
@@ -133,7 +156,7 @@ class CandidateMemory:
     similarity: float  # best similarity to a stored node (-1.0 when none to compare)
     matched_node: int | None
     matched_visits: int
-    looks_visited: bool  # similarity >= theta_t: it would localise as matched_node
+    looks_visited: bool  # similarity >= candidate_visited: its place looks like matched_node
     priority: float
     priority_word: str  # high | normal | low
 
@@ -168,7 +191,7 @@ class Localer:
         """[1 + len(centres), D]: the location embedding, then one candidate fan per centre."""
         cfg = self.config
         loc = fan_embeddings(view_embeddings, cfg.view_weights, [0])
-        fans = fan_embeddings(view_embeddings, cfg.candidate_weights or cfg.view_weights, centres)
+        fans = fan_embeddings(view_embeddings, cfg.candidate_weights, centres)
         return np.concatenate([loc, fans], axis=0)
 
     def localize(
@@ -253,20 +276,18 @@ class Localer:
         cur = self.current
         if cfg.exclude_current and cur is not None and 0 <= cur.node < sims.shape[0]:
             sims[cur.node] = -np.inf  # a fresh array on both paths of _candidate_sims
-        theta = cur.threshold if cur is not None else cfg.schedule.threshold(len(self.memory))
-        return [self._score_one(i, v, sims[:, i], theta) for i, v in enumerate(views)]
+        return [self._score_one(i, v, sims[:, i]) for i, v in enumerate(views)]
 
-    def _score_one(
-        self, index: int, view: int, column: np.ndarray, theta: float
-    ) -> CandidateMemory:
+    def _score_one(self, index: int, view: int, column: np.ndarray) -> CandidateMemory:
         cfg = self.config
         if column.size == 0 or not np.isfinite(column.max()):
             return CandidateMemory(index, view, 1.0, -1.0, None, 0, False, 1.0, "high")
         j = int(np.argmax(column))
         s = float(column[j])
-        novelty = float(np.clip((1.0 - s) / (1.0 - cfg.novelty_floor), 0.0, 1.0))
+        span = cfg.novelty_seen - cfg.novelty_new
+        novelty = float(np.clip((cfg.novelty_seen - s) / span, 0.0, 1.0))
         visits = self.memory.visit_count(j)
-        looks_visited = s >= theta
+        looks_visited = s >= cfg.candidate_visited
         priority = novelty
         if looks_visited:
             priority = novelty / (1.0 + cfg.visit_penalty * (visits - 1))
