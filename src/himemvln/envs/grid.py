@@ -229,6 +229,7 @@ class NavigableGrid:
         self._fields: OrderedDict[tuple[float, float], GeodesicField] = OrderedDict()
         self._cache_size = cache_size
         self._nearest: tuple[np.ndarray, np.ndarray] | None = None
+        self._windows: dict[int, tuple[tuple[slice, slice], np.ndarray]] = {}
 
     # -- queries ----------------------------------------------------------------------------
 
@@ -313,6 +314,18 @@ class NavigableGrid:
     def clear_cache(self) -> None:
         self._fields.clear()
 
+    def _window(self, label: int) -> tuple[tuple[slice, slice], np.ndarray]:
+        """The bounding box of one component and which of its cells are in that component
+        (cached per label: grid geometry, kept by :meth:`clear_cache`)."""
+        hit = self._windows.get(label)
+        if hit is None:
+            cells = self.labels == label
+            rows, cols = np.flatnonzero(cells.any(axis=1)), np.flatnonzero(cells.any(axis=0))
+            box = (slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1))
+            hit = (box, self.labels[box] == label)
+            self._windows[label] = hit
+        return hit
+
     def _compute_field(self, g: tuple[float, float], max_snap: float) -> GeodesicField:
         import skfmm  # a core dependency; imported here so the module loads fast
 
@@ -326,22 +339,32 @@ class NavigableGrid:
                     f"navigable point lies within {max_snap} m"
                 )
             snapped = near
-        xs, zs = self.frame.centres()
+        # The front only ever reaches the goal's component, so marching runs on that
+        # component's bounding box with every other cell masked: the same values as on the
+        # whole grid (off the box and masked cells are both walls to the stencil), less
+        # setup and post-processing on the cells around it.
+        box, mine = self._window(int(self.labels[self.frame.to_cell(snapped)]))
+        f = self.frame
+        xs = f.origin[0] + (np.arange(box[1].start, box[1].stop) + 0.5) * f.cell
+        zs = f.origin[1] + (np.arange(box[0].start, box[0].stop) + 0.5) * f.cell
+        euclid = np.hypot(xs[None, :] - snapped[0], zs[:, None] - snapped[1])
         # The zero contour is a circle round the goal (exact distances inside it). Three cells
         # keep it well resolved: fast marching from a one-cell circle overestimates by ~1 %.
         r0 = 3 * self.cell
-        euclid = np.hypot(xs - snapped[0], zs - snapped[1])
-        phi = np.ma.MaskedArray(euclid - r0, mask=~self.navigable)
+        phi = np.ma.MaskedArray(euclid - r0, mask=~mine)
         if self.speed is None:
             d = skfmm.distance(phi, dx=self.cell, order=2)
         else:
-            d = skfmm.travel_time(phi, self.speed, dx=self.cell, order=2)
-        data = np.where(np.ma.getmaskarray(d), np.inf, np.ma.getdata(d) + r0)
-        inside = (euclid < r0) & self.navigable & np.isfinite(data)
-        data[inside] = euclid[inside]
-        data[self.labels != self.labels[self.frame.to_cell(snapped)]] = np.inf
+            # a copy: the box is a strided view, and skfmm reads its speed buffer as if dense
+            speed = np.ascontiguousarray(self.speed[box])
+            d = skfmm.travel_time(phi, speed, dx=self.cell, order=2)
+        local = np.where(np.ma.getmaskarray(d), np.inf, np.ma.getdata(d) + r0)
+        inside = (euclid < r0) & mine & np.isfinite(local)
+        local[inside] = euclid[inside]
         if snapped != g:
-            data = data + math.dist(snapped, g)
+            local += math.dist(snapped, g)
+        data = np.full(f.shape, np.inf)
+        data[box] = local
         return GeodesicField(self, g, snapped, data)
 
     def geodesic_distance(self, a: Point, b: Point) -> float:

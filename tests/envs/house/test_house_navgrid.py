@@ -73,3 +73,35 @@ def test_fields_are_cached_and_unreachable_is_inf() -> None:
     g = grid.geodesic_field((3.0, 1.62))
     assert g.snapped_goal != (3.0, 1.62)
     assert math.isfinite(g.distance_at((1.0, 1.0)))
+
+
+def _whole_grid_field(grid: NavGrid, goal: tuple[float, float]) -> np.ndarray:
+    """The field as first written: fast marching over the whole grid, every navigable cell
+    unmasked, then everything off the goal's component set to inf (the reference)."""
+    import skfmm
+
+    xs, zs = grid.frame.centres()
+    r0 = 3 * grid.cell
+    euclid = np.hypot(xs - goal[0], zs - goal[1])
+    d = skfmm.distance(np.ma.MaskedArray(euclid - r0, mask=~grid.navigable), dx=grid.cell)
+    data = np.where(np.ma.getmaskarray(d), np.inf, np.ma.getdata(d) + r0)
+    inside = (euclid < r0) & grid.navigable & np.isfinite(data)
+    data[inside] = euclid[inside]
+    data[grid.labels != grid.labels[grid.frame.to_cell(goal)]] = np.inf
+    return data
+
+
+def test_field_on_the_component_box_matches_the_whole_grid(grid3) -> None:
+    # marching runs on the goal component's bounding box only; on a generated house that
+    # must give the whole-grid field to rounding, so the metrics (NE, SR, SPL) are unchanged
+    rng = random.Random(5)
+    for _ in range(4):
+        goal = grid3.sample_point(rng)
+        grid3.clear_cache()
+        got = grid3.geodesic_field(goal).distance
+        want = _whole_grid_field(grid3, goal)
+        assert got.shape == want.shape
+        assert np.array_equal(np.isfinite(got), np.isfinite(want))
+        finite = np.isfinite(want)
+        assert np.abs(got[finite] - want[finite]).max() <= 1e-9
+        assert want[finite].max() > 5.0  # a real house: the field spans several rooms

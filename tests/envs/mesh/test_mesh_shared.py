@@ -56,6 +56,32 @@ def test_a_ramp_is_longer_than_its_plan():
     assert slope_speed(np.zeros((5, 5)), np.ones((5, 5), bool), 0.05) is None
 
 
+def test_a_sloped_field_on_its_component_box_matches_the_whole_grid():
+    import skfmm
+
+    # a ramp in the left part, and a separate strip (its own component) on the right: the
+    # field marches on the goal component's box alone, with that box's speeds
+    rows, cols = 40, 120
+    xs = (np.arange(cols) + 0.5) * 0.05
+    heights = np.tile(np.clip((xs - 1.5) * 0.5, 0.0, 1.0), (rows, 1))
+    g = _open_grid(rows, cols, wall_col=90, heights=heights)
+    assert g.num_components == 2
+    goal = (1.0, 1.0)
+    got = g.geodesic_field(goal).distance
+    fx, fz = g.frame.centres()
+    euclid = np.hypot(fx - goal[0], fz - goal[1])
+    r0 = 3 * g.cell
+    phi = np.ma.MaskedArray(euclid - r0, mask=~g.navigable)
+    d = skfmm.travel_time(phi, g.speed, dx=g.cell)
+    want = np.where(np.ma.getmaskarray(d), np.inf, np.ma.getdata(d) + r0)
+    inside = (euclid < r0) & g.navigable
+    want[inside] = euclid[inside]
+    want[g.labels != g.component_of(goal)] = np.inf
+    assert np.array_equal(np.isfinite(got), np.isfinite(want))
+    finite = np.isfinite(want)
+    assert np.abs(got[finite] - want[finite]).max() <= 1e-9
+
+
 def test_walk_takes_full_steps_slides_along_walls_and_stops_when_blocked():
     g = _open_grid(wall_col=40)  # a wall at x = 2.0 from z = 0 to 4
     res = walk(g, (1.0, 2.0), -math.pi / 2, 3)  # facing +x
