@@ -154,11 +154,20 @@ def test_calibrate_runs_end_to_end_on_the_house_split(
     from himemvln.cli import calibrate
 
     monkeypatch.setattr(calibrate.WalkEncoder, "encoder", lambda self: _ColourEncoder())
-    plot = tmp_path / "hist.png"
+    plot, mean = tmp_path / "hist.png", tmp_path / "colour.mean.npy"
     argv = ["calibrate-localer", "--limit", "1", "--wander-steps", "3", "--gt-spacing", "3",
-            "--no-cache", "--json", "--plot", str(plot)]  # fmt: skip
-    assert main(argv) == 0
+            "--json", "--plot", str(plot)]  # fmt: skip
+    # the shipped mean belongs to the real encoder (1280-d): refused with the fix named
+    assert main([*argv, "--no-cache"]) == 2
+    assert "--save-mean" in capsys.readouterr().err
+    assert main([*argv, "--no-cache", "--feature-mean", "none", "--save-mean", str(mean)]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert out["feature_mean"] == "none" and out["saved_mean"] == str(mean)
+    assert np.load(mean).shape == (48,)
+    monkeypatch.setenv("HIMEMVLN_CACHE", str(tmp_path / "cache"))
+    assert main([*argv, "--feature-mean", str(mean)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["feature_mean"] == str(mean)
     assert out["walks"] == 2 and out["steps"] >= 6
     assert out["schedule"]["thresholds"] == list(LocalerConfig().schedule.thresholds)
     assert 0.0 <= out["localer"]["f1"] <= 1.0

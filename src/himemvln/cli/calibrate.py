@@ -66,6 +66,12 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--weights", choices=sorted(WEIGHT_PRESETS), default=None,
                         help="view-weight preset to score instead of the configured one")  # fmt: skip
+    parser.add_argument("--feature-mean", metavar="FILE|none", default=None,
+                        help="mean view embedding removed before comparing (default: the one "
+                             "the package ships for the encoder; none: raw features)")  # fmt: skip
+    parser.add_argument("--save-mean", metavar="FILE.npy", default=None,
+                        help="write the mean view embedding of these walks (for a new encoder "
+                             "or domain; use house-train, not the split you report on)")  # fmt: skip
     parser.add_argument("--compare", action="store_true", help="score every weight preset too")
     parser.add_argument("--no-cache", action="store_true", help="render and encode afresh")
     parser.add_argument("--plot", metavar="FILE.png", help="histogram plot (matplotlib)")
@@ -273,7 +279,12 @@ def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
 
 
 # -- figures ----------------------------------------------------------------------------------
-HIST_EDGES = np.round(np.arange(0.70, 1.0001, 0.015), 3)  # pooled CNN features live up here
+def hist_edges(same: np.ndarray, different: np.ndarray, bins: int = 20) -> np.ndarray:
+    """Bins from just below the 2nd percentile of all pairs up to 1: raw pooled features live
+    in 0.7-1, centred ones spread down to ~0."""
+    both = np.concatenate([same, different, [1.0]])
+    lo = math.floor(float(np.percentile(both, 2)) * 20) / 20
+    return np.round(np.linspace(lo, 1.0, bins + 1), 3)
 
 
 def _histogram(values: np.ndarray, edges: np.ndarray) -> list[int]:
@@ -292,7 +303,7 @@ def measure(walks: Sequence[Any], weights: Any, config: Any) -> dict[str, Any]:
     cfg = replace(config, view_weights=weights)
     same, near, diff = pair_similarities(walks, weights)
     theta_pairs, f1_pairs = best_pair_threshold(same, np.concatenate([near, diff]))
-    sweep = sweep_constant_threshold(walks, cfg, np.round(np.arange(0.70, 0.995, 0.01), 3))
+    sweep = sweep_constant_threshold(walks, cfg, np.round(np.arange(0.30, 0.995, 0.01), 3))
     best_t, best_s = max(sweep, key=lambda ts: (ts[1].f1, -abs(ts[0] - 0.85)))
     scores = score_walks(walks, cfg)
 
@@ -328,11 +339,12 @@ def _print_report(
 
     console = Console()
     same, near, diff = result["_arrays"]
-    edges = HIST_EDGES
+    edges = hist_edges(same, diff)
     hs, hn, hd = (_histogram(v, edges) for v in (same, near, diff))
     width = 18
     table = Table(title=f"cos(e_i, e_j) pairs: same place (<= 0.5 m) vs different (> 2 m); "
-                  f"{meta['encoder']}, {result['weights']}")  # fmt: skip
+                  f"{meta['encoder']}, {result['weights']}, feature mean "
+                  f"{meta['feature_mean']}")  # fmt: skip
     for col in ("bin", "same", "", "different", ""):
         table.add_column(col)
     top_s, top_d = max(hs) or 1, max(hd) or 1
@@ -340,7 +352,7 @@ def _print_report(
         table.add_row(f"{edges[i]:.3f}", str(hs[i]), "[green]" + "#" * round(width * hs[i] / top_s),
                       str(hd[i]), "[red]" + "#" * round(width * hd[i] / top_d))  # fmt: skip
     console.print(table)
-    lo = HIST_EDGES[0]
+    lo = edges[0]
     console.print(f"pairs below {lo}: same {int((same < lo).sum())}, different "
                   f"{int((diff < lo).sum())}; near band (0.5-2 m): {near.size} pairs, median "
                   f"{result['pairs']['near'].get('p50', float('nan'))}")  # fmt: skip
@@ -355,6 +367,8 @@ def _print_report(
         f"F1 {loc['f1']:.3f} (tp {loc['tp']}, fp {loc['fp']}, fn {loc['fn']}, wrong node "
         f"{loc['wrong_node']})"
     )
+    if meta.get("saved_mean"):
+        console.print(f"mean view embedding of these walks written to {meta['saved_mean']}")
     if compare:
         t = Table(title="view-weight presets")
         for col in ("preset", "pair thr", "pair F1", "best thr", "F1 at best", "F1 schedule"):
@@ -388,6 +402,24 @@ def _plot(path: str, result: dict[str, Any], meta: dict[str, Any]) -> None:
     plt.close(fig)
 
 
+def _feature_mean(option: str | None, encoder: str) -> tuple[np.ndarray | None, str]:
+    from himemvln.memory.feature_means import load_feature_mean, shipped_feature_mean
+
+    if option is None:
+        mean = shipped_feature_mean(encoder)
+        return mean, ("shipped" if mean is not None else "none (none shipped for this encoder)")
+    if option.lower() == "none":
+        return None, "none"
+    return load_feature_mean(option), option
+
+
+def _centred(walk: Any, mean: np.ndarray) -> Any:
+    from himemvln.memory.calibration import Walk
+    from himemvln.memory.embedding import centre_views
+
+    return Walk(walk.name, centre_views(walk.views, mean), walk.positions)
+
+
 def run(args: argparse.Namespace) -> int:
     from himemvln.cli.common import print_json
     from himemvln.errors import ConfigError
@@ -402,7 +434,16 @@ def run(args: argparse.Namespace) -> int:
 
         args.encoder = DEFAULT_ENCODER
     walks = _walks(args, args.encoder)
-    config = LocalerConfig()
+    saved = None
+    if args.save_mean:
+        from himemvln.memory.feature_means import mean_view_embedding, save_feature_mean
+
+        mean_all = mean_view_embedding(np.concatenate([w.views for w in walks]))
+        saved = str(save_feature_mean(args.save_mean, mean_all))
+    mean, mean_source = _feature_mean(args.feature_mean, args.encoder)
+    if mean is not None:
+        walks = [_centred(w, mean) for w in walks]
+    config = LocalerConfig()  # the walks are centred already: the Localer compares as given
     weights = config.view_weights
     if args.weights:
         weights = ViewWeights(*WEIGHT_PRESETS[args.weights])
@@ -412,12 +453,13 @@ def run(args: argparse.Namespace) -> int:
         for name, (offsets, w) in WEIGHT_PRESETS.items():
             compare.append({"preset": name, **measure(walks, ViewWeights(offsets, w), config)})
     meta = {"split": args.split, "encoder": args.encoder, "episodes": len(walks) // 2,
-            "walks": len(walks), "steps": sum(len(w) for w in walks)}  # fmt: skip
+            "walks": len(walks), "steps": sum(len(w) for w in walks),
+            "feature_mean": mean_source, "saved_mean": saved}  # fmt: skip
     if args.plot:
         _plot(args.plot, result, meta)
     if args.json:
-        edges = HIST_EDGES
         same, near, diff = result.pop("_arrays")
+        edges = hist_edges(same, diff)
         result["histogram"] = {"edges": edges.tolist(), "same": _histogram(same, edges),
                                "near": _histogram(near, edges),
                                "different": _histogram(diff, edges)}  # fmt: skip

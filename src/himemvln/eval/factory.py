@@ -11,6 +11,8 @@ import logging
 import os
 from pathlib import Path
 
+import numpy as np
+
 from himemvln.agent import AgentConfig, HiMemVLNAgent
 from himemvln.envs.base import NavEnv
 from himemvln.errors import ConfigError
@@ -163,6 +165,7 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
             enabled=loc.enabled,
             momentum=loc.momentum,
             schedule=_shift_schedule(base.schedule, loc.initial_threshold),
+            feature_mean=_feature_mean(loc.feature_mean, config.encoder.name),
         )
     )
     glob = config.globaler
@@ -188,6 +191,23 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
             max_decision_steps=config.env.max_decision_steps,
         ),
     )
+
+
+def _feature_mean(option: str | None, encoder_name: str) -> np.ndarray | None:
+    """The mean view embedding the Localer removes (see ``memory.feature_means``)."""
+    from himemvln.memory.feature_means import load_feature_mean, shipped_feature_mean
+
+    if option is not None:
+        return None if option.lower() == "none" else load_feature_mean(option)
+    mean = shipped_feature_mean(encoder_name)
+    if mean is None:
+        log.warning(
+            "no feature mean ships for encoder %s: the Localer compares raw features, and the "
+            "0.85 schedule may merge distinct places; write one with 'himemvln "
+            "calibrate-localer --encoder %s --save-mean FILE' and set localer.feature_mean",
+            encoder_name, encoder_name,
+        )
+    return mean
 
 
 def _shift_schedule(schedule: ThresholdSchedule, initial: float) -> ThresholdSchedule:

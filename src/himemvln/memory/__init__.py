@@ -21,6 +21,7 @@ from himemvln.memory.globaler import (
 from himemvln.memory.graph import VisualGraphMemory
 from himemvln.memory.localer import (
     PAPER_SCHEDULE,
+    RAW_FEATURE_SCHEDULE,
     CandidateMemory,
     Localer,
     LocalerConfig,
@@ -30,7 +31,8 @@ from himemvln.memory.localer import (
 from himemvln.memory.schema import NavigationSchema, extract_final_target, rule_schema
 
 __all__ = [
-    "CANDIDATE_WEIGHTS", "LOCATION_WEIGHTS", "PAPER_SCHEDULE", "CandidateMemory", "DeadReckoning", "Globaler", "GlobalerConfig", "GlobalerStats",
+    "CANDIDATE_WEIGHTS", "LOCATION_WEIGHTS", "PAPER_SCHEDULE", "RAW_FEATURE_SCHEDULE",
+    "CandidateMemory", "DeadReckoning", "Globaler", "GlobalerConfig", "GlobalerStats",
     "Localer", "LocalerConfig", "Localization", "MoveRecord", "NavigationSchema",
     "OriginEstimate", "SchemaCache", "SchemaLLM", "ThresholdSchedule", "ViewWeights",
     "VisualGraphMemory", "default_cache_path", "extract_final_target", "fan_embeddings",

@@ -2,7 +2,10 @@
 
 e_t = Norm(sum_{d in D_k} w_d * Norm(phi(I_t^d))): each view embedding is normalised first so a
 view with a large activation norm (a bright window, a textured wall) cannot dominate the sum,
-then the weighted sum is normalised again so cosine similarity is a plain dot product.
+then the weighted sum is normalised again so cosine similarity is a plain dot product. Before
+that, the Localer removes the encoder's mean view embedding (``centre_views``; the mean ships
+with the package for the default encoder, see :mod:`himemvln.memory.feature_means`), so that
+its thresholds (the paper's 0.85) mean the same for any encoder.
 
 The paper gives no numbers; these come from ``himemvln calibrate-localer`` (house-val, 20
 episodes, EfficientNet-Lite0). Two fans, because the two questions differ:
@@ -27,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from himemvln.core.geometry import NUM_VIEWS
+from himemvln.errors import ConfigError
 
 _EPS = 1e-12
 
@@ -89,6 +93,12 @@ class ViewWeights:
 LOCATION_WEIGHTS = ViewWeights.ring(0.6)
 CANDIDATE_WEIGHTS = ViewWeights()
 
+# How much of the encoder's mean view embedding ``centre_views`` removes. Measured with
+# ``himemvln calibrate-localer`` (EfficientNet-Lite0, house-val): 0.9 and 1.0 give the same
+# revisit F1 at the paper's schedule; 0.9 keeps a little of the shared direction, so two
+# near-featureless views (blank walls) stay similar instead of turning into noise.
+CENTRE_SCALE = 0.9
+
 
 def normalize_rows(x: np.ndarray) -> np.ndarray:
     """Rows scaled to unit L2 norm (zero rows stay zero)."""
@@ -105,6 +115,28 @@ def check_view_embeddings(view_embeddings: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(v)):
         raise ValueError("view_embeddings contain NaN or inf; check the image encoder output")
     return normalize_rows(v)
+
+
+def centre_views(
+    view_embeddings: np.ndarray, mean: np.ndarray, scale: float = CENTRE_SCALE
+) -> np.ndarray:
+    """``[..., D]`` view embeddings, each normalised, minus ``scale`` times the encoder's mean
+    view embedding (itself a mean of normalised views).
+
+    Pooled CNN features are all positive and share one large common direction, so any two
+    views of a house have cosine ~0.88 and a threshold of 0.85 merges every room. Removing the
+    mean spreads the cosines over [-1, 1] (same place ~0.9+, different rooms ~0.3-0.6), which
+    is where the paper's schedule (0.85 while the graph is sparse) separates them.
+    """
+    v = np.asarray(view_embeddings, dtype=np.float32)
+    m = np.asarray(mean, dtype=np.float32).reshape(-1)
+    if v.shape[-1] != m.shape[0]:
+        raise ConfigError(
+            f"feature mean has {m.shape[0]} dims but the encoder gives {v.shape[-1]}: use the "
+            "mean of this encoder (himemvln calibrate-localer --encoder NAME --save-mean FILE) "
+            "or none"
+        )
+    return normalize_rows(normalize_rows(v) - np.float32(scale) * m)
 
 
 def fan_embeddings(
