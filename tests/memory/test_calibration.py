@@ -152,22 +152,25 @@ def test_calibrate_runs_end_to_end_on_the_house_split(
     import json
 
     from himemvln.cli import calibrate
+    from himemvln.memory.feature_space import FeatureSpace
 
     monkeypatch.setattr(calibrate.WalkEncoder, "encoder", lambda self: _ColourEncoder())
-    plot, mean = tmp_path / "hist.png", tmp_path / "colour.mean.npy"
+    plot, space = tmp_path / "hist.png", tmp_path / "colour.features.npz"
     argv = ["calibrate-localer", "--limit", "1", "--wander-steps", "3", "--gt-spacing", "3",
             "--json", "--plot", str(plot)]  # fmt: skip
-    # the shipped mean belongs to the real encoder (1280-d): refused with the fix named
+    # the shipped space belongs to the real encoder (1280-d): refused with the fix named
     assert main([*argv, "--no-cache"]) == 2
-    assert "--save-mean" in capsys.readouterr().err
-    assert main([*argv, "--no-cache", "--feature-mean", "none", "--save-mean", str(mean)]) == 0
+    assert "--save-feature-space" in capsys.readouterr().err
+    save = ["--feature-space", "none", "--save-feature-space", str(space), "--basis-dim", "8"]
+    assert main([*argv, "--no-cache", *save]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["feature_mean"] == "none" and out["saved_mean"] == str(mean)
-    assert np.load(mean).shape == (48,)
+    assert out["feature_space"] == "none" and out["saved_feature_space"] == str(space)
+    fitted = FeatureSpace.load(space)
+    assert fitted.input_dim == 48 and fitted.dim == 8
     monkeypatch.setenv("HIMEMVLN_CACHE", str(tmp_path / "cache"))
-    assert main([*argv, "--feature-mean", str(mean)]) == 0
+    assert main([*argv, "--feature-space", str(space)]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["feature_mean"] == str(mean)
+    assert out["feature_space"] == str(space)
     assert out["walks"] == 2 and out["steps"] >= 6
     assert out["schedule"]["thresholds"] == list(LocalerConfig().schedule.thresholds)
     assert 0.0 <= out["localer"]["f1"] <= 1.0

@@ -39,6 +39,7 @@ from himemvln.navigator.base import (
 from himemvln.perception import (
     CandidateDescription,
     ImageEncoder,
+    ObjectLister,
     Tagger,
     WaypointPredictor,
     describe_candidates,
@@ -191,16 +192,23 @@ class HiMemVLNAgent:
         """The room (from the front view) and the nearest sighting of each object around."""
         if self.tagger is None:
             return None, ()
+        front = self.tagger.tag(pano, 0, Waypoint(0.0, 1.0))
+        # Only the front view's room is used: a tagger that lists objects alone skips the
+        # other views' rooms (for the simulator's tagger, most of tagging all 12 views).
+        lister = self.tagger if isinstance(self.tagger, ObjectLister) else None
         nearest: dict[str, float] = {}
-        room = None
         for view in range(NUM_VIEWS):
-            tags = self.tagger.tag(pano, view, Waypoint(view * 2 * math.pi / NUM_VIEWS, 1.0))
             if view == 0:
-                room = tags.room
-            for obj in tags.objects:
+                objects = front.objects
+            elif lister is not None:
+                objects = lister.view_objects(pano, view)
+            else:
+                target = Waypoint(view * 2 * math.pi / NUM_VIEWS, 1.0)
+                objects = self.tagger.tag(pano, view, target).objects
+            for obj in objects:
                 if obj.distance is not None:
                     nearest[obj.category] = min(obj.distance, nearest.get(obj.category, math.inf))
-        return room, tuple(sorted(nearest.items(), key=lambda kv: (kv[1], kv[0])))
+        return front.room, tuple(sorted(nearest.items(), key=lambda kv: (kv[1], kv[0])))
 
     def _localer_step(
         self,

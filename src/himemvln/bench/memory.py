@@ -1,11 +1,12 @@
 """``himemvln bench memory``: the Localer's cost per decision step, encoding excluded.
 
 One step = localize (cosine against every node, revisit-or-new, momentum update, edge) plus
-novelty and priority of 5 candidates. The memory is filled with random unit embeddings of the
-default encoder's width (EfficientNet-Lite0: 1280) directly, not through ``localize``, so
-building 10,000 nodes takes seconds rather than the O(n^2) of a real episode.
+novelty and priority of 5 candidates, from the 12 views of the default encoder
+(EfficientNet-Lite0: 1280-d) through its shipped feature space (centred, 256 directions:
+what the agent stores). The memory is filled with random unit embeddings directly, not through
+``localize``, so building 10,000 nodes takes seconds rather than the O(n^2) of a real episode.
 
-BLAS runs on one thread (through threadpoolctl when it is installed): a [n, 1280] x [1280, 6]
+BLAS runs on one thread (through threadpoolctl when it is installed): a [n, 256] x [256, 6]
 product is too small to gain from more, and on a busy machine waking a second BLAS thread
 costs milliseconds of scheduler latency, which is what the agent would see between the encoder
 and the navigator.
@@ -47,24 +48,49 @@ def _unit(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
     return x / np.linalg.norm(x, axis=-1, keepdims=True)
 
 
+def _panorama(rng: np.random.Generator, dim: int, space: Any) -> np.ndarray:
+    """12 random views of one new place. In the feature space: the encoder's mean plus a random
+    mix of its principal directions, so places differ there as real ones do (plain random
+    vectors all share the mean's residue and would all look alike)."""
+    if space is None or space.basis is None:
+        return rng.standard_normal((12, dim)).astype(np.float32)
+    z = rng.standard_normal((12, space.dim)).astype(np.float32)
+    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    return (space.scale * space.mean + z @ space.basis).astype(np.float32)
+
+
 def measure_localer(
     num_nodes: int, dim: int = 1280, repeats: int = 200, seed: int = 0
 ) -> dict[str, Any]:
-    """Time ``Localer.step`` on a memory of ``num_nodes`` nodes; milliseconds per step."""
-    from himemvln.memory import Localer
+    """Time ``Localer.step`` on a memory of ``num_nodes`` nodes; milliseconds per step.
+
+    The Localer works in the default encoder's shipped feature space when ``dim`` is that
+    encoder's width (the step then includes centring and projecting the 12 views), and on the
+    raw ``dim``-wide views otherwise.
+    """
+    from himemvln.memory import Localer, LocalerConfig
+    from himemvln.memory.feature_space import shipped_feature_space
 
     rng = np.random.default_rng(seed)
-    localer = Localer()
-    for i, e in enumerate(_unit(rng, (num_nodes, dim))):
-        localer.memory.add_node(e, step=i)
-    stored = localer.memory.embeddings()
+    space = shipped_feature_space("efficientnet-lite0")
+    if space is not None and space.input_dim != dim:
+        space = None
+    localer = Localer(LocalerConfig(feature_space=space))
+    stored_dim = space.dim if space is not None else dim
+    # Places the timed steps come back to: their location embeddings are stored first.
+    places = [_panorama(rng, dim, space) for _ in range(min(20, num_nodes))]
+    for i, views in enumerate(places):
+        localer.memory.add_node(localer._queries(views, [])[0], step=i)
+    for i, e in enumerate(_unit(rng, (max(0, num_nodes - len(places)), stored_dim))):
+        localer.memory.add_node(e, step=len(places) + i)
     # Half the steps revisit a stored place (momentum update), half see a new one (new node).
     panoramas = []
     for k in range(repeats):
-        views = _unit(rng, (12, dim))
         if k % 2 == 0:
-            views = np.repeat(stored[rng.integers(num_nodes)][None, :], 12, axis=0)
-            views = views + 0.01 * _unit(rng, (12, dim))
+            base = places[int(rng.integers(len(places)))]
+            views = base + 0.01 * rng.standard_normal((12, dim)).astype(np.float32)
+        else:
+            views = _panorama(rng, dim, space)
         panoramas.append(views)
     step = num_nodes
     for views in panoramas[:5]:  # warm-up: BLAS threads, caches
@@ -80,6 +106,8 @@ def measure_localer(
     return {
         "nodes": num_nodes,
         "dim": dim,
+        "stored_dim": stored_dim,
+        "feature_space": space.describe() if space is not None else "raw",
         "repeats": repeats,
         "median_ms": statistics.median(times),
         "p90_ms": times[int(0.9 * (len(times) - 1))],
@@ -119,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
         print_json({"bench": "memory", "blas_threads": blas_threads, "results": rows})
         return 0
     table = Table(
-        title=f"Localer step (localize + 5 candidates), dim {args.dim}, BLAS threads {blas_threads}"
+        title=f"Localer step (localize + 5 candidates), views {args.dim}-d, stored "
+        f"{rows[0]['stored_dim'] if rows else '?'}-d, BLAS threads {blas_threads}"
     )
     for col in ("nodes", "median ms", "p90 ms", "target ms", "ok"):
         table.add_column(col, justify="right")

@@ -66,12 +66,15 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--weights", choices=sorted(WEIGHT_PRESETS), default=None,
                         help="view-weight preset to score instead of the configured one")  # fmt: skip
-    parser.add_argument("--feature-mean", metavar="FILE|none", default=None,
-                        help="mean view embedding removed before comparing (default: the one "
-                             "the package ships for the encoder; none: raw features)")  # fmt: skip
-    parser.add_argument("--save-mean", metavar="FILE.npy", default=None,
-                        help="write the mean view embedding of these walks (for a new encoder "
-                             "or domain; use house-train, not the split you report on)")  # fmt: skip
+    parser.add_argument("--feature-space", metavar="FILE|none", default=None,
+                        help="space the views are compared in (default: the one the package "
+                             "ships for the encoder; none: raw features)")  # fmt: skip
+    parser.add_argument("--save-feature-space", metavar="FILE.npz", default=None,
+                        help="fit the space (mean, principal directions) on these walks and "
+                             "write it: for a new encoder or domain; use house-train, not the "
+                             "split you report on")  # fmt: skip
+    parser.add_argument("--basis-dim", type=int, default=256,
+                        help="principal directions kept by --save-feature-space (0: none)")
     parser.add_argument("--compare", action="store_true", help="score every weight preset too")
     parser.add_argument("--no-cache", action="store_true", help="render and encode afresh")
     parser.add_argument("--plot", metavar="FILE.png", help="histogram plot (matplotlib)")
@@ -343,8 +346,8 @@ def _print_report(
     hs, hn, hd = (_histogram(v, edges) for v in (same, near, diff))
     width = 18
     table = Table(title=f"cos(e_i, e_j) pairs: same place (<= 0.5 m) vs different (> 2 m); "
-                  f"{meta['encoder']}, {result['weights']}, feature mean "
-                  f"{meta['feature_mean']}")  # fmt: skip
+                  f"{meta['encoder']}, {result['weights']}, feature space "
+                  f"{meta['feature_space']}")  # fmt: skip
     for col in ("bin", "same", "", "different", ""):
         table.add_column(col)
     top_s, top_d = max(hs) or 1, max(hd) or 1
@@ -367,8 +370,8 @@ def _print_report(
         f"F1 {loc['f1']:.3f} (tp {loc['tp']}, fp {loc['fp']}, fn {loc['fn']}, wrong node "
         f"{loc['wrong_node']})"
     )
-    if meta.get("saved_mean"):
-        console.print(f"mean view embedding of these walks written to {meta['saved_mean']}")
+    if meta.get("saved_feature_space"):
+        console.print(f"feature space of these walks written to {meta['saved_feature_space']}")
     if compare:
         t = Table(title="view-weight presets")
         for col in ("preset", "pair thr", "pair F1", "best thr", "F1 at best", "F1 schedule"):
@@ -402,22 +405,23 @@ def _plot(path: str, result: dict[str, Any], meta: dict[str, Any]) -> None:
     plt.close(fig)
 
 
-def _feature_mean(option: str | None, encoder: str) -> tuple[np.ndarray | None, str]:
-    from himemvln.memory.feature_means import load_feature_mean, shipped_feature_mean
+def _feature_space(option: str | None, encoder: str) -> tuple[Any, str]:
+    from himemvln.memory.feature_space import FeatureSpace, shipped_feature_space
 
     if option is None:
-        mean = shipped_feature_mean(encoder)
-        return mean, ("shipped" if mean is not None else "none (none shipped for this encoder)")
+        space = shipped_feature_space(encoder)
+        if space is None:
+            return None, "none (none shipped for this encoder)"
+        return space, f"shipped: {space.describe()}"
     if option.lower() == "none":
         return None, "none"
-    return load_feature_mean(option), option
+    return FeatureSpace.load(option), option
 
 
-def _centred(walk: Any, mean: np.ndarray) -> Any:
+def _in_space(walk: Any, space: Any) -> Any:
     from himemvln.memory.calibration import Walk
-    from himemvln.memory.embedding import centre_views
 
-    return Walk(walk.name, centre_views(walk.views, mean), walk.positions)
+    return Walk(walk.name, space.apply(walk.views), walk.positions)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -425,6 +429,8 @@ def run(args: argparse.Namespace) -> int:
     from himemvln.errors import ConfigError
     from himemvln.memory import LocalerConfig, ViewWeights
 
+    if args.basis_dim < 0:
+        raise ConfigError("calibrate-localer: --basis-dim must be >= 0")
     if args.limit < 1 or args.wander_steps < 0 or args.gt_spacing <= 0:
         raise ConfigError("calibrate-localer: --limit >= 1, --wander-steps >= 0, --gt-spacing > 0")
     if not 0.0 <= args.back_prob <= 1.0:
@@ -435,14 +441,14 @@ def run(args: argparse.Namespace) -> int:
         args.encoder = DEFAULT_ENCODER
     walks = _walks(args, args.encoder)
     saved = None
-    if args.save_mean:
-        from himemvln.memory.feature_means import mean_view_embedding, save_feature_mean
+    if args.save_feature_space:
+        from himemvln.memory.feature_space import FeatureSpace
 
-        mean_all = mean_view_embedding(np.concatenate([w.views for w in walks]))
-        saved = str(save_feature_mean(args.save_mean, mean_all))
-    mean, mean_source = _feature_mean(args.feature_mean, args.encoder)
-    if mean is not None:
-        walks = [_centred(w, mean) for w in walks]
+        fitted = FeatureSpace.fit(np.concatenate([w.views for w in walks]), args.basis_dim or None)
+        saved = str(fitted.save(args.save_feature_space))
+    space, space_source = _feature_space(args.feature_space, args.encoder)
+    if space is not None:
+        walks = [_in_space(w, space) for w in walks]
     config = LocalerConfig()  # the walks are centred already: the Localer compares as given
     weights = config.view_weights
     if args.weights:
@@ -454,7 +460,7 @@ def run(args: argparse.Namespace) -> int:
             compare.append({"preset": name, **measure(walks, ViewWeights(offsets, w), config)})
     meta = {"split": args.split, "encoder": args.encoder, "episodes": len(walks) // 2,
             "walks": len(walks), "steps": sum(len(w) for w in walks),
-            "feature_mean": mean_source, "saved_mean": saved}  # fmt: skip
+            "feature_space": space_source, "saved_feature_space": saved}  # fmt: skip
     if args.plot:
         _plot(args.plot, result, meta)
     if args.json:

@@ -54,10 +54,10 @@ class LocalerSettings(_Section):
     enabled: bool = True
     initial_threshold: float = Field(0.85, gt=0.0, le=1.0)
     momentum: float = Field(0.15, ge=0.0, le=1.0)
-    # The encoder's mean view embedding removed before comparing: None takes the one the
-    # package ships for the encoder, "none" compares raw features, else a .npy path written
-    # by 'himemvln calibrate-localer --save-mean'.
-    feature_mean: str | None = None
+    # The space the Localer compares views in (centred, reduced): None takes the one the
+    # package ships for the encoder, "none" compares raw features, else a .npz written by
+    # 'himemvln calibrate-localer --save-feature-space'.
+    feature_space: str | None = None
 
 
 class GlobalerSettings(_Section):

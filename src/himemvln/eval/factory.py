@@ -11,14 +11,13 @@ import logging
 import os
 from pathlib import Path
 
-import numpy as np
-
 from himemvln.agent import AgentConfig, HiMemVLNAgent
 from himemvln.envs.base import NavEnv
 from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig, RunSettings
 from himemvln.eval.runner import EvalDataset
 from himemvln.memory import ThresholdSchedule
+from himemvln.memory.feature_space import FeatureSpace, shipped_feature_space
 
 log = logging.getLogger(__name__)
 
@@ -165,7 +164,7 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
             enabled=loc.enabled,
             momentum=loc.momentum,
             schedule=_shift_schedule(base.schedule, loc.initial_threshold),
-            feature_mean=_feature_mean(loc.feature_mean, config.encoder.name),
+            feature_space=_feature_space(loc.feature_space, config.encoder.name),
         )
     )
     glob = config.globaler
@@ -193,21 +192,20 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
     )
 
 
-def _feature_mean(option: str | None, encoder_name: str) -> np.ndarray | None:
-    """The mean view embedding the Localer removes (see ``memory.feature_means``)."""
-    from himemvln.memory.feature_means import load_feature_mean, shipped_feature_mean
-
+def _feature_space(option: str | None, encoder_name: str) -> FeatureSpace | None:
+    """The space the Localer compares views in (see ``memory.feature_space``)."""
     if option is not None:
-        return None if option.lower() == "none" else load_feature_mean(option)
-    mean = shipped_feature_mean(encoder_name)
-    if mean is None:
+        return None if option.lower() == "none" else FeatureSpace.load(option)
+    space = shipped_feature_space(encoder_name)
+    if space is None:
         log.warning(
-            "no feature mean ships for encoder %s: the Localer compares raw features, and the "
-            "0.85 schedule may merge distinct places; write one with 'himemvln "
-            "calibrate-localer --encoder %s --save-mean FILE' and set localer.feature_mean",
+            "no feature space ships for encoder %s: the Localer compares raw features, and "
+            "the 0.85 schedule may merge distinct places; write one with 'himemvln "
+            "calibrate-localer --encoder %s --save-feature-space FILE.npz' and set "
+            "localer.feature_space",
             encoder_name, encoder_name,
         )
-    return mean
+    return space
 
 
 def _shift_schedule(schedule: ThresholdSchedule, initial: float) -> ThresholdSchedule:

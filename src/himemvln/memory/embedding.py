@@ -3,8 +3,9 @@
 e_t = Norm(sum_{d in D_k} w_d * Norm(phi(I_t^d))): each view embedding is normalised first so a
 view with a large activation norm (a bright window, a textured wall) cannot dominate the sum,
 then the weighted sum is normalised again so cosine similarity is a plain dot product. Before
-that, the Localer removes the encoder's mean view embedding (``centre_views``; the mean ships
-with the package for the default encoder, see :mod:`himemvln.memory.feature_means`), so that
+that, the Localer removes the encoder's mean view embedding (``centre_views``, then a projection on its top
+principal directions; both ship with the package for the default encoder, see
+:mod:`himemvln.memory.feature_space`), so that
 its thresholds (the paper's 0.85) mean the same for any encoder.
 
 The paper gives no numbers; these come from ``himemvln calibrate-localer`` (house-val, 20
@@ -133,8 +134,8 @@ def centre_views(
     if v.shape[-1] != m.shape[0]:
         raise ConfigError(
             f"feature mean has {m.shape[0]} dims but the encoder gives {v.shape[-1]}: use the "
-            "mean of this encoder (himemvln calibrate-localer --encoder NAME --save-mean FILE) "
-            "or none"
+            "feature space of this encoder (himemvln calibrate-localer --encoder NAME "
+            "--save-feature-space FILE.npz, then localer.feature_space=FILE.npz) or none"
         )
     return normalize_rows(normalize_rows(v) - np.float32(scale) * m)
 

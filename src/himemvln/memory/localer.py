@@ -31,12 +31,11 @@ from himemvln.core.geometry import NUM_VIEWS
 from himemvln.core.types import Vec3
 from himemvln.memory.embedding import (
     CANDIDATE_WEIGHTS,
-    CENTRE_SCALE,
     LOCATION_WEIGHTS,
     ViewWeights,
-    centre_views,
     fan_embeddings,
 )
+from himemvln.memory.feature_space import FeatureSpace
 from himemvln.memory.graph import VisualGraphMemory
 
 PRIORITY_WORDS = ("high", "normal", "low")
@@ -53,11 +52,11 @@ class ThresholdSchedule:
 
     The default is the paper's start (0.85 while the graph has < 10 nodes), relaxed by 0.02
     at 10 and 40 nodes. It holds for embeddings whose cosines spread over [-1, 1]: the Localer
-    removes the encoder's mean view embedding first (``LocalerConfig.feature_mean``; raw pooled
+    removes the encoder's mean view embedding first (``LocalerConfig.feature_space``; raw pooled
     CNN features of one house are all alike, median 0.88 between rooms). Measured with
-    ``himemvln calibrate-localer`` (house-val, EfficientNet-Lite0, mean from house-train):
-    revisit F1 0.866 (P 0.909, R 0.826); on raw features this schedule scores F1 0.50 and
-    ``RAW_FEATURE_SCHEDULE`` 0.877.
+    ``himemvln calibrate-localer`` (house-val, EfficientNet-Lite0, feature space fitted on
+    house-train): revisit F1 0.869 (P 0.878, R 0.860); on raw features this schedule scores
+    F1 0.50 and ``RAW_FEATURE_SCHEDULE`` 0.877.
     """
 
     thresholds: tuple[float, ...] = (0.85, 0.83, 0.81)
@@ -104,21 +103,22 @@ class LocalerConfig:
     view_weights: ViewWeights = LOCATION_WEIGHTS
     candidate_weights: ViewWeights = CANDIDATE_WEIGHTS
     momentum: float = 0.15  # alpha of v <- Norm((1 - alpha) v + alpha e)
-    # The encoder's mean view embedding [D], removed from every view before the fans are built
-    # (see ``embedding.centre_views``); None compares the views as they come.
-    feature_mean: np.ndarray | None = field(default=None, compare=False, repr=False)
-    centre_scale: float = CENTRE_SCALE
+    # The encoder's fitted space (centring, then the top principal directions), applied to
+    # every view before the fans are built (see ``memory.feature_space``); None compares the
+    # views as they come.
+    feature_space: FeatureSpace | None = field(default=None, compare=False, repr=False)
     # Novelty n = clip((novelty_seen - s) / (novelty_seen - novelty_new), 0, 1) of the best
-    # similarity s of the candidate's fan to a stored node. Measured with EfficientNet-Lite0,
-    # centred (calibrate-localer walks of house-val; 10-90th percentiles): candidates leading
-    # to visited places s 0.46-0.75, to new ones 0.15-0.63 (AUC 0.83); novelty_new is the
-    # 25th percentile of the new ones, novelty_seen the 90th of the visited ones.
-    novelty_new: float = 0.30  # s at or below: novelty 1
-    novelty_seen: float = 0.75  # s at or above: novelty 0
+    # similarity s of the candidate's fan to a stored node. Measured with EfficientNet-Lite0
+    # in the shipped feature space (calibrate-localer walks of house-val; 10-90th
+    # percentiles): candidates leading to visited places s 0.48-0.77, to new ones 0.16-0.65
+    # (AUC 0.83); novelty_new is the 25th percentile of the new ones, novelty_seen the 90th
+    # of the visited ones.
+    novelty_new: float = 0.32  # s at or below: novelty 1
+    novelty_seen: float = 0.77  # s at or above: novelty 0
     # A candidate "looks visited" (its place is that node) at s >= candidate_visited (the 75th
     # percentile of visited); then priority = n / (1 + visit_penalty * (c - 1)) for a node
     # visited c times, else n.
-    candidate_visited: float = 0.69
+    candidate_visited: float = 0.72
     visit_penalty: float = 0.5
     high_priority: float = 0.5  # priority >= this: "high"
     low_priority: float = 0.2  # priority < this: "low"
@@ -202,8 +202,8 @@ class Localer:
     def _queries(self, view_embeddings: np.ndarray, centres: Sequence[int]) -> np.ndarray:
         """[1 + len(centres), D]: the location embedding, then one candidate fan per centre."""
         cfg = self.config
-        if cfg.feature_mean is not None:
-            view_embeddings = centre_views(view_embeddings, cfg.feature_mean, cfg.centre_scale)
+        if cfg.feature_space is not None:
+            view_embeddings = cfg.feature_space.apply(view_embeddings)
         loc = fan_embeddings(view_embeddings, cfg.view_weights, [0])
         fans = fan_embeddings(view_embeddings, cfg.candidate_weights, centres)
         return np.concatenate([loc, fans], axis=0)

@@ -189,7 +189,10 @@ class HeuristicNavigator:
         queries |= {v for lm in self._final_targets for v in landmark_variants(lm)} | {"stairs"}
         keys = {label for c in step.candidates for label, _ in c.objects}
         keys |= {c.room for c in step.candidates if c.room}
-        keys |= {c.text for c in step.candidates if c.text and not c.objects}
+        # A candidate's text line stands in only when it names no object and no room (see
+        # _landmark_score); it differs every step, so embedding it otherwise was a wasted
+        # MiniLM pass (20-40 ms) on most steps.
+        keys |= {c.text for c in step.candidates if c.text and not c.objects and not c.room}
         keys |= {label for label, _ in step.visible_objects}
         if step.current_room:
             keys.add(step.current_room)

@@ -6,6 +6,7 @@ the encoders) load when built, through :func:`make_waypoint_predictor` / :func:`
 
 from himemvln.perception.describe import (
     CandidateDescription,
+    ObjectLister,
     SimSemanticsTagger,
     SpatialDescriber,
     Tagger,
@@ -28,7 +29,8 @@ from himemvln.perception.waypoints import DepthWaypointPredictor, WaypointPredic
 
 __all__ = [
     "ENCODERS", "TAGGERS", "WAYPOINT_PREDICTORS", "CandidateDescription",
-    "DepthWaypointPredictor", "ImageEncoder", "SimSemanticsTagger", "SpatialDescriber", "Tagger",
-    "VLMTagger", "ViewTags", "VisibleObject", "WaypointPredictor", "candidates_text",
-    "describe_candidates", "make_encoder", "make_tagger", "make_waypoint_predictor",
+    "DepthWaypointPredictor", "ImageEncoder", "ObjectLister", "SimSemanticsTagger",
+    "SpatialDescriber", "Tagger", "VLMTagger", "ViewTags", "VisibleObject", "WaypointPredictor",
+    "candidates_text", "describe_candidates", "make_encoder", "make_tagger",
+    "make_waypoint_predictor",
 ]  # fmt: skip

@@ -17,7 +17,7 @@ from collections.abc import Callable
 from himemvln.agent import HiMemVLNAgent
 from himemvln.core import Panorama, Waypoint
 from himemvln.eval.config import EvalConfig
-from himemvln.perception import SimSemanticsTagger, Tagger, ViewTags
+from himemvln.perception import SimSemanticsTagger, ViewTags, VisibleObject
 
 log = logging.getLogger(__name__)
 
@@ -26,7 +26,7 @@ class SemanticsOptionalTagger:
     """The simulator's tagger where a panorama has semantic ids; nothing where it has none
     (the same descriptions as no tagger at all: geometry only)."""
 
-    def __init__(self, inner: Tagger) -> None:
+    def __init__(self, inner: SimSemanticsTagger) -> None:
         self.inner = inner
         self.name = getattr(inner, "name", "sim")
         self._warned = False
@@ -38,6 +38,12 @@ class SemanticsOptionalTagger:
                 self._warned = True
             return ViewTags()
         return self.inner.tag(panorama, view, target)
+
+    def view_objects(self, panorama: Panorama, view: int) -> tuple[VisibleObject, ...]:
+        """The inner tagger's per-panorama object lists (the agent's fast surroundings path)."""
+        if panorama.semantic is None:
+            return ()
+        return self.inner.view_objects(panorama, view)
 
 
 def build_served_agent(config: EvalConfig) -> HiMemVLNAgent:

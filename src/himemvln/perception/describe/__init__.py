@@ -7,6 +7,7 @@ from himemvln.perception.describe.candidates import (
 )
 from himemvln.perception.describe.spatial import SpatialDescriber, SpatialFact
 from himemvln.perception.describe.taggers import (
+    ObjectLister,
     RAMTagger,
     SimSemanticsTagger,
     Tagger,
@@ -16,7 +17,7 @@ from himemvln.perception.describe.taggers import (
 )
 
 __all__ = [
-    "CandidateDescription", "RAMTagger", "SimSemanticsTagger", "SpatialDescriber",
-    "SpatialFact", "Tagger", "VLMTagger", "ViewTags", "VisibleObject", "candidates_text",
-    "describe_candidates",
+    "CandidateDescription", "ObjectLister", "RAMTagger", "SimSemanticsTagger",
+    "SpatialDescriber", "SpatialFact", "Tagger", "VLMTagger", "ViewTags", "VisibleObject",
+    "candidates_text", "describe_candidates",
 ]  # fmt: skip

@@ -9,6 +9,7 @@ worded relative to the view's centre.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,12 +28,79 @@ class SpatialFact:
 
 
 def _resample_mask(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Nearest-neighbour resize of a boolean mask to the depth image's size."""
+    """Nearest-neighbour resize of a mask (or an id image) to the depth image's size."""
     if mask.shape == shape:
         return mask
     rows = (np.arange(shape[0]) * mask.shape[0] // shape[0]).astype(np.int64)
     cols = (np.arange(shape[1]) * mask.shape[1] // shape[1]).astype(np.int64)
     return mask[np.ix_(rows, cols)]
+
+
+@dataclass(frozen=True, eq=False)
+class IdRuns:
+    """A stack of id images [V, H, W] as runs of equal ids along image rows, with the table
+    of distinct (view, id) and their pixel counts.
+
+    Segmentation comes in long runs (a few thousand in a 256 x 256 view), so counting ids and
+    collecting one object's pixels work on the runs instead of sorting or scanning every
+    pixel again; a run never crosses a row, so its pixels' columns are consecutive.
+    """
+
+    width: int
+    starts: np.ndarray  # per run: flat index (into the stack) of its first pixel, ascending
+    lengths: np.ndarray  # per run: pixels
+    entry: np.ndarray  # per run: its row in the table
+    views: np.ndarray  # the table, sorted by (view, id): view,
+    ids: np.ndarray  # id,
+    counts: np.ndarray  # and pixels, i.e. np.unique(images[view], return_counts=True)
+
+    @classmethod
+    def of(cls, images: np.ndarray) -> IdRuns:
+        _, h, w = images.shape
+        flat = images.ravel()
+        if flat.size == 0:
+            none = np.zeros(0, np.int64)
+            return cls(w, none, none, none, none, none, none)
+        change = flat[1:] != flat[:-1]
+        change[w - 1 :: w] = True  # every row (so every view) starts a new run
+        starts = np.concatenate(([0], np.flatnonzero(change) + 1))
+        lengths = np.diff(starts, append=flat.size)
+        run_ids = flat[starts].astype(np.int64)
+        lo = int(run_ids.min())
+        span = int(run_ids.max()) - lo + 1
+        keys = (starts // (h * w)) * span + (run_ids - lo)  # (view, id), ordered
+        if len(images) * span <= 1 << 20:  # ids in a modest range: count without sorting
+            per_key = np.bincount(keys, weights=lengths, minlength=len(images) * span)
+            table = np.flatnonzero(per_key)
+            entry = (np.cumsum(per_key > 0) - 1)[keys]
+            counts = per_key[table]
+        else:
+            table, entry = np.unique(keys, return_inverse=True)
+            counts = np.bincount(entry, weights=lengths, minlength=table.size)
+        # sums of ints below 2**53 are exact in float64
+        return cls(w, starts, lengths, entry, table // span, table % span + lo,
+                   counts.astype(np.int64))  # fmt: skip
+
+    def view_entries(self, view: int) -> range:
+        """The table rows of one view."""
+        lo, hi = np.searchsorted(self.views, (view, view + 1))
+        return range(int(lo), int(hi))
+
+    def pixels(self, entries: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Flat indices (into the stack) and columns of the pixels of the given (distinct)
+        table rows: one row's pixels after another's, each in ascending order."""
+        group = np.full(self.ids.size, -1)
+        group[list(entries)] = np.arange(len(entries))
+        run_group = group[self.entry]
+        chosen = np.flatnonzero(run_group >= 0)
+        runs = chosen[np.argsort(run_group[chosen], kind="stable")]  # by row, then position
+        starts, lengths = self.starts[runs], self.lengths[runs]
+        ends = np.cumsum(lengths)
+        step = np.arange(int(ends[-1]) if ends.size else 0)
+        shift = np.repeat(ends - lengths, lengths)  # where each run begins in the output
+        first_col = starts % self.width
+        idx = np.repeat(starts, lengths) + (step - shift)
+        return idx, np.repeat(first_col, lengths) + (step - shift)
 
 
 class SpatialDescriber:
@@ -75,6 +143,48 @@ class SpatialDescriber:
         return SpatialFact(self._median_range(depth, rows, cols, hfov_deg), bearing,
                            self.relation(bearing))  # fmt: skip
 
+    def locate_ids(
+        self, depth: np.ndarray, ids: np.ndarray, instances: Sequence[int], hfov_deg: float
+    ) -> list[SpatialFact]:
+        """``[locate(depth, ids == i, hfov_deg) for i in instances]``, with the same numbers,
+        for a view's id image (any resolution), in one pass over the view."""
+        h, w = depth.shape
+        runs = IdRuns.of(_resample_mask(ids, (h, w))[None])
+        found = {int(i): k for k, i in enumerate(runs.ids.tolist())}
+        present = [inst for inst in dict.fromkeys(instances) if inst in found]  # distinct
+        facts = dict(zip(present, self.locate_runs(
+            depth[None], runs, [found[i] for i in present], hfov_deg), strict=True))  # fmt: skip
+        # an id lost at depth resolution (a sliver): locate's own fallback
+        return [facts[i] if i in facts else self.locate(depth, ids == i, hfov_deg)
+                for i in instances]  # fmt: skip
+
+    def locate_runs(
+        self, depth: np.ndarray, runs: IdRuns, entries: Sequence[int], hfov_deg: float
+    ) -> list[SpatialFact]:
+        """What ``locate`` says of each (view, id) in ``entries`` (rows of the table of
+        ``runs``, an id stack at the resolution of ``depth`` [V, H, W]), with the same
+        numbers: all of them at once, from the runs, with no mask or ``np.nonzero``."""
+        if not entries:
+            return []
+        w = depth.shape[-1]
+        idx, cols = runs.pixels(entries)
+        sizes = runs.counts[list(entries)]
+        ends = np.cumsum(sizes).tolist()
+        z = depth.ravel()[idx]
+        read = z > 0
+        all_read = bool(read.all())
+        f = (w / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+        inv_cos = np.sqrt(1.0 + ((np.arange(w) + 0.5 - w / 2.0) / f) ** 2)  # as _median_range
+        # float32 * float64 promotes first: the products _median_range takes the median of
+        ranges = z * inv_cos[cols]
+        facts = []
+        for start, end in zip([0, *ends[:-1]], ends, strict=True):
+            bearing = self.column_bearing(_median(cols[start:end]), w, hfov_deg)
+            rng = ranges[start:end] if all_read else ranges[start:end][read[start:end]]
+            distance = _median(rng) if rng.size else None
+            facts.append(SpatialFact(distance, bearing, self.relation(bearing)))
+        return facts
+
     def locate_region(self, depth: np.ndarray, relation: str, hfov_deg: float) -> SpatialFact:
         """Range to whatever fills the centre rows of the left, middle or right third."""
         if relation not in RELATIONS:
@@ -100,3 +210,15 @@ class SpatialDescriber:
         f = (w / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
         inv_cos = np.sqrt(1.0 + ((cols[ok] + 0.5 - w / 2.0) / f) ** 2)
         return float(np.median(z[ok] * inv_cos))
+
+
+def _median(values: np.ndarray) -> float:
+    """``float(np.median(values))`` (the middle value, or the mean of the middle two) by
+    partitioning alone: np.median's own overhead is most of its cost on a few thousand
+    values. ``values`` must be non-empty and free of NaN."""
+    n = values.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(values, k)[k])
+    part = np.partition(values, (k - 1, k))
+    return (float(part[k - 1]) + float(part[k])) / 2.0

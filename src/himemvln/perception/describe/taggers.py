@@ -17,7 +17,7 @@ import io
 import json
 import logging
 import re
-from collections import Counter
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +27,7 @@ import numpy as np
 
 from himemvln.core import VIEW_SPACING, Panorama, Waypoint, wrap_angle
 from himemvln.errors import CheckpointError, ConfigError, MissingExtraError
-from himemvln.perception.describe.spatial import RELATIONS, SpatialDescriber
+from himemvln.perception.describe.spatial import RELATIONS, IdRuns, SpatialDescriber
 
 logger = logging.getLogger(__name__)
 
@@ -71,8 +71,21 @@ class Tagger(Protocol):
     def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags: ...
 
 
+@runtime_checkable
+class ObjectLister(Protocol):
+    """A tagger that can also list a view's objects alone, i.e. ``tag(...).objects`` without
+    the room, which costs a look at the target's floor (and objects do not depend on it)."""
+
+    def view_objects(self, panorama: Panorama, view: int) -> tuple[VisibleObject, ...]: ...
+
+
 class SimSemanticsTagger:
-    """Objects from the panorama's instance ids and label table (the stand-in for RAM)."""
+    """Objects from the panorama's instance ids and label table (the stand-in for RAM).
+
+    A decision step tags the candidates' views and then all 12 views (the agent's
+    surroundings), so each view's objects are worked out once per panorama and kept until
+    the next panorama comes; only the room, which depends on the target, is redone per call.
+    """
 
     name = "sim"
 
@@ -88,6 +101,7 @@ class SimSemanticsTagger:
         self.max_objects = max_objects
         self.skip = frozenset(s.lower() for s in skip)
         self.describer = describer or SpatialDescriber()
+        self._cache: _PanoramaCache | None = None
 
     def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags:
         if panorama.semantic is None:
@@ -95,78 +109,175 @@ class SimSemanticsTagger:
                 "SimSemanticsTagger needs Panorama.semantic (instance ids); this panorama has "
                 "none: use the 'vlm' or 'ram' tagger on real images"
             )
-        sem = panorama.semantic[view]
-        ids, counts = np.unique(sem, return_counts=True)
-        total = float(sem.size)
-        objects = []
-        for inst, count in sorted(zip(ids.tolist(), counts.tolist(), strict=True),
-                                  key=lambda ic: -ic[1]):  # fmt: skip
-            label = panorama.labels.get(int(inst))
-            share = count / total
-            if label is None or share < self.min_share or label.category.lower() in self.skip:
-                continue
-            fact = self.describer.locate(panorama.depth[view], sem == inst, panorama.hfov_deg)
-            objects.append(
-                VisibleObject(label.category, fact.distance, fact.relation, share, int(inst))
-            )
-            if len(objects) >= self.max_objects:
-                break
-        return ViewTags(tuple(objects), self._room(panorama, view, target))
+        objects = self.view_objects(panorama, view)
+        return ViewTags(objects, self._room(panorama, view, target, self._cache_for(panorama)))
 
-    def _room(self, panorama: Panorama, view: int, target: Waypoint | None) -> str | None:
+    def view_objects(self, panorama: Panorama, view: int) -> tuple[VisibleObject, ...]:
+        """``tag(panorama, view).objects``: all views' are worked out together, once per
+        panorama (a decision step needs them all)."""
+        if panorama.semantic is None:
+            return self.tag(panorama, view).objects  # tag's error message
+        cache = self._cache_for(panorama)
+        if cache.objects is None:
+            cache.objects = self._objects(panorama)
+        return cache.objects[view]
+
+    def _cache_for(self, panorama: Panorama) -> _PanoramaCache:
+        # A weak reference: the cache never keeps a panorama alive, and a new panorama that
+        # happens to get a dead one's id() is not mistaken for it.
+        cache = self._cache
+        if cache is None or cache.panorama() is not panorama:
+            cache = self._cache = _PanoramaCache.of(panorama)
+        return cache
+
+    def _objects(self, panorama: Panorama) -> list[tuple[VisibleObject, ...]]:
+        """Each view's objects, largest first: labelled, not structural, at least min_share."""
+        sem, depth = panorama.semantic, panorama.depth
+        assert sem is not None
+        runs = IdRuns.of(sem)
+        total = float(sem[0].size)
+        picks = [self._pick(panorama, runs, view, total) for view in range(sem.shape[0])]
+        if sem.shape[1:] == depth.shape[1:]:
+            rows = [row for picked in picks for _, _, _, row in picked]
+            facts = self.describer.locate_runs(depth, runs, rows, panorama.hfov_deg)
+        else:  # located at the depth's resolution, one view at a time
+            facts = [
+                fact for view, picked in enumerate(picks)
+                for fact in self.describer.locate_ids(
+                    depth[view], sem[view], [inst for inst, *_ in picked], panorama.hfov_deg)
+            ]  # fmt: skip
+        objects, done = [], 0
+        for picked in picks:
+            view_facts = facts[done : done + len(picked)]
+            done += len(picked)
+            objects.append(tuple(
+                VisibleObject(name, fact.distance, fact.relation, share, inst)
+                for (inst, name, share, _), fact in zip(picked, view_facts, strict=True)
+            ))  # fmt: skip
+        return objects
+
+    def _pick(
+        self, panorama: Panorama, runs: IdRuns, view: int, total: float
+    ) -> list[tuple[int, str, float, int]]:
+        """(id, category, share, table row) of the view's objects, largest first."""
+        rows = runs.view_entries(view)
+        ids = runs.ids[rows.start : rows.stop].tolist()
+        counts = runs.counts[rows.start : rows.stop].tolist()
+        picked: list[tuple[int, str, float, int]] = []
+        # largest first; equal counts in id order, as np.unique lists them
+        for k in sorted(range(len(ids)), key=lambda k: -counts[k]):
+            share = counts[k] / total
+            if share < self.min_share:
+                break  # every later id is as small
+            label = panorama.labels.get(ids[k])
+            if label is None or label.category.lower() in self.skip:
+                continue
+            picked.append((ids[k], label.category, share, rows.start + k))
+            if len(picked) >= self.max_objects:
+                break
+        return picked
+
+    def _room(
+        self, panorama: Panorama, view: int, target: Waypoint | None, cache: _PanoramaCache
+    ) -> str | None:
         """The room of the floor where the target lands; else the view's most-seen room."""
         assert panorama.semantic is not None
-        sem = panorama.semantic[view]
-        rooms = {i: lab.room for i, lab in panorama.labels.items() if lab.room}
+        rooms, floor_ids = cache.rooms, cache.floor_ids
         if not rooms:
             return None
-        floor_ids = [
-            i for i, lab in panorama.labels.items() if lab.category == "floor" and lab.room
-        ]
         if target is not None and floor_ids:
-            room = self._floor_room_at(panorama, view, target, floor_ids)
+            room = self._floor_room_at(panorama, view, target, cache)
             if room is not None:
                 return room
+        sem = panorama.semantic[view]
         w = sem.shape[1]
         centre = sem[:, w // 3 : 2 * w // 3]
-        pool = centre[np.isin(centre, floor_ids)] if floor_ids else centre.ravel()
-        if pool.size == 0:
-            pool = centre[np.isin(centre, list(rooms))]
-        counts = Counter(rooms[int(i)] for i in pool.tolist() if int(i) in rooms)
-        return counts.most_common(1)[0][0] if counts else None
+        # Pixel counts per id stand in for counting room names pixel by pixel.
+        ids, counts = np.unique(centre, return_counts=True)
+        present = list(zip(ids.tolist(), counts.tolist(), strict=True))
+        floors = set(floor_ids)
+        pool = [p for p in present if p[0] in floors] if floors else present
+        if not pool:
+            pool = [p for p in present if p[0] in rooms]
+        tally: dict[str, list[int]] = {}  # room -> its ids in the pool
+        pixels: dict[str, int] = {}
+        for inst, n in pool:
+            room = rooms.get(inst)
+            if room is not None:
+                tally.setdefault(room, []).append(inst)
+                pixels[room] = pixels.get(room, 0) + n
+        if not tally:
+            return None
+        most = max(pixels.values())
+        tied = [room for room, n in pixels.items() if n == most]
+        if len(tied) == 1:
+            return tied[0]
+        # A tie goes to the room seen first in the strip (what Counter.most_common(1) picks).
+        flat = centre.ravel()
+        first = {room: min(int(np.argmax(flat == i)) for i in tally[room]) for room in tied}
+        return min(tied, key=first.__getitem__)
 
     def _floor_room_at(
-        self, panorama: Panorama, view: int, target: Waypoint, floor_ids: list[int]
+        self, panorama: Panorama, view: int, target: Waypoint, cache: _PanoramaCache
     ) -> str | None:
         assert panorama.semantic is not None
         sem = panorama.semantic[view]
         depth = panorama.depth[view]
-        floor = _resample(np.isin(sem, floor_ids), depth.shape)
-        ids = _resample_ids(sem, depth.shape)
         h, w = depth.shape
         f = (w / 2.0) / np.tan(np.radians(panorama.hfov_deg) / 2.0)
         bearing = wrap_angle(target.angle - view * VIEW_SPACING)
-        col = int(np.clip(round(w / 2.0 - f * np.tan(bearing) - 0.5), 0, w - 1))
+        col = min(max(round(w / 2.0 - f * np.tan(bearing) - 0.5), 0), w - 1)  # np.clip, faster
         band = slice(max(0, col - w // 32), min(w, col + w // 32 + 1))
-        rows, cols = np.nonzero(floor[:, band])
+        # Only the band around the target's column matters: resample and test just that.
+        ids = _resample_band(sem, (h, w), band)
+        rows, local = np.nonzero(cache.is_floor(ids))
         if rows.size == 0:
             return None
-        cols = cols + band.start
+        cols = local + band.start
         rng = depth[rows, cols] * np.sqrt(1.0 + ((cols + 0.5 - w / 2.0) / f) ** 2)
         best = int(np.argmin(np.abs(rng - target.distance)))
-        label = panorama.labels.get(int(ids[rows[best], cols[best]]))
+        label = panorama.labels.get(int(ids[rows[best], local[best]]))
         return label.room if label is not None else None
 
 
-def _resample(mask: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    return _resample_ids(mask, shape).astype(bool)
+@dataclass(eq=False)
+class _PanoramaCache:
+    """One panorama's label look-ups and per-view objects (see SimSemanticsTagger)."""
+
+    panorama: weakref.ref[Panorama]
+    rooms: dict[int, str]  # id -> room, for the labels that have one
+    floor_ids: list[int]  # floor ids with a room
+    objects: list[tuple[VisibleObject, ...]] | None = None  # per view
+    floor_table: np.ndarray | None = None  # label id -> is a floor id, over 0..max(labels)
+
+    @classmethod
+    def of(cls, panorama: Panorama) -> _PanoramaCache:
+        labels = panorama.labels
+        floor_ids = [i for i, lab in labels.items() if lab.category == "floor" and lab.room]
+        table = None
+        if floor_ids and min(labels) >= 0 and max(labels) < 1 << 20:
+            table = np.zeros(max(labels) + 1, bool)
+            table[floor_ids] = True
+        return cls(
+            weakref.ref(panorama), {i: lab.room for i, lab in labels.items() if lab.room},
+            floor_ids, floor_table=table,
+        )  # fmt: skip
+
+    def is_floor(self, ids: np.ndarray) -> np.ndarray:
+        """``np.isin(ids, floor_ids)``; a table look-up where every id falls inside the
+        table (np.isin's own overhead is most of its cost on a narrow band)."""
+        table = self.floor_table
+        if table is not None and ids.size and ids.min() >= 0 and ids.max() < table.size:
+            return table[ids]
+        return np.isin(ids, self.floor_ids)
 
 
-def _resample_ids(a: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def _resample_band(a: np.ndarray, shape: tuple[int, int], band: slice) -> np.ndarray:
+    """Columns ``band`` of ``a`` resized (nearest neighbour) to ``shape``."""
     if a.shape == shape:
-        return a
+        return a[:, band]
     rows = np.arange(shape[0]) * a.shape[0] // shape[0]
-    cols = np.arange(shape[1]) * a.shape[1] // shape[1]
+    cols = np.arange(band.start, band.stop) * a.shape[1] // shape[1]
     return a[np.ix_(rows, cols)]
 
 

@@ -69,18 +69,24 @@ def free_range_profile(
     inv_cos, v_over_f, bins = _pixel_geometry(
         height, width, float(hfov_deg), config.row_stride, config.fine_bins
     )
-    z = depth[:, :: config.row_stride, :].astype(np.float64)  # [12, R, W]
+    # The numbers are those of the plain float64 formulas, with one float64 image (h) instead
+    # of a dozen: those 3 MB temporaries, page-faulted in afresh every step, were most of the
+    # time. z stays float32; it is promoted exactly wherever float64 matters.
+    z = depth[:, :: config.row_stride, :]  # [12, R, W]
+    m = config.min_obstacle_height
     valid = z > 0.0
-    far = z >= 0.99 * max_depth
-    rng = z * inv_cos[None, None, :]
-    h = config.camera_height - z * v_over_f[None, :, None]
-    obstacle = valid & ~far & ((h > config.min_obstacle_height) & (h < config.max_obstacle_height))
-    obstacle |= valid & ~far & (h < -config.min_obstacle_height)
-    seen_free = valid & (far | (np.abs(h) <= config.min_obstacle_height))
-    obstacle_min = np.where(obstacle, rng, np.inf).min(axis=1)  # [12, W]
-    hidden = _occluded_near(obstacle, h, z, rng, v_over_f, config)
-    obstacle_min = np.minimum(obstacle_min, hidden).ravel()
-    floor_max = np.where(seen_free, rng, -np.inf).max(axis=1).ravel()
+    far = z >= np.float64(0.99 * max_depth)  # a float64 compare, as against float64 depths
+    h = z * v_over_f[None, :, None]
+    np.subtract(config.camera_height, h, out=h)
+    near = valid & ~far
+    obstacle = near & (((h > m) & (h < config.max_obstacle_height)) | (h < -m))
+    seen_free = valid & (far | ((h <= m) & (h >= -m)))  # |h| <= m
+    # A column's min/max of z * inv_cos is its min/max of z times inv_cos (> 0): rounding is
+    # monotonic, so the range image itself is never needed.
+    nearest = np.min(z, axis=1, where=obstacle, initial=np.inf) * inv_cos[None, :]
+    hidden = _occluded_near(obstacle, h, z, inv_cos, v_over_f, config)
+    obstacle_min = np.minimum(nearest, hidden).ravel()
+    floor_max = (np.max(z, axis=1, where=seen_free, initial=-np.inf) * inv_cos[None, :]).ravel()
     flat_bins = bins.ravel()
     obs = np.full(config.fine_bins, np.inf)
     np.minimum.at(obs, flat_bins, obstacle_min)
@@ -94,7 +100,7 @@ def free_range_profile(
 
 
 def _occluded_near(
-    obstacle: np.ndarray, h: np.ndarray, z: np.ndarray, rng: np.ndarray,
+    obstacle: np.ndarray, h: np.ndarray, z: np.ndarray, inv_cos: np.ndarray,
     v_over_f: np.ndarray, config: FreeSpaceConfig,
 ) -> np.ndarray:  # fmt: skip
     """Per (view, column): where a low obstacle may reach, nearer than any pixel saw it.
@@ -110,10 +116,11 @@ def _occluded_near(
     both = obstacle[:, i, :] & obstacle[:, j, :]
     same_height = np.abs(h[:, i, :] - h[:, j, :]) < config.flat_tolerance
     horizontal_ratio = v_over_f[i] / v_over_f[j]  # z_j / z_i for a horizontal surface
+    z_i = z[:, i, :].astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = z[:, j, :] / z[:, i, :]
+        ratio = z[:, j, :].astype(np.float64) / z_i
     horizontal = ratio > 0.5 * (1.0 + horizontal_ratio)
-    near = rng[:, i, :] * config.occluded_fraction
+    near = z_i * inv_cos[None, :] * config.occluded_fraction
     return np.where(both & same_height & horizontal, near, np.inf)
 
 
@@ -150,16 +157,32 @@ def corridor_reach(
     beyond what was seen.
     """
     n = free.shape[0]
-    point_angles = np.arange(n) * (2 * math.pi / n)
-    delta = point_angles[None, :] - query_angles[:, None]  # [Q, n]
-    radius = clearance + clearance_per_metre * free[None, :]  # [1, n]
-    along = free[None, :] * np.cos(delta)
-    lateral = np.abs(free[None, :] * np.sin(delta))
-    inside = free[None, :] <= radius
-    blocks = (along > 1e-3) & (lateral < radius)
-    stop = along - np.sqrt(np.maximum(radius**2 - lateral**2, 0.0))
-    stop = np.where(inside, 0.0, stop)
-    reach = np.where(blocks, stop, np.inf).min(axis=1)
+    query_angles = np.ascontiguousarray(query_angles, dtype=np.float64)
+    cos_delta, abs_sin_delta = _offset_trig(n, query_angles.tobytes())  # [Q, n]
+    radius = clearance + clearance_per_metre * free  # [n]
+    along = free[None, :] * cos_delta
+    # |free * sin| exactly: a product's magnitude does not depend on the signs
+    lateral = np.abs(free)[None, :] * abs_sin_delta
+    blocks = (along > 1e-3) & (lateral < radius[None, :])
+    # The stop distance only where a point blocks (about one pair in 13).
+    q, p = np.nonzero(blocks)
+    r = radius[p]
+    stop = along[q, p] - np.sqrt(np.maximum(r**2 - lateral[q, p] ** 2, 0.0))
+    stop = np.where(free[p] <= r, 0.0, stop)  # the point is inside the disc already
+    reach = np.full(query_angles.shape[0], np.inf)
+    np.minimum.at(reach, q, stop)
     own = np.round(query_angles / (2 * math.pi / n)).astype(np.int64) % n
     reach = np.minimum(reach, free[own] - clearance)
     return np.maximum(reach, 0.0)
+
+
+@lru_cache(maxsize=8)
+def _offset_trig(n: int, query: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """cos and |sin| of (fine bin angle - query angle), [Q, n]: the same every step for the
+    predictor's fixed query angles, and the trigonometry was most of corridor_reach's time."""
+    query_angles = np.frombuffer(query, dtype=np.float64)
+    point_angles = np.arange(n) * (2 * math.pi / n)
+    delta = point_angles[None, :] - query_angles[:, None]
+    cos_delta, abs_sin_delta = np.cos(delta), np.abs(np.sin(delta))
+    cos_delta.flags.writeable = abs_sin_delta.flags.writeable = False  # shared by every call
+    return cos_delta, abs_sin_delta
