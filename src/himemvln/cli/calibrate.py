@@ -58,6 +58,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--split", default="house-val", help="house split (default house-val)")
     parser.add_argument("--limit", type=int, default=20, help="episodes, round-robin over houses")
     parser.add_argument("--encoder", default=None, help="image encoder (default: the default)")
+    parser.add_argument("--checkpoint", default=None,
+                        help="openclip: local checkpoint file or directory")  # fmt: skip
+    parser.add_argument("--model", default=None, help="openclip: architecture, e.g. ViT-B-16")
     parser.add_argument("--wander-steps", type=int, default=30, help="moves of a wandering path")
     parser.add_argument("--gt-spacing", type=float, default=1.0, help="metres between gt poses")
     parser.add_argument("--back-prob", type=float, default=0.3, help="chance a move heads back")
@@ -188,10 +191,16 @@ class WalkEncoder:
     """Renders poses in a house and encodes the 12 views; caches whole walks as .npz."""
 
     def __init__(
-        self, env: Any, encoder_name: str, cache_dir: Path | None, houses_dir: Path
+        self,
+        env: Any,
+        encoder_name: str,
+        cache_dir: Path | None,
+        houses_dir: Path,
+        encoder_options: dict[str, Any] | None = None,
     ) -> None:
         self.env = env
         self.encoder_name = encoder_name
+        self.encoder_options = encoder_options or {}
         self.cache_dir = cache_dir
         self.houses_dir = houses_dir
         self._encoder: Any = None
@@ -199,7 +208,10 @@ class WalkEncoder:
     def _key(self, scene_id: str, poses: Sequence[Pose2]) -> str:
         spec = self.houses_dir / f"{scene_id.rsplit('/', 1)[-1]}.json"
         house = hashlib.sha1(spec.read_bytes()).hexdigest() if spec.is_file() else scene_id
-        raw = json.dumps([house, self.encoder_name, scene_id,
+        # options (an open_clip checkpoint) join the key only when given, so the default
+        # encoder's cached walks stay valid
+        encoder = [self.encoder_name, *sorted(map(str, self.encoder_options.items()))]
+        raw = json.dumps([house, *encoder, scene_id,
                           [[round(v, 4) for v in p] for p in poses]])  # fmt: skip
         return hashlib.sha1(raw.encode()).hexdigest()[:16]
 
@@ -207,7 +219,7 @@ class WalkEncoder:
         if self._encoder is None:
             from himemvln.perception.registry import make_encoder
 
-            self._encoder = make_encoder(self.encoder_name)
+            self._encoder = make_encoder(self.encoder_name, **self.encoder_options)
         return self._encoder
 
     def encode(
@@ -251,7 +263,8 @@ def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
     gt = load_ground_truth(files.gt_path)
     cache = None if args.no_cache else cache_root() / "calibration" / args.split / encoder_name
     env = HouseEnv(house_spec_provider(files.houses_dir))
-    enc = WalkEncoder(env, encoder_name, cache, files.houses_dir)
+    options = {k: v for k, v in (("checkpoint", args.checkpoint), ("model", args.model)) if v}
+    enc = WalkEncoder(env, encoder_name, cache, files.houses_dir, options)
     plans: list[tuple[str, str, list[Pose2]]] = []
     for k, ep in enumerate(episodes):
         if ep.episode_id not in gt:

@@ -90,7 +90,12 @@ def outcome_to_line(outcome: EpisodeOutcome, episode: Episode, seed: int) -> dic
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(config_data: dict[str, Any], dataset: EvalDataset, torch_threads: int) -> None:
+def _init_worker(
+    config_data: dict[str, Any],
+    dataset: EvalDataset,
+    torch_threads: int,
+    blas_threads: int | None = None,
+) -> None:
     from himemvln.eval.factory import build_agent, build_env
 
     try:
@@ -99,6 +104,12 @@ def _init_worker(config_data: dict[str, Any], dataset: EvalDataset, torch_thread
         torch.set_num_threads(torch_threads)
     except ImportError:  # pragma: no cover - torch is a dependency
         pass
+    if blas_threads is not None:
+        # W worker processes on W cores: a BLAS pool per process would put 2W spinning
+        # threads on W cores (measured: each worker 25 % slower, W=2 only 1.5x W=1).
+        from threadpoolctl import threadpool_limits
+
+        _WORKER["blas_limit"] = threadpool_limits(limits=blas_threads)
     config = EvalConfig.model_validate(config_data)
     _WORKER["env"] = build_env(config, dataset)
     _WORKER["agent"] = build_agent(config)
@@ -220,7 +231,7 @@ class EvalRunner:
             max_workers=workers,
             mp_context=context,
             initializer=_init_worker,
-            initargs=(config_data, self.dataset, 1),
+            initargs=(config_data, self.dataset, 1, 1),
         ) as pool:
             futures = [pool.submit(_run_in_worker, e.episode_id) for e in todo]
             for future in cf.as_completed(futures):

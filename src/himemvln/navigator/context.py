@@ -39,19 +39,27 @@ def format_candidate(
     image_index: int | None,
     with_localer: bool = True,
 ) -> str:
-    """One candidate line: ``[2] left, 1.75 m: <description>. objects: ... room: ...``.
+    """One candidate line: perception's ``[2] left 90°, 1.75 m: kitchen; fridge 1.2 m ahead``
+    when it has one, else ``[2] left, 1.75 m: objects: ... room: ...``; then ``memory: ...``.
 
     ``with_localer=False`` leaves out novelty and priority when the Localer's own text (which
     already gives them per candidate) is in the prompt, so they are not paid for twice.
     """
-    parts = [f"[{c.id}] {c.direction}, {c.distance:.2f} m"]
-    body = []
-    if c.text:
-        body.append(c.text.strip().rstrip("."))
-    if c.objects:
-        body.append("objects: " + format_objects(c.objects, MAX_OBJECTS_PER_CANDIDATE))
-    if c.room:
-        body.append(f"room: {c.room}")
+    text = c.text.strip().rstrip(".") if c.text else ""
+    body: list[str] = []
+    own_line = text.startswith(f"[{c.id}]")
+    if own_line:
+        # perception's own line already names the id, direction, degrees, distance, room and
+        # nearest objects: repeating them cost ~40 % of the candidate block
+        head = text
+    else:
+        head = f"[{c.id}] {c.direction}, {c.distance:.2f} m"
+        if text:
+            body.append(text)
+        if c.objects:
+            body.append("objects: " + format_objects(c.objects, MAX_OBJECTS_PER_CANDIDATE))
+        if c.room:
+            body.append(f"room: {c.room}")
     memory = []
     if with_localer and c.novelty is not None and math.isfinite(c.novelty):
         memory.append(f"novelty {c.novelty:.2f}")
@@ -66,7 +74,9 @@ def format_candidate(
         body.append("memory: " + ", ".join(memory))
     if image_index is not None:
         body.append(f"view image {image_index}")
-    return parts[0] + (": " + ". ".join(body) if body else "")
+    if not body:
+        return head
+    return head + (". " if own_line else ": ") + ". ".join(body)
 
 
 def format_here(step: StepContext) -> str:
