@@ -10,7 +10,8 @@ Prints the same-place vs different-place similarity distributions of the locatio
 the threshold that separates them best for the encoder, and the Localer's revisit precision,
 recall and F1 at the configured schedule (and at the best constant threshold). Encoded walks
 are cached under ``$HIMEMVLN_CACHE/calibration/`` (keyed by the house spec file's content, the
-encoder and the poses; pass ``--no-cache`` after changing the renderer), so retuning weights or thresholds re-renders nothing.
+encoder and the poses; pass ``--no-cache`` after changing the renderer), so retuning weights or
+thresholds re-renders nothing.
 
 Episodes are taken round-robin over houses, so ``--limit 20`` (the default) covers the 20
 houses of house-val once each, not 4 houses 5 times.
@@ -419,16 +420,15 @@ def _plot(path: str, result: dict[str, Any], meta: dict[str, Any]) -> None:
 
 
 def _feature_space(option: str | None, encoder: str) -> tuple[Any, str]:
-    from himemvln.memory.feature_space import FeatureSpace, shipped_feature_space
+    """The space to score in, and how the report names it."""
+    from himemvln.memory.feature_space import resolve_feature_space
 
-    if option is None:
-        space = shipped_feature_space(encoder)
-        if space is None:
-            return None, "none (none shipped for this encoder)"
-        return space, f"shipped: {space.describe()}"
-    if option.lower() == "none":
-        return None, "none"
-    return FeatureSpace.load(option), option
+    space = resolve_feature_space(option, encoder)
+    if option is not None:
+        return space, option
+    if space is None:
+        return None, "none (none shipped for this encoder)"
+    return space, f"shipped: {space.describe()}"
 
 
 def _in_space(walk: Any, space: Any) -> Any:
@@ -462,7 +462,7 @@ def run(args: argparse.Namespace) -> int:
     space, space_source = _feature_space(args.feature_space, args.encoder)
     if space is not None:
         walks = [_in_space(w, space) for w in walks]
-    config = LocalerConfig()  # the walks are centred already: the Localer compares as given
+    config = LocalerConfig()  # the walks are in the feature space already: compare as given
     weights = config.view_weights
     if args.weights:
         weights = ViewWeights(*WEIGHT_PRESETS[args.weights])

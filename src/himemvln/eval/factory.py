@@ -17,7 +17,7 @@ from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig, RunSettings
 from himemvln.eval.runner import EvalDataset
 from himemvln.memory import ThresholdSchedule
-from himemvln.memory.feature_space import FeatureSpace, shipped_feature_space
+from himemvln.memory.feature_space import FeatureSpace, resolve_feature_space
 
 log = logging.getLogger(__name__)
 
@@ -194,10 +194,8 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
 
 def _feature_space(option: str | None, encoder_name: str) -> FeatureSpace | None:
     """The space the Localer compares views in (see ``memory.feature_space``)."""
-    if option is not None:
-        return None if option.lower() == "none" else FeatureSpace.load(option)
-    space = shipped_feature_space(encoder_name)
-    if space is None:
+    space = resolve_feature_space(option, encoder_name)
+    if space is None and option is None:
         log.warning(
             "no feature space ships for encoder %s: the Localer compares raw features, and "
             "the 0.85 schedule may merge distinct places; write one with 'himemvln "

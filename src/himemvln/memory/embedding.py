@@ -3,10 +3,10 @@
 e_t = Norm(sum_{d in D_k} w_d * Norm(phi(I_t^d))): each view embedding is normalised first so a
 view with a large activation norm (a bright window, a textured wall) cannot dominate the sum,
 then the weighted sum is normalised again so cosine similarity is a plain dot product. Before
-that, the Localer removes the encoder's mean view embedding (``centre_views``, then a projection on its top
-principal directions; both ship with the package for the default encoder, see
-:mod:`himemvln.memory.feature_space`), so that
-its thresholds (the paper's 0.85) mean the same for any encoder.
+that, the Localer removes the encoder's mean view embedding (``centre_views``) and projects on
+its top principal directions (both ship with the package for the default encoder, see
+:mod:`himemvln.memory.feature_space`), so that its thresholds (the paper's 0.85) mean the same
+for any encoder.
 
 The paper gives no numbers; these come from ``himemvln calibrate-localer`` (house-val, 20
 episodes, EfficientNet-Lite0). Two fans, because the two questions differ:

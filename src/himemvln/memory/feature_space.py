@@ -21,6 +21,7 @@ the same command writes one, and the eval configuration takes its path
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -119,10 +120,29 @@ class FeatureSpace:
             raise ConfigError(f"{p}: {exc}") from exc
 
 
+@cache
 def shipped_feature_space(encoder_name: str) -> FeatureSpace | None:
-    """The packaged space of ``encoder_name``, or ``None`` when the package has none."""
+    """The packaged space of ``encoder_name``, or ``None`` when the package has none.
+
+    Read once per process: the server builds an agent per episode. The arrays are made
+    read-only, since every caller shares them.
+    """
     res = resources.files("himemvln.memory").joinpath(SHIPPED_DIR, encoder_name + SUFFIX)
     if not res.is_file():
         return None
     with resources.as_file(res) as path:
-        return FeatureSpace.load(path)
+        space = FeatureSpace.load(path)
+    for array in (space.mean, space.basis):
+        if array is not None:
+            array.flags.writeable = False
+    return space
+
+
+def resolve_feature_space(option: str | None, encoder_name: str) -> FeatureSpace | None:
+    """What ``localer.feature_space`` / ``--feature-space`` name: None the space shipped for
+    the encoder (None when there is none), ``"none"`` raw features, else a saved file."""
+    if option is None:
+        return shipped_feature_space(encoder_name)
+    if option.lower() == "none":
+        return None
+    return FeatureSpace.load(option)
