@@ -16,13 +16,16 @@ from himemvln.datasets.house_episodes import (
     RIGHT,
     STOP,
     TURN_STEP,
+    EpisodeConfig,
     GeneratedSplit,
+    follow_path,
     generate_split,
     gt_length,
     write_split,
 )
 from himemvln.datasets.instructions import CATEGORY_NAMES, UNK_INDEX, category_names
 from himemvln.datasets.r2r import load_episode_file, load_episodes, load_ground_truth
+from himemvln.envs.grid import walk
 from himemvln.envs.house.navgrid import NavGrid
 from himemvln.envs.house.spec import HouseSpec
 
@@ -94,17 +97,37 @@ def test_gt_path_is_navigable_and_matches_the_geodesic(split: GeneratedSplit, gr
         locs = _xz(gt.locations)
         assert all(grid.is_navigable(p) for p in locs), ep.episode_id
         steps = np.linalg.norm(np.diff(locs, axis=0), axis=1)
-        # 0.25 m steps, split at the path's corners where a step would cut one
-        assert np.all(steps <= 0.25 + 1e-6) and np.sum(steps < 0.249) <= 0.3 * len(steps) + 2
+        assert np.allclose(steps, 0.25)  # VLN-CE's: the position after each 0.25 m step
         for a, b in zip(locs[:-1], locs[1:], strict=True):
             assert grid.segment_free(a, b), (ep.episode_id, a, b)
         geo = float(ep.info["geodesic_distance"])
         assert geo == ep.geodesic_distance
-        assert abs(gt_length(gt) - geo) <= 0.02 * geo, (gt_length(gt), geo)
+        length = gt_length(gt, ep.goal_position)  # the locations, then the last gap (< 0.25 m)
+        assert abs(length - geo) <= 0.02 * geo, (length, geo)
         assert 5.0 <= geo <= 20.0
         start, goal = _xz([ep.start_position])[0], _xz([ep.goal_position])[0]
-        assert np.allclose(locs[0], start) and np.allclose(locs[-1], goal)
+        assert np.allclose(locs[0], start) and math.dist(locs[-1], goal) <= 0.25
         assert grid.geodesic_distance(start, goal) == pytest.approx(geo, rel=1e-6)
+
+
+def _clear_share(split: GeneratedSplit) -> float:
+    """Median over episodes of the share of gt steps keeping 5 cm beyond the agent radius."""
+    shares = []
+    for ep in split.episodes:
+        grid = NavGrid(split.houses[ep.scene_id.removeprefix("house/")])
+        locs = _xz(split.ground_truth[ep.episode_id].locations)
+        clear = [grid.segment_clearance(a, b) for a, b in zip(locs[:-1], locs[1:], strict=True)]
+        shares.append(np.mean(np.array(clear) >= 0.05 - 1e-9))
+    return float(np.median(shares))
+
+
+def test_gt_paths_keep_clear_of_frames_and_furniture(split: GeneratedSplit) -> None:
+    # A shortest path grazes every corner at the agent radius; the gt path keeps 5 cm more
+    # where the floor allows, so more of the follower's steps have that room to spare (here
+    # 0.86 against 0.80; the follower's own 15-degree steps wander a few cm either way).
+    grazing = generate_split(SEEDS, 3, 3, cfg=EpisodeConfig(path_margin=0.0))
+    assert _clear_share(split) >= _clear_share(grazing) + 0.03
+    assert _clear_share(split) >= 0.8
 
 
 def test_start_and_goal_are_in_different_rooms(split: GeneratedSplit, grids) -> None:
@@ -136,22 +159,44 @@ def test_reference_path(split: GeneratedSplit) -> None:
             assert np.min(np.linalg.norm(dense - node, axis=1)) <= 0.2
 
 
-def test_gt_actions_follow_the_locations(split: GeneratedSplit) -> None:
+def test_replaying_the_gt_actions_retraces_the_locations(split: GeneratedSplit, grids) -> None:
+    # VLN-CE's convention: the locations are where the actions lead, one per FORWARD; and the
+    # walk is collision-free on the grid, so the env (which checks every step) retraces it.
     for ep in split.episodes:
         gt = split.ground_truth[ep.episode_id]
+        grid = grids[ep.scene_id.removeprefix("house/")]
         assert gt.actions[-1] == STOP and gt.actions.count(STOP) == 1
         assert gt.actions.count(FORWARD) == gt.forward_steps == len(gt.locations) - 1
         heading = heading_from_quaternion(ep.start_rotation)
-        locs, k = _xz(gt.locations), 0
+        locs = _xz(gt.locations)
+        here, visited = locs[0], [locs[0]]
         for a in gt.actions[:-1]:
-            if a == LEFT:
-                heading += TURN_STEP
-            elif a == RIGHT:
-                heading -= TURN_STEP
-            else:
-                want = heading_towards(*(locs[k + 1] - locs[k]))
-                assert abs(wrap_angle(want - heading)) <= TURN_STEP / 2 + 1e-6
-                k += 1
+            if a in (LEFT, RIGHT):
+                heading += TURN_STEP if a == LEFT else -TURN_STEP
+                continue
+            walked = walk(grid, tuple(here), heading, 1, allow_sliding=False)
+            assert walked.collisions == 0, (ep.episode_id, len(visited))
+            here = np.array(walked.points[-1])
+            visited.append(here)
+        assert np.allclose(np.array(visited), locs, atol=1e-9)
+
+
+def test_follower_stops_near_the_end_and_closes_the_loop() -> None:
+    # An L-shaped path with a start heading 90 degrees off: the follower turns on the spot,
+    # keeps within a few cm of the path (closed loop: the 15-degree steps do not add up) and
+    # stops within a step of the end.
+    path = np.array([(0.0, 0.0), (0.0, -3.0), (3.0, -3.0)])
+    followed = follow_path(path, math.radians(90.0), None)
+    assert followed is not None
+    locs, actions = followed
+    assert actions[-1] == STOP and actions.count(FORWARD) == len(locs) - 1
+    assert actions[:6] == [RIGHT] * 6
+    assert math.dist(locs[-1], path[-1]) <= 0.16  # one more step would not get nearer
+    corner = np.array([0.0, -3.0])
+    off = [min(abs(x), abs(z + 3.0)) if np.linalg.norm(p - corner) < 3.1 else 9 for p in locs
+           for x, z in [p]]  # fmt: skip
+    assert max(off) < 0.25  # no further from one of the legs than a step
+    assert abs(len(locs) - 1 - 24) <= 2  # about 6 m in 0.25 m steps
 
 
 def test_instruction_names_the_target_and_true_landmarks(split: GeneratedSplit) -> None:

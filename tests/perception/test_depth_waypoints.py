@@ -17,9 +17,9 @@ from ._scenes import corridor, move_clearance, room_with_door, wall_ahead
 RADIUS = 0.1
 
 
-def _predict(scene: Scene, position: tuple[float, float], heading: float = 0.0):
+def _predict(scene: Scene, position: tuple[float, float], heading: float = 0.0, **options):
     pano = render_panorama(scene, position, heading, depth_size=128, rgb_size=16)
-    pred = DepthWaypointPredictor(agent_radius=RADIUS)
+    pred = DepthWaypointPredictor(agent_radius=RADIUS, **options)
     return pred, pano, pred.predict(pano)
 
 
@@ -70,6 +70,23 @@ def test_doorway_gets_a_candidate_through_it() -> None:
     assert through[0].distance > 2.5  # beyond the door line, inside the living room
     assert wps[0] is through[0]  # the opening is the most attractive direction
     _assert_reachable(scene, position, 0.0, wps)
+
+
+def test_forward_bonus_offers_keep_going_and_still_covers_the_sides() -> None:
+    # A wall 2.2 m ahead, 6 m of room to the sides and behind: by open space alone (the
+    # default) the first pick is off to a side; the optional bonus for what lies ahead (the
+    # way the agent was going) ranks a "keep going" move first, and the coverage still
+    # spreads the other picks round the room.
+    scene = wall_ahead(2.2)
+    _, _, plain = _predict(scene, (0.0, 0.0))
+    _, _, ahead = _predict(scene, (0.0, 0.0), w_forward=0.75)
+    first_plain, first = (angle_difference(w[0].angle, 0.0) for w in (plain, ahead))
+    assert first_plain > math.radians(60)
+    assert first < first_plain
+    assert all(angle_difference(w.angle, 0.0) <= math.radians(46) for w in ahead[:2])
+    assert any(angle_difference(w.angle, 0.0) > math.radians(150) for w in ahead)  # turn round
+    assert len({round(math.degrees(w.angle)) // 45 for w in ahead}) >= 4  # spread out
+    _assert_reachable(scene, (0.0, 0.0), 0.0, ahead)
 
 
 @pytest.mark.parametrize("heading", [0.0, 1.0, 4.0])

@@ -97,3 +97,19 @@ def test_bench_perception_cli_json(capsys) -> None:
 
 def test_bench_waypoints_cli_refuses_bad_limit() -> None:
     assert main(["bench", "waypoints", "--limit", "0"]) == 2
+
+
+def test_bench_waypoints_cli_refuses_a_forward_bonus_it_cannot_use(capsys) -> None:
+    assert main(["bench", "waypoints", "--forward-bonus", "-1"]) == 2
+    assert main(["bench", "waypoints", "--predictor", "cwp", "--forward-bonus", "1"]) == 2
+    assert "--forward-bonus" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_waypoints_cli_json_on_a_real_split(capsys) -> None:
+    assert main(["bench", "waypoints", "--limit", "2", "--json", "--forward-bonus", "0.5"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["episodes"] == 2 and report["forward_bonus"] == 0.5 and report["positions"] > 4
+    for key in ("reference_recall", "reachable", "oracle_recall"):
+        assert 0.0 <= report[key] <= 1.0
+    assert report["candidates_per_position"] <= 5

@@ -6,6 +6,9 @@
   geodesic lookups, then the panorama); no target of its own, it is a panorama plus a little.
 - geodesic field: fast marching over a ~20 m x 20 m house's navigable grid (5 cm cells) to a
   fresh goal, cache cleared each time; target <= 30 ms.
+- fmm floor: ``scikit-fmm`` alone, one second-order distance pass over an empty grid the shape
+  of that house's navigable box, from one point: what a geodesic field by this solver at this
+  cell size cannot go below on the machine (no target; it reads the one above).
 
 The house is ``generate_house(seed, num_rooms=9, footprint=(20, 20))``. Times are medians of
 ``--repeats`` runs after two warm-up runs, in wall-clock time (what a caller waits; a busy
@@ -23,7 +26,7 @@ import statistics
 import time
 from typing import Any
 
-TARGETS_MS = {"panorama": 150.0, "step": None, "geodesic_field": 30.0}
+TARGETS_MS = {"panorama": 150.0, "step": None, "geodesic_field": 30.0, "fmm_floor": None}
 
 
 def register(subparsers: Any) -> None:
@@ -140,12 +143,30 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
         grid.geodesic_field(next(goals))
 
     results.append({"figure": "geodesic_field", **_median_ms(field, repeats)})
+    results.append({"figure": "fmm_floor", **_median_ms(_bare_fmm(grid), repeats)})
     for r in results:
         target = TARGETS_MS[r["figure"]]
         r["target_ms"] = target
         r["meets_target"] = None if target is None else r["median_ms"] <= target
     out["results"] = results
     return out
+
+
+def _bare_fmm(grid: Any) -> Any:
+    """One scikit-fmm distance pass (order 2) over an empty grid the shape of the house's
+    navigable box, zero contour round its centre: the solver's own cost, nothing of ours."""
+    import numpy as np
+    import skfmm
+
+    box, _ = grid._window(grid.main_component)
+    rows, cols = box[0].stop - box[0].start, box[1].stop - box[1].start
+    zs, xs = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    phi = np.hypot(zs - rows / 2, xs - cols / 2) * grid.cell - 3 * grid.cell
+
+    def run() -> None:
+        skfmm.distance(phi, dx=grid.cell, order=2)
+
+    return run
 
 
 def run(args: argparse.Namespace) -> int:

@@ -16,9 +16,11 @@ Targets: reference_recall >= 0.9, reachable >= 0.95.
 Also reported, to read those two against: ``oracle_recall``, the share of positions where
 *some* straight move of at least 0.5 m within 30 degrees of that direction is navigable on
 the grid, an upper bound on the recall of any predictor whose candidates are all reachable.
-It is below 1 because gt paths are shortest paths: they hug door frames and furniture at
-exactly the agent radius, so where a path bends round a corner the straight line to the point
-2 m on cuts through the corner, and so does everything near it.
+It is below 1 because gt paths bend round door frames and furniture close by (5 cm beyond
+the agent radius where the floor allows, see ``NavGrid.clear_path``): where a path bends round
+a corner, the straight line to the point 2 m on cuts through the corner, and so does
+everything near it. (On plain shortest paths, which graze every corner at the radius, the
+bound was 0.895 on ``house-val``: below the recall target itself.)
 """
 
 from __future__ import annotations
@@ -49,6 +51,10 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--limit", type=int, default=None, help="first N episodes only")
     parser.add_argument("--stride", type=int, default=4, help="gt locations between positions")
     parser.add_argument("--predictor", default="depth", help="waypoint predictor name")
+    parser.add_argument(
+        "--forward-bonus", type=float, default=None, metavar="W",
+        help="depth predictor: bonus of the directions ahead (default: the predictor's, 0)",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)
 
@@ -128,7 +134,10 @@ def _feasible(grid: Any, here: tuple[float, float], target: float) -> bool:
     return False
 
 
-def measure(split: str, limit: int | None, stride: int, predictor_name: str) -> dict[str, Any]:
+def measure(
+    split: str, limit: int | None, stride: int, predictor_name: str,
+    forward_bonus: float | None = None,
+) -> dict[str, Any]:  # fmt: skip
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
@@ -143,6 +152,8 @@ def measure(split: str, limit: int | None, stride: int, predictor_name: str) -> 
     config = HouseEnvConfig()
     env = HouseEnv(house_spec_provider(files.houses_dir), config)
     cfg: dict[str, Any] = {"agent_radius": config.agent_radius} if predictor_name == "depth" else {}
+    if forward_bonus is not None:
+        cfg["w_forward"] = forward_bonus
     predictor = make_waypoint_predictor(predictor_name, **cfg)
     total = Tally()
     per_episode = []
@@ -167,6 +178,7 @@ def measure(split: str, limit: int | None, stride: int, predictor_name: str) -> 
         "bench": "waypoints",
         "split": split,
         "predictor": predictor_name,
+        "forward_bonus": forward_bonus,
         "agent_radius": config.agent_radius,
         "episodes": len(episodes),
         "positions": total.positions,
@@ -210,7 +222,12 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("bench waypoints: --limit must be >= 1")
     if args.stride < 1:
         raise ConfigError("bench waypoints: --stride must be >= 1")
-    report = measure(args.split, args.limit, args.stride, args.predictor)
+    if args.forward_bonus is not None:
+        if args.predictor != "depth":
+            raise ConfigError("bench waypoints: --forward-bonus is a depth predictor option")
+        if args.forward_bonus < 0:
+            raise ConfigError("bench waypoints: --forward-bonus must be >= 0")
+    report = measure(args.split, args.limit, args.stride, args.predictor, args.forward_bonus)
     if args.json:
         print_json(report)
         return 0

@@ -24,6 +24,7 @@ import hashlib
 import json
 import logging
 import math
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -242,7 +243,8 @@ class WalkEncoder:
         out = np.stack(views).astype(np.float32)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp.npz")
+            # a name of this process's own: two runs filling one cache must not share it
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
             np.savez_compressed(tmp, views=out.astype(np.float16), poses=np.array(poses))
             tmp.replace(path)
         return out

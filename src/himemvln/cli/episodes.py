@@ -41,7 +41,7 @@ def _summary(split: Any, paths: Any) -> dict[str, Any]:
 
     geo = [e.geodesic_distance for e in split.episodes]
     words = [len(e.instruction.text.split()) for e in split.episodes]
-    gt = [gt_length(g) for g in split.ground_truth.values()]
+    gt = [gt_length(split.ground_truth[e.episode_id], e.goal_position) for e in split.episodes]
 
     def stats(values: list[float]) -> dict[str, float]:
         return {"mean": sum(values) / len(values), "min": min(values), "max": max(values)}

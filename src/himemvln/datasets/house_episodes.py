@@ -2,10 +2,13 @@
 
 An episode is drawn the way R2R's were collected, backwards from a goal: a target object, a
 goal on the navigable floor of its room within 1.5 m of its footprint, then a start in another
-room whose geodesic distance to the goal is 5-20 m (R2R's range). The shortest path on the
-house's grid gives the reference path (start, doorways and turns, goal: 4-7 nodes), the dense
-gt locations (every 0.25 m of it) and gt actions (15-degree turns and 0.25 m steps, as
-VLN-CE's ``*_gt.json.gz``), and the route description the instruction is written from.
+room whose geodesic distance to the goal is 5-20 m (R2R's range). The gt path is a shortest
+path on the house's grid that keeps one cell (5 cm) of clearance beyond the agent radius where
+the floor allows (:meth:`NavGrid.clear_path`; within 1.5 % of the geodesic, else the plain
+shortest path). It gives the reference path (start, doorways and turns, goal: 4-7 nodes), the
+route description the instruction is written from, and the gt of VLN-CE's ``*_gt.json.gz``:
+the actions of a closed-loop follower of the path (15-degree turns, 0.25 m steps, STOP within
+0.25 m of the goal) and the locations they visit, so replaying the actions retraces them.
 
 The files are those of R2R-CE (``{split}.json.gz``, ``{split}_gt.json.gz``) plus one house spec
 per scene (``houses/<house_id>.json``), so ``himemvln.datasets.r2r`` reads them unchanged. Scene
@@ -28,7 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from himemvln.core.geometry import heading_towards, quaternion_from_heading, wrap_angle
+from himemvln.core.geometry import (
+    forward_vector,
+    heading_towards,
+    quaternion_from_heading,
+    wrap_angle,
+)
 from himemvln.core.types import Episode, Goal, GroundTruthPath, Instruction
 from himemvln.datasets.instructions import (
     compose_instruction,
@@ -42,7 +50,6 @@ from himemvln.datasets.route import (
     arc_lengths,
     path_length,
     point_at,
-    resample,
 )
 from himemvln.envs.house.navgrid import NavGrid
 from himemvln.envs.house.spec import HouseSpec, ObjectSpec
@@ -51,7 +58,7 @@ from himemvln.errors import EnvError
 log = logging.getLogger(__name__)
 
 # Bump when anything that changes the generated files changes (cached splits regenerate).
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 GT_STEP = 0.25  # metres between dense gt locations (VLN-CE's forward step)
 TURN_STEP = math.radians(15.0)  # VLN-CE's turn angle, for the gt actions
 STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
@@ -71,6 +78,9 @@ class EpisodeConfig:
     goal_max_distance: float = 1.5  # from the target object's footprint
     goal_min_distance: float = 0.15
     max_length_mismatch: float = 0.015  # |gt path length - geodesic| / geodesic
+    # Clearance the gt path keeps beyond the agent radius where it can (0: the shortest path,
+    # which grazes every door frame); see NavGrid.clear_path.
+    path_margin: float = 0.05
     min_nodes: int = 4
     max_nodes: int = 7
     node_spacing: float = 2.5
@@ -106,45 +116,75 @@ class SplitPaths:
 # --- gt path ---------------------------------------------------------------------------------
 
 
-def dense_locations(
-    path: np.ndarray, step: float = GT_STEP, *, grid: NavGrid | None = None
-) -> np.ndarray:
-    """(x, z) every ``step`` metres of arc length along the path, first = start, last = goal.
+def follow_path(
+    path: np.ndarray, start_heading: float, grid: NavGrid | None = None, *,
+    step: float = GT_STEP, max_gap: float = GT_STEP, lookahead: float = 0.5,
+) -> tuple[np.ndarray, list[int]] | None:  # fmt: skip
+    """VLN-CE's gt along a path: the (x, z) locations and the actions of a follower that walks
+    it in 15-degree turns and ``step`` forward moves, and STOPs where one more move would not
+    bring it nearer the end (about 0.15 m from it at most). None when it cannot: a move would
+    leave ``grid``'s navigable cells, it ends farther than ``max_gap`` from the end, or it is
+    lost.
 
-    A shortest path hugs obstacle corners, so the straight step between two locations on
-    either side of a corner can cut into the non-navigable margin; with ``grid``, such a step
-    is split at the path's corner vertex, so every step between locations is navigable.
+    As habitat's ShortestPathFollower, it is closed loop: every turn aims from where the moves
+    so far have led (at the path point ``lookahead`` metres on from the nearest one), so the
+    15-degree quantisation never adds up, and replaying the actions visits exactly the
+    locations (start, then the position after each FORWARD). Every step is free on the grid
+    exactly (:meth:`~himemvln.envs.grid.NavigableGrid.segment_free_exact`: however a replay
+    rounds or samples it); a move whose step is not tries the neighbouring turns (one and two
+    15-degree steps either way).
     """
     path = np.asarray(path, dtype=float)
-    dense = resample(path, step)
-    if grid is None:
-        return dense
-    s_dense = np.arange(len(dense)) * step
-    s_dense[-1] = path_length(path)
     s_vert = arc_lengths(path)
-    out = [dense[0]]
-    for i in range(1, len(dense)):
-        a, b = out[-1], dense[i]
-        if not grid.segment_free(tuple(a), tuple(b)):
-            inside = (s_vert > s_dense[i - 1] + 1e-9) & (s_vert < s_dense[i] - 1e-9)
-            out.extend(path[inside])
-        out.append(b)
-    return np.array(out)
-
-
-def gt_actions(locations: np.ndarray, start_heading: float) -> list[int]:
-    """VLN-CE gt actions: before each step turn in 15-degree steps towards the next location,
-    then FORWARD; STOP at the end."""
-    actions: list[int] = []
+    total = float(s_vert[-1])
+    goal = path[-1]
+    pos = path[0].copy()
     heading = start_heading
-    for a, b in zip(locations[:-1], locations[1:], strict=True):
-        want = heading_towards(float(b[0] - a[0]), float(b[1] - a[1]))
+    locations, actions = [pos.copy()], []
+    progress = 0.0
+    for _ in range(int(4 * total / step) + 40):
+        gap = math.dist(pos, goal)
+        progress = _project(path, s_vert, pos, progress)
+        aim = goal if gap <= lookahead else point_at(path, progress + lookahead)
+        want = heading_towards(float(aim[0] - pos[0]), float(aim[1] - pos[1]))
         turns = int(round(wrap_angle(want - heading) / TURN_STEP))
-        actions += [LEFT] * turns if turns > 0 else [RIGHT] * (-turns)
-        heading += turns * TURN_STEP
+        move = None
+        for t in (turns, turns + 1, turns - 1, turns + 2, turns - 2):
+            dx, dz = forward_vector(heading + t * TURN_STEP)
+            nxt = pos + step * np.array([dx, dz])
+            if grid is None or grid.segment_free_exact(tuple(pos), tuple(nxt)):
+                move = t, nxt
+                break
+        if gap <= lookahead and (move is None or math.dist(move[1], goal) >= gap):
+            if gap > max_gap:
+                return None
+            actions.append(STOP)
+            return np.array(locations), actions
+        if move is None:
+            return None
+        t, pos = move
+        actions += [LEFT] * t if t > 0 else [RIGHT] * (-t)
         actions.append(FORWARD)
-    actions.append(STOP)
-    return actions
+        heading += t * TURN_STEP
+        locations.append(pos.copy())
+    return None
+
+
+def _project(path: np.ndarray, s_vert: np.ndarray, p: np.ndarray, after: float) -> float:
+    """Arc length of the path point nearest ``p`` among those from ``after - 0.25`` to
+    ``after + 1`` m (the follower's progress: it moves on, it does not jump across a bend);
+    never less than ``after``."""
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    length = np.linalg.norm(ab, axis=1)
+    t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(length**2, 1e-12), 0.0, 1.0)
+    d = np.linalg.norm(a + t[:, None] * ab - p, axis=1)
+    s = s_vert[:-1] + t * length
+    near = (s_vert[1:] >= after - 0.25) & (s_vert[:-1] <= after + 1.0)
+    if not near.any():
+        return after
+    d = np.where(near, d, np.inf)
+    return max(after, float(s[int(np.argmin(d))]))
 
 
 def reference_nodes(analysis: RouteAnalysis, path: np.ndarray, cfg: EpisodeConfig) -> np.ndarray:
@@ -246,18 +286,32 @@ class _HouseSampler:
         if (si, gi) in self.seen:
             return None
         start = self.centres[si]
-        path = np.asarray(self.grid.shortest_path(tuple(start), tuple(goal)), dtype=float)
+        geo = field.distance_at(tuple(start))
+        path = self._path(tuple(start), tuple(goal), geo)
         if len(path) < 2:
             return None
-        geo = field.distance_at(tuple(start))
         if not (self.cfg.min_geodesic <= geo <= self.cfg.max_geodesic):
             return None
         self.seen.add((si, gi))
         return obj, goal, path, float(geo)
 
+    def _path(self, start: tuple[float, float], goal: tuple[float, float],
+              geo: float) -> np.ndarray:  # fmt: skip
+        """The clear path, or the shortest one where keeping clear costs too much length."""
+        if self.cfg.path_margin > 0:
+            clear = np.asarray(
+                self.grid.clear_path(start, goal, margin=self.cfg.path_margin), dtype=float
+            )
+            if len(clear) >= 2 and path_length(clear) <= geo * (1 + self.cfg.max_length_mismatch):
+                return clear
+        return np.asarray(self.grid.shortest_path(start, goal), dtype=float)
 
-def _check_lengths(locations: np.ndarray, geo: float, cfg: EpisodeConfig) -> bool:
-    gt_len = path_length(locations)
+
+def _check_lengths(locations: np.ndarray, goal: np.ndarray, geo: float,
+                   cfg: EpisodeConfig) -> bool:  # fmt: skip
+    """The gt path to the goal (its locations, then the last short gap, as :func:`gt_length`
+    with ``goal``) is within ``max_length_mismatch`` of the geodesic."""
+    gt_len = path_length(locations) + math.dist(tuple(locations[-1]), tuple(goal))
     return abs(gt_len - geo) <= cfg.max_length_mismatch * geo
 
 
@@ -266,17 +320,15 @@ def _build(
     episode_id: int, rng: np.random.Generator, cfg: EpisodeConfig,
 ) -> GeneratedEpisode | None:  # fmt: skip
     obj, goal, path, geo = drawn
-    locations = dense_locations(path, grid=grid)
-    if not _check_lengths(locations, geo, cfg):
-        return None
-    # The grid's segment test samples points, so a step grazing a cell corner can fail where
-    # the whole path segment passed; such (rare) episodes are drawn again.
-    steps = zip(locations[:-1], locations[1:], strict=True)
-    if not all(grid.segment_free(tuple(a), tuple(b)) for a, b in steps):
-        return None
     if grid.room_at(tuple(path[0])) == grid.room_at(tuple(goal)):
         return None
     heading = float(rng.uniform(-math.pi, math.pi))
+    followed = follow_path(path, heading, grid)
+    if followed is None:  # rare: the follower could not keep to the grid
+        return None
+    locations, actions = followed
+    if not _check_lengths(locations, goal, geo, cfg):
+        return None
     analysis = analyse_route(spec, path, heading, obj)
     nodes = reference_nodes(analysis, path, cfg)
     written = compose_instruction(analysis.description, rng)
@@ -312,7 +364,7 @@ def _build(
     gt = GroundTruthPath(
         episode_id=str(episode_id),
         locations=tuple(_vec3(p) for p in locations),
-        actions=tuple(gt_actions(locations, heading)),
+        actions=tuple(actions),
         forward_steps=len(locations) - 1,
     )
     return GeneratedEpisode(episode, gt, analysis)
@@ -400,12 +452,14 @@ def write_split(split: GeneratedSplit, out_dir: str | Path, name: str) -> SplitP
 
 def generator_stamp() -> str:
     """Changes whenever the generated files may: a hash of the source of this module, the
-    route and instruction modules and the whole house package, with the version numbers."""
+    route and instruction modules, the whole house package and the shared grid, with the
+    version numbers."""
     from himemvln.envs.house import spec as spec_module
 
     here = Path(__file__).resolve().parent
     sources = [here / "instructions.py", here / "route.py", here / "house_episodes.py"]
     sources += sorted(Path(spec_module.__file__).resolve().parent.glob("*.py"))
+    sources.append(here.parent / "envs" / "grid.py")  # the marching and paths under NavGrid
     digest = hashlib.sha1()
     for src in sources:
         digest.update(src.name.encode())
@@ -416,7 +470,11 @@ def generator_stamp() -> str:
     )
 
 
-def gt_length(gt: GroundTruthPath) -> float:
-    """Floor-plane length of a gt path (metres)."""
+def gt_length(gt: GroundTruthPath, goal: Sequence[float] | None = None) -> float:
+    """Floor-plane length of a gt path (metres); with the episode's ``goal`` (x, y, z), of the
+    path to it: the locations, then the last short gap (the follower stops within ~0.15 m)."""
     pts = np.array([(p[0], p[2]) for p in gt.locations], dtype=float)
-    return float(arc_lengths(pts)[-1]) if len(pts) > 1 else 0.0
+    length = float(arc_lengths(pts)[-1]) if len(pts) > 1 else 0.0
+    if goal is not None and len(pts):
+        length += math.dist(tuple(pts[-1]), (float(goal[0]), float(goal[2])))
+    return length

@@ -264,6 +264,34 @@ class NavigableGrid:
             return False
         return bool(self.navigable[rows, cols].all())
 
+    def segment_free_exact(self, a: Point, b: Point, eps: float = 1e-6) -> bool:
+        """True when every cell the segment a-b touches (or passes within ``eps`` of) is
+        navigable: then :meth:`segment_free` holds however finely it samples, and for any
+        rounding of a and b. For moves that must replay the same everywhere (gt actions)."""
+        (ax, az), (bx, bz) = xz(a), xz(b)
+        f = self.frame
+        lo_c = int(math.floor((min(ax, bx) - eps - f.origin[0]) / f.cell))
+        hi_c = int(math.floor((max(ax, bx) + eps - f.origin[0]) / f.cell))
+        lo_r = int(math.floor((min(az, bz) - eps - f.origin[1]) / f.cell))
+        hi_r = int(math.floor((max(az, bz) + eps - f.origin[1]) / f.cell))
+        if lo_r < 0 or lo_c < 0 or hi_r >= f.shape[0] or hi_c >= f.shape[1]:
+            return False
+        rows, cols = np.mgrid[lo_r : hi_r + 1, lo_c : hi_c + 1]
+        x0 = f.origin[0] + cols * f.cell - eps
+        z0 = f.origin[1] + rows * f.cell - eps
+        x1, z1 = x0 + f.cell + 2 * eps, z0 + f.cell + 2 * eps
+        # slab test of the segment against every cell square of its bounding box at once
+        t0, t1 = np.zeros(rows.shape), np.ones(rows.shape)
+        for start, d, lo, hi in ((ax, bx - ax, x0, x1), (az, bz - az, z0, z1)):
+            if abs(d) < 1e-12:
+                outside = (start < lo) | (start > hi)
+                t0 = np.where(outside, 2.0, t0)
+                continue
+            u, v = (lo - start) / d, (hi - start) / d
+            t0, t1 = np.maximum(t0, np.minimum(u, v)), np.minimum(t1, np.maximum(u, v))
+        touched = t0 <= t1
+        return bool(self.navigable[rows[touched], cols[touched]].all())
+
     def nearest_navigable(self, p: Point) -> tuple[float, float] | None:
         """Centre of the navigable cell nearest the point (None if the grid has none)."""
         if not self.navigable.any():
@@ -326,45 +354,55 @@ class NavigableGrid:
             self._windows[label] = hit
         return hit
 
-    def _compute_field(self, g: tuple[float, float], max_snap: float) -> GeodesicField:
+    def _snap_goal(self, g: tuple[float, float], max_snap: float) -> tuple[float, float]:
+        """The goal, or the nearest navigable cell centre within ``max_snap`` of it."""
+        if self.is_navigable(g):
+            return g
+        near = self.nearest_navigable(g)
+        if near is None or math.dist(near, g) > max_snap:
+            where = f"{self.name}: " if self.name else ""
+            raise EnvError(
+                f"{where}goal ({g[0]:.2f}, {g[1]:.2f}) is off the navigable area and no "
+                f"navigable point lies within {max_snap} m"
+            )
+        return near
+
+    def march(self, goal: tuple[float, float], speed: np.ndarray | None) -> np.ndarray:
+        """Fast marching from a navigable ``goal``: travel time (metres at speed 1) of every
+        cell of the goal's component, inf elsewhere. ``speed`` (per cell, full grid shape)
+        slows the front where it is below 1; None marches at unit speed."""
         import skfmm  # a core dependency; imported here so the module loads fast
 
-        snapped = g
-        if not self.is_navigable(g):
-            near = self.nearest_navigable(g)
-            if near is None or math.dist(near, g) > max_snap:
-                where = f"{self.name}: " if self.name else ""
-                raise EnvError(
-                    f"{where}goal ({g[0]:.2f}, {g[1]:.2f}) is off the navigable area and no "
-                    f"navigable point lies within {max_snap} m"
-                )
-            snapped = near
         # The front only ever reaches the goal's component, so marching runs on that
         # component's bounding box with every other cell masked: the same values as on the
         # whole grid (off the box and masked cells are both walls to the stencil), less
         # setup and post-processing on the cells around it.
-        box, mine = self._window(int(self.labels[self.frame.to_cell(snapped)]))
+        box, mine = self._window(int(self.labels[self.frame.to_cell(goal)]))
         f = self.frame
         xs = f.origin[0] + (np.arange(box[1].start, box[1].stop) + 0.5) * f.cell
         zs = f.origin[1] + (np.arange(box[0].start, box[0].stop) + 0.5) * f.cell
-        euclid = np.hypot(xs[None, :] - snapped[0], zs[:, None] - snapped[1])
+        euclid = np.hypot(xs[None, :] - goal[0], zs[:, None] - goal[1])
         # The zero contour is a circle round the goal (exact distances inside it). Three cells
         # keep it well resolved: fast marching from a one-cell circle overestimates by ~1 %.
         r0 = 3 * self.cell
         phi = np.ma.MaskedArray(euclid - r0, mask=~mine)
-        if self.speed is None:
+        if speed is None:
             d = skfmm.distance(phi, dx=self.cell, order=2)
         else:
             # a copy: the box is a strided view, and skfmm reads its speed buffer as if dense
-            speed = np.ascontiguousarray(self.speed[box])
-            d = skfmm.travel_time(phi, speed, dx=self.cell, order=2)
+            d = skfmm.travel_time(phi, np.ascontiguousarray(speed[box]), dx=self.cell, order=2)
         local = np.where(np.ma.getmaskarray(d), np.inf, np.ma.getdata(d) + r0)
         inside = (euclid < r0) & mine & np.isfinite(local)
         local[inside] = euclid[inside]
-        if snapped != g:
-            local += math.dist(snapped, g)
         data = np.full(f.shape, np.inf)
         data[box] = local
+        return data
+
+    def _compute_field(self, g: tuple[float, float], max_snap: float) -> GeodesicField:
+        snapped = self._snap_goal(g, max_snap)
+        data = self.march(snapped, self.speed)
+        if snapped != g:
+            data += math.dist(snapped, g)
         return GeodesicField(self, g, snapped, data)
 
     def geodesic_distance(self, a: Point, b: Point) -> float:

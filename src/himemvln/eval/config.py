@@ -37,6 +37,9 @@ class WaypointSettings(_Section):
     predictor: Literal["depth", "cwp"] = "depth"
     max_candidates: int = Field(5, ge=1, le=12)
     checkpoint: str | None = None  # CWP predictor weights
+    # depth predictor: the bonus of the directions ahead (None: its default, 0 = off); see
+    # DepthWaypointConfig.w_forward for what it buys and costs
+    forward_bonus: float | None = Field(None, ge=0.0)
 
 
 class EncoderSettings(_Section):

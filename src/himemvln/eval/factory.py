@@ -129,6 +129,13 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
         if wp.checkpoint is None:
             raise ConfigError("waypoints.predictor=cwp needs waypoints.checkpoint=PATH")
         predictor_cfg["checkpoint"] = wp.checkpoint
+    if wp.forward_bonus is not None:
+        if wp.predictor != "depth":
+            raise ConfigError(
+                f"waypoints.forward_bonus is an option of the depth predictor, not of "
+                f"waypoints.predictor={wp.predictor}; drop it"
+            )
+        predictor_cfg["w_forward"] = wp.forward_bonus
     predictor = make_waypoint_predictor(wp.predictor, **predictor_cfg)
 
     encoder = None

@@ -96,7 +96,8 @@ def test_bench_render_json(capsys) -> None:
     assert main(["bench", "render", "--repeats", "1", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     figures = {r["figure"]: r for r in data["results"]}
-    assert set(figures) == {"panorama", "step", "geodesic_field"}
+    assert set(figures) == {"panorama", "step", "geodesic_field", "fmm_floor"}
     assert figures["panorama"]["target_ms"] == 150.0
     assert figures["geodesic_field"]["target_ms"] == 30.0
+    assert figures["fmm_floor"]["target_ms"] is None and figures["fmm_floor"]["median_ms"] > 0
     assert data["house"]["size_m"] == [20.0, 20.0]

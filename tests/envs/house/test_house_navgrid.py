@@ -49,6 +49,42 @@ def test_geodesic_goes_round_obstacles_and_through_doors() -> None:
     assert any(abs(p[0] - 4.0) < 0.6 and abs(p[1] - 1.0) < 0.5 for p in path)
 
 
+def _least_clearance(grid: NavGrid, path) -> float:
+    return min(grid.segment_clearance(p, q) for p, q in zip(path[:-1], path[1:], strict=True))
+
+
+def test_clear_path_keeps_off_the_door_frame() -> None:
+    grid = NavGrid(two_rooms())
+    a, b = (2.0, 3.0), (6.0, 3.0)
+    d = grid.geodesic_distance(a, b)
+    shortest, clear = grid.shortest_path(a, b), grid.clear_path(a, b)  # margin 5 cm
+    assert clear[0] == a and clear[-1] == b
+    # the shortest path grazes the frame's corners at the agent radius; the clear one keeps
+    # 5 cm more, for under 2 % more length on this sharp double turn (two 90-degree bends)
+    assert _least_clearance(grid, shortest) == 0.0
+    assert _least_clearance(grid, clear) >= 0.05 - 1e-9
+    assert d <= path_length(clear) <= 1.02 * d
+    wider = grid.clear_path(a, b, margin=0.15)
+    assert _least_clearance(grid, wider) >= 0.15 - 1e-9
+    assert path_length(wider) > path_length(clear)  # each bend costs about margin x angle
+    assert any(abs(p[0] - 4.0) < 0.6 and abs(p[1] - 1.0) < 0.5 for p in clear)
+    assert grid.clear_path(a, b, margin=0.0) == shortest
+    assert grid.clear_path((-5.0, 0.0), b) == []
+
+
+def test_clear_paths_are_navigable_and_near_shortest(house3, grid3) -> None:
+    rng = random.Random(2)
+    for _ in range(8):
+        a, b = grid3.sample_point(rng), grid3.sample_point(rng)
+        d = grid3.geodesic_distance(a, b)
+        if d < 1.0:
+            continue
+        path = grid3.clear_path(a, b)
+        assert all(grid3.segment_free(p, q) for p, q in zip(path[:-1], path[1:], strict=True))
+        assert path_length(path) / d < 1.04
+        assert _least_clearance(grid3, path) >= _least_clearance(grid3, grid3.shortest_path(a, b))
+
+
 def test_paths_track_the_field(house3, grid3) -> None:
     rng = random.Random(1)
     for _ in range(12):
@@ -105,3 +141,22 @@ def test_field_on_the_component_box_matches_the_whole_grid(grid3) -> None:
         finite = np.isfinite(want)
         assert np.abs(got[finite] - want[finite]).max() <= 1e-9
         assert want[finite].max() > 5.0  # a real house: the field spans several rooms
+
+
+def test_exact_segment_test_is_stricter_than_any_sampling(grid3) -> None:
+    rng = random.Random(3)
+    checked = 0
+    for _ in range(400):
+        a = grid3.sample_point(rng)
+        angle = rng.random() * 2 * math.pi
+        b = (a[0] + 0.25 * math.cos(angle), a[1] + 0.25 * math.sin(angle))
+        if grid3.segment_free_exact(a, b):
+            checked += 1
+            # free for every sampling: the plain test on the step, its halves, and nudged ends
+            assert grid3.segment_free(a, b)
+            mid = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
+            assert grid3.segment_free(a, mid) and grid3.segment_free(mid, b)
+            assert grid3.segment_free(a, (b[0] + 1e-12, b[1] - 1e-12))
+    assert checked > 100
+    # a step into a wall is refused; one along open floor passes
+    assert not grid3.segment_free_exact((-50.0, 0.0), (-49.0, 0.0))

@@ -39,6 +39,10 @@ from himemvln.envs.house.walls import door_frame_boxes, wall_boxes
 
 DEFAULT_CELL = 0.05
 DEFAULT_AGENT_RADIUS = 0.18
+# A path keeps this much more than the agent radius from obstacles where the floor allows, and
+# the marching front runs this many times slower in the band it avoids (see clear_path).
+CLEAR_PATH_MARGIN = 0.05
+CLEAR_PATH_SLOWDOWN = 5.0
 _MARGIN = 0.25  # grid margin outside the outer walls, metres
 # Categories that never block motion (flat on the floor, or hung on a wall above it).
 NON_BLOCKING: frozenset[str] = frozenset({"rug", "painting", "mirror"})
@@ -99,6 +103,7 @@ class NavGrid(NavigableGrid):
                          cache_size=cache_size)  # fmt: skip
         self.room_map = self._rasterise_rooms()
         self._nearest: np.ndarray | None = None  # type: ignore[assignment]
+        self._clearance: np.ndarray | None = None
 
     @classmethod
     def from_spec(
@@ -241,13 +246,86 @@ class NavGrid(NavigableGrid):
             out.append((x, z))
         return out
 
-    def _pull_string(self, pts: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    def clearance(self) -> np.ndarray:
+        """Room to spare beyond the agent radius at each navigable cell, metres: 0 on the
+        navigable area's edge, one cell more per cell inwards (cached; 0 off the area too)."""
+        if self._clearance is None:
+            edt = ndimage.distance_transform_edt(self.navigable)
+            self._clearance = np.maximum(edt - 1.0, 0.0) * self.cell
+        return self._clearance
+
+    def segment_clearance(self, a: Point, b: Point) -> float:
+        """The least :meth:`clearance` along the segment a-b; -1 when some point of it is not
+        navigable (off the grid included)."""
+        (ax, az), (bx, bz) = xz(a), xz(b)
+        n = max(int(math.ceil(math.hypot(bx - ax, bz - az) / (self.cell * 0.5))), 1)
+        t = np.linspace(0.0, 1.0, n + 1)
+        f = self.frame
+        cols = np.floor((ax + (bx - ax) * t - f.origin[0]) / f.cell).astype(np.int64)
+        rows = np.floor((az + (bz - az) * t - f.origin[1]) / f.cell).astype(np.int64)
+        if rows.min() < 0 or cols.min() < 0 or rows.max() >= f.shape[0] or cols.max() >= f.shape[1]:
+            return -1.0
+        if not self.navigable[rows, cols].all():
+            return -1.0
+        return float(self.clearance()[rows, cols].min())
+
+    def clear_path(
+        self, a: Point, b: Point, *, margin: float = CLEAR_PATH_MARGIN,
+        slowdown: float = CLEAR_PATH_SLOWDOWN,
+    ) -> list[tuple[float, float]]:  # fmt: skip
+        """A near-shortest navigable polyline from a to b that keeps ``margin`` metres of
+        clearance beyond the agent radius wherever the floor allows; [] when unreachable.
+
+        A shortest path grazes every door frame and furniture corner at exactly the agent
+        radius, which no person (and no R2R annotator's viewpoint) does, and which leaves a
+        0.25 m step replayed with 15-degree turns no room at all. Here the marching front runs
+        ``1 + slowdown`` times slower where the clearance is 0 and at full speed from
+        ``margin`` on (linear between), the polyline descends that travel-time field, and the
+        string is pulled only where the straight segment keeps the clearance the descent had
+        (up to ``margin``). Each bend round a corner costs about margin x turn angle, so a
+        small margin keeps the length within ~1 % of the geodesic. ``margin=0`` is
+        :meth:`shortest_path`.
+        """
+        if margin <= 0:
+            return self.shortest_path(a, b)
+        start, goal = xz(a), xz(b)
+        field = self.geodesic_field(goal)
+        if not math.isfinite(field.distance_at(start)):
+            return []
+        short = np.clip((margin - self.clearance()) / margin, 0.0, 1.0)
+        speed = 1.0 / (1.0 + slowdown * short)
+        if self.speed is not None:
+            speed = speed * self.speed
+        snapped = field.snapped_goal
+        slow = GeodesicField(self, goal, snapped, self.march(snapped, speed))
+        pts = self._descend(slow, start)
+        pts.append(snapped)
+        if snapped != goal:
+            pts.append(goal)
+        return self._pull_string(pts, keep_clearance=margin)
+
+    def _pull_string(
+        self, pts: list[tuple[float, float]], *, keep_clearance: float = 0.0
+    ) -> list[tuple[float, float]]:
+        """Drop every vertex the polyline can see past; with ``keep_clearance``, a shortcut
+        must also keep the least clearance of the stretch it replaces (up to that much)."""
+        if keep_clearance > 0:
+            clear = self.clearance()
+            here = [float(clear[self.frame.to_cell(p)]) for p in pts]
         out = [pts[0]]
         i, n = 0, len(pts)
         while i < n - 1:
             j = i + 1
-            while j + 1 < n and self.segment_free(pts[i], pts[j + 1]):
-                j += 1
+            if keep_clearance <= 0:
+                while j + 1 < n and self.segment_free(pts[i], pts[j + 1]):
+                    j += 1
+            else:
+                need = min(keep_clearance, here[i], here[j])
+                while j + 1 < n:
+                    want = min(need, here[j + 1])
+                    if self.segment_clearance(pts[i], pts[j + 1]) < want - 1e-9:
+                        break
+                    j, need = j + 1, want
             out.append(pts[j])
             i = j
         return out

@@ -7,7 +7,8 @@ prefers open directions, openings (a direction much clearer than its neighbours:
 the continuation of a corridor) and longer moves. NMS with a wide angular window then spreads
 the K picks over distinct directions, because a navigator needs choices, not five variants of
 the same one: each pick is the direction whose neighbourhood (30 degrees either side) holds
-the most not-yet-covered open space, plus its heatmap score.
+the most not-yet-covered open space, plus its heatmap score (and, optionally, a bonus for
+lying ahead: ``w_forward``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ class DepthWaypointConfig:
     """Knobs of :class:`DepthWaypointPredictor`; the defaults were tuned on ``house-val``."""
 
     agent_radius: float = 0.18  # the house env's agent (VLN-CE's is 0.1: smaller is safe)
-    lateral_margin: float = 0.0  # extra side clearance at the agent (gt paths hug walls at r)
+    lateral_margin: float = 0.0  # extra side clearance at the agent
     margin_per_metre: float = 0.01  # bearing error (about half a degree) grows with range
     stop_margin: float = 0.1  # stop this far before the first contact along the move
     open_cap: float = 5.0  # ranges beyond this count as fully open
@@ -54,6 +55,14 @@ class DepthWaypointConfig:
     weight_spread_deg: float = 15.0  # a direction is worth what its clearest neighbour is
     w_heat: float = 0.25  # weight of the heatmap score against the coverage gain
     min_separation_deg: float = 15.0  # no two candidates closer than this
+    # Optional bonus of the directions ahead, w_forward * cos(angle)**forward_power (0 behind):
+    # the agent faces the way it last moved and routes mostly go on, so candidates nearer the
+    # way on score more in `bench waypoints --forward-bonus 0.75` (reference recall up ~4
+    # points), but the embedded navigator then takes fewer of the turns it needs (house-val,
+    # 100 episodes: SR 33 % -> 27 %, SPL 21.9 % -> 17.3 %): off by default.
+    # `eval --set waypoints.forward_bonus=X` sets it.
+    w_forward: float = 0.0
+    forward_power: float = 0.5
     max_candidates: int = MAX_CANDIDATES
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
 
@@ -156,11 +165,13 @@ class DepthWaypointPredictor:
         uncovered = np.ones(NUM_ANGLES)
         open_mask = best > 0.0
         window = (np.arange(NUM_ANGLES)[:, None] + cover[None, :]) % NUM_ANGLES  # [120, C]
+        ahead = c.w_forward * np.clip(np.cos(self._angles), 0.0, 1.0) ** c.forward_power
         picks: list[Waypoint] = []
         for _ in range(self.max_candidates):
             if not open_mask.any():
                 break
             gain = (a.weights[window] * uncovered[window]).mean(axis=1) + c.w_heat * heat_norm
+            gain = gain + ahead
             gain = np.where(open_mask, gain, -np.inf)
             k = int(np.argmax(gain))
             picks.append(Waypoint(k * ANGLE_BIN, float(DISTANCES[best_d[k]]), float(gain[k])))

@@ -1,0 +1,27 @@
+"""The eval configuration's waypoint predictor: the depth predictor's forward bonus."""
+
+from __future__ import annotations
+
+import pytest
+
+from himemvln.errors import ConfigError
+from himemvln.eval.config import load_config
+from himemvln.eval.factory import build_agent
+
+
+def predictor(*overrides: str):  # type: ignore[no-untyped-def]
+    return build_agent(load_config(None, ["localer.enabled=false", *overrides])).waypoints
+
+
+def test_forward_bonus_is_off_by_default_and_can_be_set() -> None:
+    assert predictor().config.w_forward == 0.0
+    assert predictor("waypoints.forward_bonus=0.75").config.w_forward == 0.75
+    assert predictor("waypoints.max_candidates=3").config.max_candidates == 3
+
+
+def test_forward_bonus_is_refused_where_it_means_nothing() -> None:
+    with pytest.raises(ConfigError, match="forward_bonus"):
+        predictor("waypoints.predictor=cwp", "waypoints.checkpoint=x.pth",
+                  "waypoints.forward_bonus=0.5")  # fmt: skip
+    with pytest.raises(ConfigError, match="forward_bonus"):
+        load_config(None, ["waypoints.forward_bonus=-1"])
