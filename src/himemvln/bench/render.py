@@ -6,9 +6,10 @@
   geodesic lookups, then the panorama); no target of its own, it is a panorama plus a little.
 - geodesic field: fast marching over a ~20 m x 20 m house's navigable grid (5 cm cells) to a
   fresh goal, cache cleared each time; target <= 30 ms.
-- fmm floor: ``scikit-fmm`` alone, the second-order distance pass the geodesic field makes for
-  one goal, on the very input it gets (no setup, no post-processing): what a field by this
-  solver at this cell size cannot go below on the machine (no target; it reads the one above).
+- fmm floor: ``scikit-fmm`` alone, the second-order distance pass the geodesic field makes, on
+  the very inputs it gets for the same goals in the same order (no setup, no post-processing):
+  what a field by this solver at this cell size cannot go below on the machine (no target; it
+  reads the one above).
 
 The house is ``generate_house(seed, num_rooms=9, footprint=(20, 20))``. Times are medians of
 ``--repeats`` runs after two warm-up runs, in wall-clock time (what a caller waits; a busy
@@ -143,7 +144,7 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
         grid.geodesic_field(next(goals))
 
     results.append({"figure": "geodesic_field", **_median_ms(field, repeats)})
-    results.append({"figure": "fmm_floor", **_median_ms(_bare_fmm(grid, points[0]), repeats)})
+    results.append({"figure": "fmm_floor", **_median_ms(_bare_fmm(grid, points * 3), repeats)})
     for r in results:
         target = TARGETS_MS[r["figure"]]
         r["target_ms"] = target
@@ -152,22 +153,27 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
     return out
 
 
-def _bare_fmm(grid: Any, goal: tuple[float, float]) -> Any:
-    """scikit-fmm alone on the input the geodesic field gives it for ``goal`` (the goal
-    component's box, other cells masked, a 3-cell circle round the goal): the solver's own
-    time, none of the setup or post-processing around it."""
+def _bare_fmm(grid: Any, goals: list[tuple[float, float]]) -> Any:
+    """scikit-fmm alone on the inputs the geodesic field gives it for ``goals`` in turn (the
+    goal component's box, other cells masked, a 3-cell circle round the goal), built
+    beforehand: the solver's own time, none of the setup or post-processing around it."""
+    import itertools
+
     import numpy as np
     import skfmm
 
-    box, mine = grid._window(int(grid.labels[grid.frame.to_cell(goal)]))
     f = grid.frame
-    xs = f.origin[0] + (np.arange(box[1].start, box[1].stop) + 0.5) * f.cell
-    zs = f.origin[1] + (np.arange(box[0].start, box[0].stop) + 0.5) * f.cell
-    euclid = np.hypot(xs[None, :] - goal[0], zs[:, None] - goal[1])
-    phi = np.ma.MaskedArray(euclid - 3 * grid.cell, mask=~mine)
+    inputs = []
+    for goal in goals:
+        box, mine = grid._window(int(grid.labels[f.to_cell(goal)]))
+        xs = f.origin[0] + (np.arange(box[1].start, box[1].stop) + 0.5) * f.cell
+        zs = f.origin[1] + (np.arange(box[0].start, box[0].stop) + 0.5) * f.cell
+        euclid = np.hypot(xs[None, :] - goal[0], zs[:, None] - goal[1])
+        inputs.append(np.ma.MaskedArray(euclid - 3 * grid.cell, mask=~mine))
+    cycle = itertools.cycle(inputs)
 
     def run() -> None:
-        skfmm.distance(phi, dx=grid.cell, order=2)
+        skfmm.distance(next(cycle), dx=grid.cell, order=2)
 
     return run
 
