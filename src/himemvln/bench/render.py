@@ -154,23 +154,14 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
 
 
 def _bare_fmm(grid: Any, goals: list[tuple[float, float]]) -> Any:
-    """scikit-fmm alone on the inputs the geodesic field gives it for ``goals`` in turn (the
-    goal component's box, other cells masked, a 3-cell circle round the goal), built
-    beforehand: the solver's own time, none of the setup or post-processing around it."""
+    """scikit-fmm alone on the inputs the geodesic field gives it for ``goals`` in turn
+    (``NavigableGrid.march_input``, built beforehand): the solver's own time, none of the setup
+    or post-processing around it."""
     import itertools
 
-    import numpy as np
     import skfmm
 
-    f = grid.frame
-    inputs = []
-    for goal in goals:
-        box, mine = grid._window(int(grid.labels[f.to_cell(goal)]))
-        xs = f.origin[0] + (np.arange(box[1].start, box[1].stop) + 0.5) * f.cell
-        zs = f.origin[1] + (np.arange(box[0].start, box[0].stop) + 0.5) * f.cell
-        euclid = np.hypot(xs[None, :] - goal[0], zs[:, None] - goal[1])
-        inputs.append(np.ma.MaskedArray(euclid - 3 * grid.cell, mask=~mine))
-    cycle = itertools.cycle(inputs)
+    cycle = itertools.cycle([grid.march_input(goal)[2] for goal in goals])
 
     def run() -> None:
         skfmm.distance(next(cycle), dx=grid.cell, order=2)

@@ -252,8 +252,9 @@ class NavigableGrid:
         h = float(self.heights[row, col])
         return h if math.isfinite(h) else default
 
-    def segment_free(self, a: Point, b: Point) -> bool:
-        """True when every point of the straight segment a-b is navigable (sampled finely)."""
+    def segment_cells(self, a: Point, b: Point) -> tuple[np.ndarray, np.ndarray] | None:
+        """(rows, cols) of the cells under points of the segment a-b sampled every half cell,
+        ends included; None when one of them is off the grid."""
         (ax, az), (bx, bz) = xz(a), xz(b)
         n = max(int(math.ceil(math.hypot(bx - ax, bz - az) / (self.cell * 0.5))), 1)
         t = np.linspace(0.0, 1.0, n + 1)
@@ -261,8 +262,13 @@ class NavigableGrid:
         cols = np.floor((ax + (bx - ax) * t - f.origin[0]) / f.cell).astype(np.int64)
         rows = np.floor((az + (bz - az) * t - f.origin[1]) / f.cell).astype(np.int64)
         if rows.min() < 0 or cols.min() < 0 or rows.max() >= f.shape[0] or cols.max() >= f.shape[1]:
-            return False
-        return bool(self.navigable[rows, cols].all())
+            return None
+        return rows, cols
+
+    def segment_free(self, a: Point, b: Point) -> bool:
+        """True when every point of the straight segment a-b is navigable (sampled finely)."""
+        cells = self.segment_cells(a, b)
+        return cells is not None and bool(self.navigable[cells].all())
 
     def segment_free_exact(self, a: Point, b: Point, eps: float = 1e-6) -> bool:
         """True when every cell the segment a-b touches (or passes within ``eps`` of) is
@@ -367,12 +373,16 @@ class NavigableGrid:
             )
         return near
 
-    def march(self, goal: tuple[float, float], speed: np.ndarray | None) -> np.ndarray:
-        """Fast marching from a navigable ``goal``: travel time (metres at speed 1) of every
-        cell of the goal's component, inf elsewhere. ``speed`` (per cell, full grid shape)
-        slows the front where it is below 1; None marches at unit speed."""
-        import skfmm  # a core dependency; imported here so the module loads fast
+    # The zero contour is a circle this many cells round the goal (exact distances inside it):
+    # fast marching from a one-cell circle overestimates by ~1 %.
+    _FRONT_CELLS = 3
 
+    def march_input(
+        self, goal: tuple[float, float]
+    ) -> tuple[tuple[slice, slice], np.ndarray, np.ma.MaskedArray]:
+        """What :meth:`march` hands scikit-fmm for ``goal``: the goal component's bounding box,
+        the straight-line distance to the goal over it, and the level set (that distance less
+        the front circle's radius) with every cell off the component masked."""
         # The front only ever reaches the goal's component, so marching runs on that
         # component's bounding box with every other cell masked: the same values as on the
         # whole grid (off the box and masked cells are both walls to the stencil), less
@@ -382,10 +392,17 @@ class NavigableGrid:
         xs = f.origin[0] + (np.arange(box[1].start, box[1].stop) + 0.5) * f.cell
         zs = f.origin[1] + (np.arange(box[0].start, box[0].stop) + 0.5) * f.cell
         euclid = np.hypot(xs[None, :] - goal[0], zs[:, None] - goal[1])
-        # The zero contour is a circle round the goal (exact distances inside it). Three cells
-        # keep it well resolved: fast marching from a one-cell circle overestimates by ~1 %.
-        r0 = 3 * self.cell
-        phi = np.ma.MaskedArray(euclid - r0, mask=~mine)
+        return box, euclid, np.ma.MaskedArray(euclid - self._FRONT_CELLS * self.cell, mask=~mine)
+
+    def march(self, goal: tuple[float, float], speed: np.ndarray | None) -> np.ndarray:
+        """Fast marching from a navigable ``goal``: travel time (metres at speed 1) of every
+        cell of the goal's component, inf elsewhere. ``speed`` (per cell, full grid shape)
+        slows the front where it is below 1; None marches at unit speed."""
+        import skfmm  # a core dependency; imported here so the module loads fast
+
+        box, euclid, phi = self.march_input(goal)
+        r0 = self._FRONT_CELLS * self.cell
+        mine = ~np.ma.getmaskarray(phi)
         if speed is None:
             d = skfmm.distance(phi, dx=self.cell, order=2)
         else:
@@ -394,7 +411,7 @@ class NavigableGrid:
         local = np.where(np.ma.getmaskarray(d), np.inf, np.ma.getdata(d) + r0)
         inside = (euclid < r0) & mine & np.isfinite(local)
         local[inside] = euclid[inside]
-        data = np.full(f.shape, np.inf)
+        data = np.full(self.frame.shape, np.inf)
         data[box] = local
         return data
 

@@ -257,17 +257,10 @@ class NavGrid(NavigableGrid):
     def segment_clearance(self, a: Point, b: Point) -> float:
         """The least :meth:`clearance` along the segment a-b; -1 when some point of it is not
         navigable (off the grid included)."""
-        (ax, az), (bx, bz) = xz(a), xz(b)
-        n = max(int(math.ceil(math.hypot(bx - ax, bz - az) / (self.cell * 0.5))), 1)
-        t = np.linspace(0.0, 1.0, n + 1)
-        f = self.frame
-        cols = np.floor((ax + (bx - ax) * t - f.origin[0]) / f.cell).astype(np.int64)
-        rows = np.floor((az + (bz - az) * t - f.origin[1]) / f.cell).astype(np.int64)
-        if rows.min() < 0 or cols.min() < 0 or rows.max() >= f.shape[0] or cols.max() >= f.shape[1]:
+        cells = self.segment_cells(a, b)
+        if cells is None or not self.navigable[cells].all():
             return -1.0
-        if not self.navigable[rows, cols].all():
-            return -1.0
-        return float(self.clearance()[rows, cols].min())
+        return float(self.clearance()[cells].min())
 
     def clear_path(
         self, a: Point, b: Point, *, margin: float = CLEAR_PATH_MARGIN,
