@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -131,7 +132,7 @@ def test_a_dead_end_turns_instead_of_stopping(mini_split: dict[str, Path]) -> No
     class NoWaypoints:
         max_candidates = 5
 
-        def predict(self, panorama: Any) -> list[Any]:
+        def predict(self, panorama: Any, came_from: float | None = None) -> list[Any]:
             return []
 
     agent.waypoints = NoWaypoints()  # type: ignore[assignment]
@@ -140,3 +141,51 @@ def test_a_dead_end_turns_instead_of_stopping(mini_split: dict[str, Path]) -> No
     assert not isinstance(action, Stop)
     assert agent.episode_log()["counters"]["dead_ends"] == 1
     env.close()
+
+
+class _Recording:
+    """The real depth predictor, recording the way back the agent hands it each step."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner, self.max_candidates, self.came_from = inner, inner.max_candidates, []
+
+    def predict(self, panorama: Any, came_from: float | None = None) -> list[Any]:
+        self.came_from.append(came_from)
+        return self.inner.predict(panorama, came_from=came_from)
+
+
+def test_the_predictor_is_told_the_way_back_after_each_move(mini_split: dict[str, Path]) -> None:
+    config = _config(mini_split, "env.max_decision_steps=5")
+    dataset = resolve_dataset(config.run, config.env.scenes_dir)
+    env = build_env(config, dataset)
+    agent = build_agent(config)
+    recording = _Recording(agent.waypoints)
+    agent.waypoints = recording  # type: ignore[assignment]
+    outcome = run_episode(env, agent, dataset.episodes[0], seed=0)
+    env.close()
+    steps = outcome.log["steps"]
+    assert recording.came_from[0] is None  # the start heading says nothing of the route
+    assert len(recording.came_from) == len(steps) >= 2
+    moved = 0
+    for before, after in zip(steps, recording.came_from[1:], strict=False):
+        if before["executed"]["travelled"] > 0:
+            assert after == pytest.approx(math.pi)
+            moved += 1
+    assert moved >= 1
+
+
+def test_a_turn_on_the_spot_carries_the_way_back_round(mini_split: dict[str, Path]) -> None:
+    agent = build_agent(_config(mini_split))
+    agent.start("e", "walk ahead")
+    state = agent._state
+    state.pending_move = MoveTo(math.pi / 2, 0.0)
+    agent.report_executed(math.pi / 2, 0.0)  # a turn at the start: still no way back
+    assert state.came_from is None
+    state.pending_move = MoveTo(0.3, 1.0)
+    agent.report_executed(0.3, 0.75)
+    assert state.came_from == pytest.approx(math.pi)
+    state.pending_move = MoveTo(math.pi / 2, 0.0)
+    agent.report_executed(math.pi / 2, 0.0)  # turned left on the spot: the way back is right
+    assert state.came_from == pytest.approx(math.pi / 2)
+    agent.start("f", "walk ahead")
+    assert agent._state.came_from is None

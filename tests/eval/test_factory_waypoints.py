@@ -1,4 +1,5 @@
-"""The eval configuration's waypoint predictor: the depth predictor's forward bonus."""
+"""The eval configuration's waypoint predictor: the depth predictor's forward bonus and
+behind weight."""
 
 from __future__ import annotations
 
@@ -25,3 +26,13 @@ def test_forward_bonus_is_refused_where_it_means_nothing() -> None:
                   "waypoints.forward_bonus=0.5")  # fmt: skip
     with pytest.raises(ConfigError, match="forward_bonus"):
         load_config(None, ["waypoints.forward_bonus=-1"])
+
+
+def test_back_weight_defaults_to_the_predictors_and_can_be_set() -> None:
+    assert predictor().config.w_back == 0.0
+    assert predictor("waypoints.back_weight=1").config.w_back == 1.0
+    with pytest.raises(ConfigError, match="back_weight"):
+        predictor("waypoints.predictor=cwp", "waypoints.checkpoint=x.pth",
+                  "waypoints.back_weight=1")  # fmt: skip
+    with pytest.raises(ConfigError, match="back_weight"):
+        load_config(None, ["waypoints.back_weight=2"])

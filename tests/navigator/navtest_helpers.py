@@ -22,10 +22,11 @@ def candidate(
     image: np.ndarray | None = None,
     points_back: bool = False,
     text: str = "",
+    distance: float = 2.0,
 ) -> CandidateInfo:
     angle = math.radians(deg) % (2 * math.pi)
     return CandidateInfo(
-        id=cid, angle=angle, distance=2.0, direction=direction_word(angle), text=text,
+        id=cid, angle=angle, distance=distance, direction=direction_word(angle), text=text,
         objects=objects, room=room, image=image, priority=priority, points_back=points_back,
     )  # fmt: skip
 

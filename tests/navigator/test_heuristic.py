@@ -9,6 +9,7 @@ import pytest
 from navtest_helpers import candidate, step_context
 
 from himemvln.navigator import EpisodeContext, HeuristicNavigator
+from himemvln.navigator.heuristic import HeuristicConfig
 from himemvln.navigator.text_similarity import LexicalSimilarity
 
 
@@ -97,6 +98,19 @@ def test_pointing_back_is_penalised_and_priority_breaks_ties():
     cons = nav.decide(step_context(candidates=cands[:1] + (candidate(1, 270, priority=0.1),),
                                    consistency={0: 0.9, 1: 0.1}))  # fmt: skip
     assert cons.choice == 0
+
+
+def test_a_longer_move_wins_where_nothing_else_tells_them_apart():
+    # Two candidates equally far off ahead: a one-step shuffle and a 2.5 m move. Decision
+    # steps are few (15), so the move that gets further is taken; with the distance weight
+    # off the tie goes to the first.
+    cands = (candidate(0, 20, distance=0.25), candidate(1, 340, distance=2.5))
+    nav = nav_for("Walk into the next room.", LexicalSimilarity())
+    d = nav.decide(step_context(candidates=cands))
+    assert d.choice == 1 and "distance" in d.reasoning.thought
+    off = HeuristicNavigator(LexicalSimilarity(), HeuristicConfig(w_distance=0.0))
+    off.reset(EpisodeContext("t", "Walk into the next room.", None))
+    assert off.decide(step_context(candidates=cands)).choice == 0
 
 
 def test_schema_final_target_is_used(minilm):

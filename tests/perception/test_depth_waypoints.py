@@ -17,10 +17,13 @@ from ._scenes import corridor, move_clearance, room_with_door, wall_ahead
 RADIUS = 0.1
 
 
-def _predict(scene: Scene, position: tuple[float, float], heading: float = 0.0, **options):
+def _predict(
+    scene: Scene, position: tuple[float, float], heading: float = 0.0,
+    came_from: float | None = None, **options: object,
+):  # fmt: skip
     pano = render_panorama(scene, position, heading, depth_size=128, rgb_size=16)
     pred = DepthWaypointPredictor(agent_radius=RADIUS, **options)
-    return pred, pano, pred.predict(pano)
+    return pred, pano, pred.predict(pano, came_from=came_from)
 
 
 def _assert_reachable(scene: Scene, position, heading, waypoints) -> None:
@@ -87,6 +90,56 @@ def test_forward_bonus_offers_keep_going_and_still_covers_the_sides() -> None:
     assert any(angle_difference(w.angle, 0.0) > math.radians(150) for w in ahead)  # turn round
     assert len({round(math.degrees(w.angle)) // 45 for w in ahead}) >= 4  # spread out
     _assert_reachable(scene, (0.0, 0.0), 0.0, ahead)
+
+
+def _open_room() -> Scene:
+    """A 12 m x 12 m room, the agent at its centre: open every way."""
+    segs: list = []
+    for (a, b), instance in zip(
+        [((-6, -6), (6, -6)), ((6, -6), (6, 6)), ((6, 6), (-6, 6)), ((-6, 6), (-6, -6))],
+        range(10, 14),
+        strict=True,
+    ):
+        segs += box(min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]) + 0.01,
+                    max(a[1], b[1]) + 0.01, 2.6, instance)  # fmt: skip
+    return Scene(tuple(segs))
+
+
+def _near(wps, direction: float, deg: float = 60.0) -> int:
+    return sum(angle_difference(w.angle, direction) < math.radians(deg) for w in wps)
+
+
+@pytest.mark.parametrize("came_from", [math.pi, math.pi / 2])
+def test_after_a_move_one_candidate_goes_back_the_rest_cover_the_ways_on(came_from) -> None:
+    # Open all round. With the way back worth nothing (the default), one pick keeps turning
+    # round possible and the other four cover the other 240 degrees. Spread evenly (always at
+    # the start, or with w_back=1), the 120 degrees round the way back take 2 of the picks.
+    scene = _open_room()
+    _, _, wps = _predict(scene, (0.0, 0.0), came_from=came_from)
+    _, _, start = _predict(scene, (0.0, 0.0))
+    _, _, even = _predict(scene, (0.0, 0.0), came_from=came_from, w_back=1.0)
+    assert len(wps) == len(start) == len(even) == 5
+    assert _near(wps, came_from) == 1
+    assert _near(start, came_from) >= 2 and _near(even, came_from) >= 2
+    # Spread evenly, the way back changes nothing: the picks are those with no way back.
+    assert [(w.angle, w.distance) for w in even] == [(w.angle, w.distance) for w in start]
+    others = sorted(angle_difference(w.angle, came_from) for w in wps)[1:]
+    assert min(others) >= math.radians(60)
+    _assert_reachable(scene, (0.0, 0.0), 0.0, wps)
+
+
+def test_facing_a_dead_end_a_candidate_goes_back_down_the_corridor() -> None:
+    # The corridor's closed end 0.5 m ahead: ahead only short side-steps are allowed, so the
+    # pick kept for the way back must be the way out, back down the corridor, not a sidestep
+    # at the edge of the sector round it.
+    scene = corridor(width=1.5, length=12.0)
+    _, _, wps = _predict(scene, (0.0, -11.5), came_from=math.pi)  # the end wall at z = -12
+    back = [w for w in wps if angle_difference(w.angle, math.pi) < math.radians(10)]
+    assert back and back[0].distance == pytest.approx(3.0), [
+        (round(math.degrees(w.angle)), w.distance) for w in wps
+    ]
+    assert [w.score for w in wps] == sorted((w.score for w in wps), reverse=True)
+    _assert_reachable(scene, (0.0, -11.5), 0.0, wps)
 
 
 @pytest.mark.parametrize("heading", [0.0, 1.0, 4.0])

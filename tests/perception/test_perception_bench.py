@@ -42,7 +42,7 @@ class Fixed:
     def __init__(self, *wps: Waypoint) -> None:
         self.wps = list(wps)
 
-    def predict(self, panorama) -> list[Waypoint]:
+    def predict(self, panorama, came_from=None) -> list[Waypoint]:
         return self.wps
 
 
@@ -105,11 +105,20 @@ def test_bench_waypoints_cli_refuses_a_forward_bonus_it_cannot_use(capsys) -> No
     assert "--forward-bonus" in capsys.readouterr().err
 
 
+def test_bench_waypoints_cli_refuses_a_back_weight_out_of_range(capsys) -> None:
+    assert main(["bench", "waypoints", "--back-weight", "1.5"]) == 2
+    assert "--back-weight must be in [0, 1], got 1.5" in capsys.readouterr().err
+    assert main(["bench", "waypoints", "--predictor", "cwp", "--back-weight", "1"]) == 2
+    assert "--back-weight is a depth predictor option" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_bench_waypoints_cli_json_on_a_real_split(capsys) -> None:
-    assert main(["bench", "waypoints", "--limit", "2", "--json", "--forward-bonus", "0.5"]) == 0
+    args = ["--limit", "2", "--json", "--forward-bonus", "0.5", "--back-weight", "1"]
+    assert main(["bench", "waypoints", *args]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["episodes"] == 2 and report["forward_bonus"] == 0.5 and report["positions"] > 4
+    assert report["episodes"] == 2 and report["positions"] > 4
+    assert report["forward_bonus"] == 0.5 and report["back_weight"] == 1.0
     for key in ("reference_recall", "reachable", "oracle_recall"):
         assert 0.0 <= report[key] <= 1.0
     assert report["candidates_per_position"] <= 5

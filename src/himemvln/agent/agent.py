@@ -73,6 +73,9 @@ class _EpisodeState:
     step: int = 0
     steps: list[dict[str, Any]] = field(default_factory=list)
     pending_move: MoveTo | None = None
+    # The way back (radians CCW from the heading) for the waypoint predictor: None at the
+    # start, pi after a move that went anywhere, carried round by a turn on the spot.
+    came_from: float | None = None
     counters: dict[str, float] = field(default_factory=dict)
 
 
@@ -125,7 +128,7 @@ class HiMemVLNAgent:
         timings: dict[str, float] = {}
         pano = observation.panorama
         t0 = time.perf_counter()
-        waypoints = self.waypoints.predict(pano)
+        waypoints = self.waypoints.predict(pano, came_from=state.came_from)
         timings["waypoints_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -183,6 +186,10 @@ class HiMemVLNAgent:
             return
         if self.globaler is not None:
             self.globaler.record_move(turned, travelled)
+        if travelled > 0.0:
+            state.came_from = math.pi  # the agent turned, then walked: the way back is behind
+        elif state.came_from is not None:
+            state.came_from = (state.came_from - turned) % (2.0 * math.pi)
         if state.steps:
             state.steps[-1]["executed"] = {"turned": turned, "travelled": travelled}
         state.pending_move = None

@@ -2,7 +2,8 @@
 
 Along every gt path of a house split, at positions ``--stride`` gt locations apart (1 m by
 default), the agent's panorama is rendered facing the way the path arrives there (the start
-heading at the start), and the predictor's candidates are scored:
+heading at the start), the predictor is told the way back is behind (none at the start, as
+the agent tells it), and its candidates are scored:
 
 * ``reference_recall``: share of positions where some candidate lies within 30 degrees of the
   direction to the gt location 2 m further along the path (the move a perfect navigator would
@@ -55,6 +56,11 @@ def register(subparsers: Any) -> None:
         "--forward-bonus", type=float, default=None, metavar="W",
         help="depth predictor: bonus of the directions ahead (default: the predictor's, 0)",
     )  # fmt: skip
+    parser.add_argument(
+        "--back-weight", type=float, default=None, metavar="W",
+        help="depth predictor: worth of covering the way back after a move, 0..1 (default: "
+        "the predictor's, 0; 1 spreads the candidates evenly all round)",
+    )  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)
 
@@ -105,7 +111,9 @@ def score_episode(scene: Any, predictor: Any, episode: Any, gt: Any, stride: int
             prev = locs[i - 1]
             heading = heading_towards(here[0] - prev[0], here[1] - prev[1])
         pano = scene.renderer.render(here, heading)
-        candidates = predictor.predict(pano)
+        # The agent faces the way it arrived, so the way back is behind it; at the start
+        # there is none.
+        candidates = predictor.predict(pano, came_from=None if i == 0 else math.pi)
         target = heading_towards(locs[j][0] - here[0], locs[j][1] - here[1])
         tally.positions += 1
         tally.empty += not candidates
@@ -136,7 +144,7 @@ def _feasible(grid: Any, here: tuple[float, float], target: float) -> bool:
 
 def measure(
     split: str, limit: int | None, stride: int, predictor_name: str,
-    forward_bonus: float | None = None,
+    forward_bonus: float | None = None, back_weight: float | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
@@ -154,6 +162,8 @@ def measure(
     cfg: dict[str, Any] = {"agent_radius": config.agent_radius} if predictor_name == "depth" else {}
     if forward_bonus is not None:
         cfg["w_forward"] = forward_bonus
+    if back_weight is not None:
+        cfg["w_back"] = back_weight
     predictor = make_waypoint_predictor(predictor_name, **cfg)
     total = Tally()
     per_episode = []
@@ -179,6 +189,7 @@ def measure(
         "split": split,
         "predictor": predictor_name,
         "forward_bonus": forward_bonus,
+        "back_weight": back_weight,
         "agent_radius": config.agent_radius,
         "episodes": len(episodes),
         "positions": total.positions,
@@ -204,9 +215,9 @@ class _Timed:
     def __init__(self, predictor: Any, times: list[float]) -> None:
         self._predictor, self._times = predictor, times
 
-    def predict(self, panorama: Any) -> Any:
+    def predict(self, panorama: Any, came_from: float | None = None) -> Any:
         t0 = time.perf_counter()
-        out = self._predictor.predict(panorama)
+        out = self._predictor.predict(panorama, came_from=came_from)
         self._times.append((time.perf_counter() - t0) * 1000.0)
         return out
 
@@ -222,12 +233,21 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("bench waypoints: --limit must be >= 1")
     if args.stride < 1:
         raise ConfigError("bench waypoints: --stride must be >= 1")
-    if args.forward_bonus is not None:
+    for flag, value, low, high in (
+        ("--forward-bonus", args.forward_bonus, 0.0, math.inf),
+        ("--back-weight", args.back_weight, 0.0, 1.0),
+    ):
+        if value is None:
+            continue
         if args.predictor != "depth":
-            raise ConfigError("bench waypoints: --forward-bonus is a depth predictor option")
-        if args.forward_bonus < 0:
-            raise ConfigError("bench waypoints: --forward-bonus must be >= 0")
-    report = measure(args.split, args.limit, args.stride, args.predictor, args.forward_bonus)
+            raise ConfigError(f"bench waypoints: {flag} is a depth predictor option")
+        if not low <= value <= high:
+            bound = f">= {low:g}" if high == math.inf else f"in [{low:g}, {high:g}]"
+            raise ConfigError(f"bench waypoints: {flag} must be {bound}, got {value:g}")
+    report = measure(
+        args.split, args.limit, args.stride, args.predictor, args.forward_bonus,
+        args.back_weight,
+    )  # fmt: skip
     if args.json:
         print_json(report)
         return 0

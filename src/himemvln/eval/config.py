@@ -40,6 +40,9 @@ class WaypointSettings(_Section):
     # depth predictor: the bonus of the directions ahead (None: its default, 0 = off); see
     # DepthWaypointConfig.w_forward for what it buys and costs
     forward_bonus: float | None = Field(None, ge=0.0)
+    # depth predictor: worth of covering the way back after a move, relative to the other
+    # directions (None: its default, 0; 1 spreads them evenly); see DepthWaypointConfig.w_back
+    back_weight: float | None = Field(None, ge=0.0, le=1.0)
 
 
 class EncoderSettings(_Section):

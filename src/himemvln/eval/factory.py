@@ -129,13 +129,16 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
         if wp.checkpoint is None:
             raise ConfigError("waypoints.predictor=cwp needs waypoints.checkpoint=PATH")
         predictor_cfg["checkpoint"] = wp.checkpoint
-    if wp.forward_bonus is not None:
+    for setting, option in (("forward_bonus", "w_forward"), ("back_weight", "w_back")):
+        value = getattr(wp, setting)
+        if value is None:
+            continue
         if wp.predictor != "depth":
             raise ConfigError(
-                f"waypoints.forward_bonus is an option of the depth predictor, not of "
+                f"waypoints.{setting} is an option of the depth predictor, not of "
                 f"waypoints.predictor={wp.predictor}; drop it"
             )
-        predictor_cfg["w_forward"] = wp.forward_bonus
+        predictor_cfg[option] = value
     predictor = make_waypoint_predictor(wp.predictor, **predictor_cfg)
 
     encoder = None

@@ -47,6 +47,7 @@ from himemvln.navigator.text_similarity import TextSimilarity, make_similarity
 ROOM_RELATIONS = frozenset({"in", "into", "inside"})
 REACH_BY_ROOM = ROOM_RELATIONS | {"to", "towards", "toward"}
 LEAVE_VERBS = frozenset({"leave", "exit"})
+MAX_MOVE = 3.0  # m: the longest candidate move (the CWP grid's last distance)
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,12 @@ class HeuristicConfig:
     w_novelty: float = 0.2
     w_consistency: float = 0.3
     w_back: float = 0.6
+    # A longer move makes more progress per decision step (an episode has 15; without this
+    # term 41 % of the moves taken were <= 0.5 m): the share of a 3 m move a candidate
+    # offers, times this. 0.3 against 0: house-val (100 episodes) SR 33 -> 36 %, SPL 20.5 ->
+    # 22.7 %; house-train (first 60) SR 35 -> 40 %, SPL 20.4 -> 23.1 %; nDTW 2-3 points lower
+    # on both (long moves cut the gt path's corners).
+    w_distance: float = 0.3
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.match_low < self.match_high <= 1.0:
@@ -321,6 +328,8 @@ class HeuristicNavigator:
             parts["novelty"] = cfg.w_novelty * min(1.0, max(0.0, c.novelty))
         if step.consistency and c.id in step.consistency:
             parts["consistency"] = cfg.w_consistency * float(step.consistency[c.id])
+        if cfg.w_distance:
+            parts["distance"] = cfg.w_distance * min(c.distance, MAX_MOVE) / MAX_MOVE
         if c.points_back and not (sub is not None and sub.direction == "around"):
             parts["back"] = -cfg.w_back
         return sum(parts.values()), parts

@@ -29,6 +29,11 @@ class WaypointPredictor(Protocol):
 
     max_candidates: int
 
-    def predict(self, panorama: Panorama) -> list[Waypoint]:
-        """Candidate waypoints, sorted by descending score."""
+    def predict(self, panorama: Panorama, came_from: float | None = None) -> list[Waypoint]:
+        """Candidate waypoints, sorted by descending score.
+
+        ``came_from`` is the way back to where the agent was before its last move, radians
+        CCW from the heading (pi right after a straight move), or None where there is none
+        (the episode start) or it is unknown. A predictor may use it or ignore it.
+        """
         ...

@@ -213,5 +213,6 @@ class CWPWaypointPredictor:
             rgb_feats, depth_feats = self._features(panorama)
             return self.head(rgb_feats, depth_feats)[0].double().cpu().numpy()
 
-    def predict(self, panorama: Panorama) -> list[Waypoint]:
+    def predict(self, panorama: Panorama, came_from: float | None = None) -> list[Waypoint]:
+        # came_from is unused: the published networks see the panorama alone.
         return decode_cwp_logits(self.logits(panorama), self.max_candidates, CWP_NMS_WINDOW)

@@ -9,6 +9,14 @@ the K picks over distinct directions, because a navigator needs choices, not fiv
 the same one: each pick is the direction whose neighbourhood (30 degrees either side) holds
 the most not-yet-covered open space, plus its heatmap score (and, optionally, a bonus for
 lying ahead: ``w_forward``).
+
+When the caller says where the agent came from (``came_from``; after a move the agent faces
+the way it moved, so the way back is behind it), the directions within ``back_deg`` of the
+way back are worth less to cover (``w_back``, 0 by default): gt routes never turn back after
+the start, yet spread evenly 1.7 of the 5 picks went there. The last pick goes back only if no
+other did (``keep_back``), so turning round stays possible. At the start the heading says
+nothing about the route (a third of the ``house-val`` routes begin behind the agent), so with
+``came_from=None`` the picks spread evenly all round.
 """
 
 from __future__ import annotations
@@ -55,11 +63,23 @@ class DepthWaypointConfig:
     weight_spread_deg: float = 15.0  # a direction is worth what its clearest neighbour is
     w_heat: float = 0.25  # weight of the heatmap score against the coverage gain
     min_separation_deg: float = 15.0  # no two candidates closer than this
+    back_deg: float = 60.0  # directions within this of the way the agent came are "back"
+    # Worth of covering a direction back, relative to any other; 1 spreads the picks evenly
+    # all round, as before. 0 sends them where routes go on: reference recall 0.875 -> 0.902
+    # on house-val (0.850 -> 0.879 on house-train). With the heuristic navigator, which
+    # prefers longer moves, navigation is about even: house-val SR 36 -> 41 %, SPL 22.7 ->
+    # 27.5 % (100 episodes), house-train SR 40 -> 38 %, SPL 23.1 -> 19.2 % (first 60).
+    # Before that preference it cost SR (house-val 33 -> 23 %): the freed picks were mostly
+    # short moves, and the navigator took them.
+    # `bench waypoints --back-weight W`, `eval --set waypoints.back_weight=W`.
+    w_back: float = 0.0
+    # With w_back < 1: the last pick goes back when no other did and a move there is allowed
+    # (spread evenly, the picks reach the way back on their own).
+    keep_back: bool = True
     # Optional bonus of the directions ahead, w_forward * cos(angle)**forward_power (0 behind):
-    # the agent faces the way it last moved and routes mostly go on, so candidates nearer the
-    # way on score more in `bench waypoints --forward-bonus 0.75` (reference recall up ~4
-    # points), but the embedded navigator then takes fewer of the turns it needs (house-val,
-    # 100 episodes: SR 33 % -> 27 %, SPL 21.9 % -> 17.3 %): off by default.
+    # another way to favour the routes on, measured before w_back and the navigator's
+    # preference for longer moves: `bench waypoints --forward-bonus 0.75` raised reference
+    # recall ~4 points, but SR fell (house-val, 100 episodes: 33 % -> 27 %): off by default.
     # `eval --set waypoints.forward_bonus=X` sets it.
     w_forward: float = 0.0
     forward_power: float = 0.5
@@ -152,9 +172,20 @@ class DepthWaypointPredictor:
         """
         return self.analyse(panorama).heat
 
-    def predict(self, panorama: Panorama) -> list[Waypoint]:
+    def _back(self, came_from: float | None) -> np.ndarray:
+        """Per heatmap angle: does it lie within ``back_deg`` of the way back?"""
+        if came_from is None:
+            return np.zeros(NUM_ANGLES, bool)
+        off = np.abs(np.angle(np.exp(1j * (self._angles - came_from))))
+        # Rounded, so that a direction exactly back_deg off the way back is not "back".
+        return np.round(np.degrees(off), 6) < self.config.back_deg
+
+    def predict(self, panorama: Panorama, came_from: float | None = None) -> list[Waypoint]:
         """Greedy coverage: each pick maximises the not-yet-covered worth of the directions
-        within ``cover_deg`` of it plus its heatmap score, at its best distance."""
+        within ``cover_deg`` of it plus its heatmap score, at its best distance.
+
+        ``came_from``: the way back (radians CCW from the heading), None where unknown.
+        """
         a = self.analyse(panorama)
         c = self.config
         best_d = a.heat.argmax(axis=1)
@@ -166,15 +197,28 @@ class DepthWaypointPredictor:
         open_mask = best > 0.0
         window = (np.arange(NUM_ANGLES)[:, None] + cover[None, :]) % NUM_ANGLES  # [120, C]
         ahead = c.w_forward * np.clip(np.cos(self._angles), 0.0, 1.0) ** c.forward_power
+        back = self._back(came_from)
+        worth = np.where(back, a.weights * c.w_back, a.weights)
         picks: list[Waypoint] = []
-        for _ in range(self.max_candidates):
-            if not open_mask.any():
+        any_back = False
+        for n in range(self.max_candidates):
+            allowed, value = open_mask, worth
+            if c.keep_back and c.w_back < 1.0 and not any_back and n == self.max_candidates - 1:
+                if (open_mask & back).any():
+                    # The way back, valued as if back were worth as much as the rest: at the
+                    # reduced worth, the edge of the sector (whose window reaches out) won.
+                    allowed, value = open_mask & back, a.weights
+            if not allowed.any():
                 break
-            gain = (a.weights[window] * uncovered[window]).mean(axis=1) + c.w_heat * heat_norm
-            gain = gain + ahead
-            gain = np.where(open_mask, gain, -np.inf)
+            base = c.w_heat * heat_norm + ahead
+            gain = np.where(
+                allowed, (value[window] * uncovered[window]).mean(axis=1) + base, -np.inf
+            )
             k = int(np.argmax(gain))
-            picks.append(Waypoint(k * ANGLE_BIN, float(DISTANCES[best_d[k]]), float(gain[k])))
+            # The score is the gain at the reduced worth, so scores fall in pick order.
+            score = float((worth[window[k]] * uncovered[window[k]]).mean() + base[k])
+            picks.append(Waypoint(k * ANGLE_BIN, float(DISTANCES[best_d[k]]), score))
+            any_back = any_back or bool(back[k])
             uncovered[window[k]] = 0.0
             open_mask[(k + sep) % NUM_ANGLES] = False
         return picks
