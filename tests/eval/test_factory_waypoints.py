@@ -1,5 +1,5 @@
-"""The eval configuration's waypoint predictor: the depth predictor's forward bonus and
-behind weight."""
+"""The eval configuration's options of the embedded parts: the depth predictor's forward
+bonus and back weight, the heuristic navigator's move-length weight."""
 
 from __future__ import annotations
 
@@ -36,3 +36,14 @@ def test_back_weight_defaults_to_the_predictors_and_can_be_set() -> None:
                   "waypoints.back_weight=1")  # fmt: skip
     with pytest.raises(ConfigError, match="back_weight"):
         load_config(None, ["waypoints.back_weight=2"])
+
+
+def test_move_length_weight_sets_the_heuristic_navigators_preference() -> None:
+    from himemvln.eval.factory import build_navigator
+
+    assert build_navigator(load_config(None, [])).config.w_distance == 0.3
+    off = build_navigator(load_config(None, ["navigator.move_length_weight=0"]))
+    assert off.config.w_distance == 0.0
+    with pytest.raises(ConfigError, match="move_length_weight"):
+        build_navigator(load_config(None, ["navigator.kind=llm",
+                                           "navigator.move_length_weight=0.3"]))  # fmt: skip

@@ -81,6 +81,9 @@ class NavigatorSettings(_Section):
     timeout_s: float = Field(60.0, gt=0)
     max_tokens: int = Field(512, ge=16)
     temperature: float = Field(0.0, ge=0.0, le=2.0)
+    # heuristic navigator: the weight of a candidate's move length (None: its default, 0.3;
+    # 0 = the navigator before it preferred longer moves); see HeuristicConfig.w_distance
+    move_length_weight: float | None = Field(None, ge=0.0)
 
 
 class AgentSettings(_Section):

@@ -106,7 +106,13 @@ def build_navigator(config: EvalConfig):  # type: ignore[no-untyped-def]
 
     nav = config.navigator
     if nav.kind == "heuristic":
-        return make_navigator("heuristic")
+        options = {} if nav.move_length_weight is None else {"w_distance": nav.move_length_weight}
+        return make_navigator("heuristic", **options)
+    if nav.move_length_weight is not None:
+        raise ConfigError(
+            "navigator.move_length_weight is an option of the heuristic navigator, not of "
+            "navigator.kind=llm; drop it"
+        )
     return make_navigator(
         "llm",
         url=nav.llm_url,

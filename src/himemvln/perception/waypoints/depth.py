@@ -69,8 +69,8 @@ class DepthWaypointConfig:
     # on house-val (0.850 -> 0.879 on house-train). With the heuristic navigator, which
     # prefers longer moves, navigation is about even: house-val SR 36 -> 41 %, SPL 22.7 ->
     # 27.5 % (100 episodes), house-train SR 40 -> 38 %, SPL 23.1 -> 19.2 % (first 60).
-    # Before that preference it cost SR (house-val 33 -> 23 %): the freed picks were mostly
-    # short moves, and the navigator took them.
+    # Before that preference it cost SR (house-val, first 45 episodes: 35.6 -> 28.9 %): the
+    # freed picks were mostly short moves, and the navigator took them.
     # `bench waypoints --back-weight W`, `eval --set waypoints.back_weight=W`.
     w_back: float = 0.0
     # With w_back < 1: the last pick goes back when no other did and a move there is allowed
