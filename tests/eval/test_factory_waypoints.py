@@ -14,28 +14,35 @@ def predictor(*overrides: str):  # type: ignore[no-untyped-def]
     return build_agent(load_config(None, ["localer.enabled=false", *overrides])).waypoints
 
 
-def test_forward_bonus_is_off_by_default_and_can_be_set() -> None:
-    assert predictor().config.w_forward == 0.0
-    assert predictor("waypoints.forward_bonus=0.75").config.w_forward == 0.75
+def test_max_candidates_can_be_set() -> None:
     assert predictor("waypoints.max_candidates=3").config.max_candidates == 3
 
 
-def test_forward_bonus_is_refused_where_it_means_nothing() -> None:
-    with pytest.raises(ConfigError, match="forward_bonus"):
-        predictor("waypoints.predictor=cwp", "waypoints.checkpoint=x.pth",
-                  "waypoints.forward_bonus=0.5")  # fmt: skip
-    with pytest.raises(ConfigError, match="forward_bonus"):
-        load_config(None, ["waypoints.forward_bonus=-1"])
+# (setting, the predictor option it sets, that option's default, a value to set, one out of
+# range)
+DEPTH_SETTINGS = [
+    ("forward_bonus", "w_forward", 0.0, 0.75, -1),
+    ("back_weight", "w_back", 0.0, 1.0, 2),
+]
 
 
-def test_back_weight_defaults_to_the_predictors_and_can_be_set() -> None:
-    assert predictor().config.w_back == 0.0
-    assert predictor("waypoints.back_weight=1").config.w_back == 1.0
-    with pytest.raises(ConfigError, match="back_weight"):
+@pytest.mark.parametrize(("setting", "option", "default", "value", "bad"), DEPTH_SETTINGS)
+def test_depth_setting_defaults_to_the_predictors_and_can_be_set(
+    setting: str, option: str, default: float, value: float, bad: float
+) -> None:
+    assert getattr(predictor().config, option) == default
+    assert getattr(predictor(f"waypoints.{setting}={value}").config, option) == value
+
+
+@pytest.mark.parametrize(("setting", "option", "default", "value", "bad"), DEPTH_SETTINGS)
+def test_depth_setting_is_refused_where_it_means_nothing_or_out_of_range(
+    setting: str, option: str, default: float, value: float, bad: float
+) -> None:
+    with pytest.raises(ConfigError, match=setting):
         predictor("waypoints.predictor=cwp", "waypoints.checkpoint=x.pth",
-                  "waypoints.back_weight=1")  # fmt: skip
-    with pytest.raises(ConfigError, match="back_weight"):
-        load_config(None, ["waypoints.back_weight=2"])
+                  f"waypoints.{setting}={value}")  # fmt: skip
+    with pytest.raises(ConfigError, match=setting):
+        load_config(None, [f"waypoints.{setting}={bad}"])
 
 
 def test_move_length_weight_sets_the_heuristic_navigators_preference() -> None:

@@ -117,6 +117,8 @@ class DepthWaypointPredictor:
         self.config = base
         self.max_candidates = base.max_candidates
         self._angles = np.arange(NUM_ANGLES) * ANGLE_BIN
+        # The same every step: the bonus of each heatmap direction for lying ahead.
+        self._ahead = base.w_forward * np.clip(np.cos(self._angles), 0.0, 1.0) ** base.forward_power
 
     def free_space(self, panorama: Panorama) -> np.ndarray:
         """Free range per half-degree direction (CCW from the heading), metres."""
@@ -196,7 +198,7 @@ class DepthWaypointPredictor:
         uncovered = np.ones(NUM_ANGLES)
         open_mask = best > 0.0
         window = (np.arange(NUM_ANGLES)[:, None] + cover[None, :]) % NUM_ANGLES  # [120, C]
-        ahead = c.w_forward * np.clip(np.cos(self._angles), 0.0, 1.0) ** c.forward_power
+        base = c.w_heat * heat_norm + self._ahead  # what a pick scores besides its coverage
         back = self._back(came_from)
         worth = np.where(back, a.weights * c.w_back, a.weights)
         picks: list[Waypoint] = []
@@ -210,7 +212,6 @@ class DepthWaypointPredictor:
                     allowed, value = open_mask & back, a.weights
             if not allowed.any():
                 break
-            base = c.w_heat * heat_norm + ahead
             gain = np.where(
                 allowed, (value[window] * uncovered[window]).mean(axis=1) + base, -np.inf
             )
