@@ -166,6 +166,39 @@ def test_vlm_tagger_asks_with_the_image_and_places_objects() -> None:
     assert len(seen) == 1  # cached per (panorama, view)
 
 
+def test_vlm_tagger_asks_again_for_each_new_panorama() -> None:
+    # Each panorama is freed before the next is made, so CPython reuses its id(): a cache keyed
+    # by id() would answer 19 of them with the first one's objects.
+    calls: list[int] = []
+
+    def chat(messages: list[dict]) -> str:
+        calls.append(len(calls))
+        return json.dumps({"room": None, "objects": [{"name": f"thing {len(calls)}"}]})
+
+    tagger = VLMTagger(chat)
+    for k in range(20):
+        pano = hand_made_panorama()
+        assert [o.category for o in tagger.tag(pano, 0).objects] == [f"thing {k + 1}"]
+        assert tagger.tag(pano, 0).objects[0].category == f"thing {k + 1}"  # a cache hit
+        assert len(calls) == k + 1
+        del pano
+    assert len(calls) == 20
+
+
+def test_vlm_tagger_caches_each_view_of_the_same_panorama() -> None:
+    calls: list[str] = []
+
+    def chat(messages: list[dict]) -> str:
+        calls.append(messages[1]["content"][1]["image_url"]["url"])
+        return json.dumps({"objects": [{"name": f"thing {len(calls)}"}]})
+
+    tagger = VLMTagger(chat)
+    pano = hand_made_panorama()
+    first = [tagger.tag(pano, v) for v in (0, 3, 0, 3, 0)]
+    assert len(calls) == 2 and calls[0] != calls[1]  # one call per view, with that view's image
+    assert first[0] == first[2] == first[4] and first[1] == first[3] and first[0] != first[1]
+
+
 def test_parse_vlm_objects_falls_back_to_a_list() -> None:
     assert parse_vlm_objects("chair, table\n- lamp") == (
         None, [("chair", None), ("table", None), ("lamp", None)]

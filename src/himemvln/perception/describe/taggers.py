@@ -331,7 +331,7 @@ class VLMTagger:
 
     ``chat`` takes OpenAI chat ``messages`` (with the view as an ``image_url`` part) and
     returns the answer text; the navigator's LLM client provides one. Answers are cached per
-    (panorama, view), since a view can hold several candidates.
+    view of the current panorama, since a view can hold several candidates.
     """
 
     name = "vlm"
@@ -348,7 +348,9 @@ class VLMTagger:
         self.chat = chat
         self.max_objects = max_objects
         self.describer = describer or SpatialDescriber()
-        self._cache: dict[tuple[int, int], ViewTags] = {}
+        # Keyed by a weak reference, not id(): CPython hands a freed panorama's id to the next.
+        self._panorama: weakref.ref[Panorama] | None = None
+        self._cache: dict[int, ViewTags] = {}  # view -> tags of self._panorama
 
     def messages(self, image: np.ndarray) -> list[dict[str, Any]]:
         return [
@@ -360,9 +362,10 @@ class VLMTagger:
         ]  # fmt: skip
 
     def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags:
-        key = (id(panorama), view)
-        if key in self._cache:
-            return self._cache[key]
+        if self._panorama is None or self._panorama() is not panorama:
+            self._panorama, self._cache = weakref.ref(panorama), {}
+        if view in self._cache:
+            return self._cache[view]
         answer = self.chat(self.messages(panorama.rgb[view]))
         room, items = parse_vlm_objects(answer)
         if not items:
@@ -377,9 +380,7 @@ class VLMTagger:
             fact = self.describer.locate_region(panorama.depth[view], pos, panorama.hfov_deg)
             objects.append(VisibleObject(name, fact.distance, pos))
         tags = ViewTags(tuple(objects), room)
-        if len(self._cache) > 64:  # one panorama's views at a time is what matters
-            self._cache.clear()
-        self._cache[key] = tags
+        self._cache[view] = tags
         return tags
 
 
