@@ -7,8 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from himemvln.core.priority import PRIORITY_WORDS
 from himemvln.memory import Localer, LocalerConfig, ThresholdSchedule, ViewWeights
 from himemvln.memory.localer import PAPER_SCHEDULE
+from himemvln.navigator import CandidateInfo
+from himemvln.navigator.base import priority_value
 
 D = 16
 FRONT_ONLY = ViewWeights(offsets=(0,), weights=(1.0,))
@@ -253,6 +256,26 @@ def test_disabled_localer_stores_nothing() -> None:
     cands = loc.score_candidates([0, 3], views)
     assert len(cands) == 2 and all(c.priority_word == "normal" for c in cands)
     assert len(loc.memory) == 0 and loc.prompt_text(cands) == ""
+
+
+def test_every_priority_word_the_localer_emits_ranks_in_the_navigator() -> None:
+    """A word without its number (what a prompt or a log carries) must rank high > normal >
+    low in the navigator, never as an unknown word (-inf, below "low")."""
+    loc = front_localer()
+    a, b = unit(0), unit(1)
+    loc.localize(0, panorama(a))
+    loc.localize(1, panorama(b))  # current node b is excluded: candidates compare with a
+    cosines = np.linspace(0.0, 0.99, 11)
+    views = panorama(b, {k + 1: mix(a, unit(k + 2), c) for k, c in enumerate(cosines)})
+    emitted = [c.priority_word for c in loc.score_candidates(range(1, 12), views)]
+    emitted += [c.priority_word for c in Localer(LocalerConfig(enabled=False))
+                .score_candidates([0], views)]  # fmt: skip
+    emitted += [c.priority_word for c in Localer().score_candidates([0], views)]  # no memory
+    assert set(emitted) == set(PRIORITY_WORDS)
+    rank = {w: priority_value(CandidateInfo(0, 0.0, 1.0, "front", priority_word=w))
+            for w in emitted}  # fmt: skip
+    assert all(np.isfinite(r) for r in rank.values())
+    assert rank["high"] > rank["normal"] > rank["low"]
 
 
 def test_bad_view_embeddings_name_the_shape() -> None:

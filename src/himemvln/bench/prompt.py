@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from himemvln.core.priority import PRIORITY_WORDS
+
 REPORT_STEPS = (1, 10, 40)
 TARGET_PREFIX_SHARE = 0.40
 TARGET_STEP_MS = 20.0
@@ -48,7 +50,6 @@ OBJECTS = (
 ROOMS = ("hallway", "bedroom", "living room", "kitchen", "dining room", "bathroom", "office")
 DIRECTIONS = ("front", "front-left", "left", "back-left", "back", "back-right", "right",
               "front-right")  # fmt: skip
-WORDS = ("high", "medium", "low")
 
 
 def register(subparsers: Any) -> None:
@@ -138,7 +139,7 @@ def synthetic_episode(num_steps: int, seed: int = 0) -> list[Any]:
                 for o in rng.choice(OBJECTS, size=int(rng.integers(2, 6)), replace=False)
             )
             room = str(rng.choice(ROOMS))
-            word = str(rng.choice(WORDS))
+            word = str(rng.choice(PRIORITY_WORDS))
             text = f"a {room} with a {objs[0][0]}" + (
                 f" and a {objs[1][0]}" if len(objs) > 1 else ""
             )
@@ -146,7 +147,7 @@ def synthetic_episode(num_steps: int, seed: int = 0) -> list[Any]:
                 id=i, angle=float(angle), distance=round(float(rng.uniform(0.75, 3.0)), 2),
                 direction=direction_word(float(angle)), text=text, objects=objs, room=room,
                 image=image, novelty=round(float(rng.uniform()), 2),
-                priority={"high": 0.9, "medium": 0.5, "low": 0.1}[word], priority_word=word,
+                priority={"high": 0.9, "normal": 0.5, "low": 0.1}[word], priority_word=word,
                 points_back=i == back,
             ))  # fmt: skip
         steps.append(StepContext(

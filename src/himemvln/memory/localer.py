@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from himemvln.core.geometry import NUM_VIEWS
+from himemvln.core.priority import priority_word
 from himemvln.core.types import Vec3
 from himemvln.memory.embedding import (
     CANDIDATE_WEIGHTS,
@@ -37,8 +38,6 @@ from himemvln.memory.embedding import (
 )
 from himemvln.memory.feature_space import FeatureSpace
 from himemvln.memory.graph import VisualGraphMemory
-
-PRIORITY_WORDS = ("high", "normal", "low")
 
 
 @dataclass(frozen=True)
@@ -170,7 +169,7 @@ class CandidateMemory:
     matched_visits: int
     looks_visited: bool  # similarity >= candidate_visited: its place looks like matched_node
     priority: float
-    priority_word: str  # high | normal | low
+    priority_word: str  # one of core.priority.PRIORITY_WORDS
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -305,12 +304,7 @@ class Localer:
         priority = novelty
         if looks_visited:
             priority = novelty / (1.0 + cfg.visit_penalty * (visits - 1))
-        if priority >= cfg.high_priority:
-            word = "high"
-        elif priority < cfg.low_priority:
-            word = "low"
-        else:
-            word = "normal"
+        word = priority_word(priority, high=cfg.high_priority, low=cfg.low_priority)
         return CandidateMemory(index, view, novelty, s, j, visits, looks_visited, priority, word)
 
     def step(

@@ -17,6 +17,8 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from himemvln.core.priority import PRIORITY_RANKS
+
 ParseStatus = Literal["ok", "repaired", "fallback", "no_llm"]
 PARSE_STATUSES: tuple[str, ...] = ("ok", "repaired", "fallback", "no_llm")
 
@@ -201,15 +203,12 @@ class Navigator(Protocol):
         ...
 
 
-PRIORITY_WORDS: Mapping[str, float] = {"high": 1.0, "medium": 0.5, "low": 0.0}
-
-
 def priority_value(c: CandidateInfo) -> float:
     """A candidate's Localer priority as a number (word mapped when no number is given)."""
     if c.priority is not None and math.isfinite(c.priority):
         return float(c.priority)
     if c.priority_word is not None:
-        return PRIORITY_WORDS.get(c.priority_word.strip().lower(), -math.inf)
+        return PRIORITY_RANKS.get(c.priority_word.strip().lower(), -math.inf)
     return -math.inf
 
 
