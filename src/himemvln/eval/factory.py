@@ -15,7 +15,7 @@ from himemvln.agent import AgentConfig, HiMemVLNAgent
 from himemvln.envs.base import NavEnv
 from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig, RunSettings
-from himemvln.eval.runner import EvalDataset
+from himemvln.eval.dataset import EvalDataset
 from himemvln.memory import ThresholdSchedule
 from himemvln.memory.feature_space import FeatureSpace, resolve_feature_space
 

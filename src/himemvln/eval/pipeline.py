@@ -10,10 +10,11 @@ from pathlib import Path
 from typing import Any
 
 from himemvln.eval.config import EvalConfig
+from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.factory import resolve_dataset
 from himemvln.eval.plots import house_outline, plot_episode
 from himemvln.eval.report import write_report, write_vlnce_stats
-from himemvln.eval.runner import EvalDataset, EvalRunner, ProgressCallback
+from himemvln.eval.runner import EvalRunner, ProgressCallback
 from himemvln.eval.summary import build_summary, score_lines
 from himemvln.eval.trajectories import ScoreReport
 

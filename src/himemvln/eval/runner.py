@@ -24,15 +24,15 @@ import os
 import time
 import zlib
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from himemvln.core import Episode, GroundTruthPath, TrajectoryRecord
+from himemvln.core import Episode, TrajectoryRecord
 from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig, config_differences, dump_config
+from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.episode_loop import EpisodeOutcome, run_episode
 from himemvln.eval.results import ResultWriter, read_result_lines
 
@@ -42,18 +42,6 @@ log = logging.getLogger(__name__)
 def episode_seed(run_seed: int, episode_id: str) -> int:
     """Deterministic per-episode seed, independent of order and worker."""
     return (run_seed * 1_000_003 + zlib.crc32(episode_id.encode())) % (2**31)
-
-
-@dataclass(frozen=True)
-class EvalDataset:
-    """The episodes of a run and where their scenes are."""
-
-    name: str
-    episodes: tuple[Episode, ...]
-    gt: dict[str, GroundTruthPath]
-    episodes_path: Path
-    gt_path: Path
-    scenes_dir: Path | None
 
 
 def outcome_to_line(outcome: EpisodeOutcome, episode: Episode, seed: int) -> dict[str, Any]:

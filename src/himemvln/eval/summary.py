@@ -10,8 +10,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.metrics import Protocol
-from himemvln.eval.runner import EvalDataset
 from himemvln.eval.trajectories import ScoreReport, record_from_json, score_run
 
 PROTOCOLS: tuple[Protocol, ...] = ("vlnce", "opennav")
