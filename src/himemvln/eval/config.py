@@ -99,6 +99,14 @@ class RunSettings(_Section):
     workers: int = Field(1, ge=1, le=64)
     seed: int = 0
     protocol: Literal["vlnce", "opennav"] = "vlnce"
+    # circuit breaker: this many errored episodes in a row stop the run (0: never stop)
+    max_consecutive_errors: int = Field(3, ge=0)
+    retry_errors: bool = True  # a rerun runs the errored episodes again
+
+
+# Keys that may change when a run is resumed: they do not change what an episode scores.
+RESUMABLE_RUN_KEYS = ("limit", "workers", "protocol", "max_consecutive_errors", "retry_errors")
+RESUMABLE_NAVIGATOR_KEYS = ("llm_url", "api_key_env")
 
 
 class EvalConfig(_Section):
@@ -119,11 +127,14 @@ class EvalConfig(_Section):
         """The settings that change what an episode does (not how many run, nor how fast).
 
         Resuming compares these: adding ``--limit`` or ``--workers`` to a resumed run is fine,
-        changing the navigator is not.
+        changing the navigator is not. Where the LLM server is and which variable holds its key
+        do not change results (the model it serves is in the run's provenance).
         """
         data = self.to_dict()
-        for key in ("limit", "workers", "protocol"):
+        for key in RESUMABLE_RUN_KEYS:
             data["run"].pop(key)
+        for key in RESUMABLE_NAVIGATOR_KEYS:
+            data["navigator"].pop(key)
         return data
 
     def fingerprint(self) -> str:
