@@ -18,7 +18,27 @@ ALLOWED: dict[str, set[str]] = {
     "agent": {"perception", "memory", "navigator"},
     "envs": set(),
     "datasets": {"envs"},
+    "eval": {"language", "perception", "memory", "navigator", "agent", "envs", "datasets"},
+    "serve": {"language", "perception", "memory", "navigator", "agent", "envs", "datasets",
+              "eval"},
+    "bench": {"language", "perception", "memory", "navigator", "agent", "envs", "datasets",
+              "eval", "serve"},
+    "cli": {"language", "perception", "memory", "navigator", "agent", "envs", "datasets",
+            "eval", "serve", "bench"},
+}  # fmt: skip
+
+# Files another issue is rewriting, with the rule they still break; each entry must still be
+# needed (the tests fail once the file is fixed, so the exemption goes with it).
+PENDING: dict[str, str] = {
+    "src/himemvln/bench/serve.py": "#16: imports cli.common and serve.app's private names",
 }
+
+
+def _without_pending(problems: list[str]) -> list[str]:
+    pending = [p for p in problems if p.split(" ")[0] in PENDING]
+    stale = set(PENDING) - {p.split(" ")[0] for p in pending}
+    assert not stale, f"fixed, remove from PENDING: {sorted(stale)}"
+    return [p for p in problems if p not in pending]
 
 
 def _imports(path: Path) -> set[str]:
@@ -38,6 +58,72 @@ def test_imports_point_downward() -> None:
             bad = _imports(path) - allowed - {package, "errors", "core"}
             if bad:
                 problems.append(f"{path.relative_to(ROOT)} imports {sorted(bad)}")
+    problems = _without_pending(problems)
+    assert not problems, "\n".join(problems)
+
+
+def test_every_package_has_a_layer_rule() -> None:
+    packages = {p.name for p in SRC.iterdir() if (p / "__init__.py").is_file()}
+    assert packages - set(ALLOWED) == set()
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(SRC.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imported_modules(path: Path) -> set[str]:
+    """Every himemvln module the file imports, at module level or inside a function."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+            out.update(f"{node.module}.{a.name}" for a in node.names)  # a submodule by name
+    return {m for m in out if m.startswith("himemvln.")}
+
+
+def test_no_import_cycle_between_modules() -> None:
+    """Lazy imports included: a function-level import that closes a cycle (the eval factory
+    and runner once imported each other) only hides it from the interpreter."""
+    files = {_module_name(p): p for p in SRC.rglob("*.py") if p.name != "__init__.py"}
+    graph = {m: (_imported_modules(p) & files.keys()) - {m} for m, p in files.items()}
+    state: dict[str, int] = {}  # 1 on the current path, 2 done
+    path: list[str] = []
+
+    def visit(module: str) -> list[str] | None:
+        state[module] = 1
+        path.append(module)
+        for dep in sorted(graph[module]):
+            if state.get(dep) == 1:
+                return path[path.index(dep):] + [dep]
+            if dep not in state and (cycle := visit(dep)):
+                return cycle
+        state[module] = 2
+        path.pop()
+        return None
+
+    for module in sorted(graph):
+        if module not in state:
+            cycle = visit(module)
+            assert cycle is None, " -> ".join(cycle)
+
+
+def test_no_package_imports_another_packages_private_names() -> None:
+    problems = []
+    for path in SRC.rglob("*.py"):
+        package = path.relative_to(SRC).parts[0]
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not (isinstance(node, ast.ImportFrom) and node.module and node.level == 0):
+                continue
+            parts = node.module.split(".")
+            if parts[0] != "himemvln" or len(parts) < 2 or parts[1] == package:
+                continue
+            private = [a.name for a in node.names if a.name.startswith("_")]
+            if private:
+                problems.append(f"{path.relative_to(ROOT)} imports {node.module}: {private}")
+    problems = _without_pending(problems)
     assert not problems, "\n".join(problems)
 
 

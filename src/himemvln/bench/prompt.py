@@ -258,7 +258,7 @@ def measure_time(
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from himemvln.cli.common import print_json
+    from himemvln.bench.output import print_json
     from himemvln.errors import ConfigError
 
     if args.steps < max(REPORT_STEPS[:2]) or args.repeats < 1:

@@ -2,15 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import sys
-from typing import Any
+from himemvln.bench.output import print_json
 
-
-def print_json(obj: Any) -> None:
-    try:
-        json.dump(obj, sys.stdout, indent=2, sort_keys=False, default=str)
-        sys.stdout.write("\n")
-        sys.stdout.flush()
-    except BrokenPipeError:  # `himemvln ... --json | head` closed the pipe: not an error
-        sys.stdout = None  # type: ignore[assignment]  # stop the interpreter's final flush
+__all__ = ["print_json"]
