@@ -1,4 +1,4 @@
-"""Fixtures of the Habitat adapter tests (the simulator double is in habitat_double.py)."""
+"""Fixtures of the Habitat tests (the simulator double is in double/habitat_sim)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ def small_rig() -> RigConfig:
 
 @pytest.fixture
 def scenes_dir(tmp_path):
-    scan = tmp_path / "mp3d" / "fakeScan"
-    scan.mkdir(parents=True)
-    (scan / "fakeScan.glb").write_bytes(b"glTF")
+    for scan in ("fakeScan", "otherScan"):
+        folder = tmp_path / "mp3d" / scan
+        folder.mkdir(parents=True)
+        (folder / f"{scan}.glb").write_bytes(b"glTF")
     return tmp_path

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from habitat_double import FakeSemanticScene
 
 from himemvln.core import ObjectLabel
 from himemvln.envs.habitat.labels import (
+    labels_from_records,
     labels_from_semantic_objects,
     mp3d_room_from_code,
     room_from_region_name,
@@ -98,27 +98,58 @@ def test_assemble_panorama_names_a_missing_camera():
         assemble_panorama(obs, rig)
 
 
+class _Category:
+    def __init__(self, mp: str, raw: str) -> None:
+        self.mp, self.raw = mp, raw
+
+    def name(self, mapping: str = "") -> str:
+        return self.raw if mapping == "raw" else self.mp
+
+
+class _Region:
+    def __init__(self, label: str) -> None:
+        self.category = _Category(label, label)
+
+
+class _Object:  # 0.1.7's binding: an id string, no semantic_id
+    def __init__(self, oid: str, mp: str, raw: str, room: str) -> None:
+        self.id, self.category, self.region = oid, _Category(mp, raw), _Region(room)
+
+
+OBJECTS = [
+    _Object("0_0_0", "floor", "floor", "kitchen"),
+    None,
+    _Object("0_0_7", "chair", "kitchen chair", "kitchen"),
+    _Object("0_1_9", "tv_monitor", "tv", "familyroom/lounge"),
+]
+
+
 def test_labels_from_the_semantic_scene_map_ids_to_category_and_room():
-    labels = labels_from_semantic_objects(FakeSemanticScene().objects)
+    labels = labels_from_semantic_objects(OBJECTS, background_id=None)
     assert labels == {
         0: ObjectLabel("floor", "kitchen", 0),
         7: ObjectLabel("chair", "kitchen", 7),
         9: ObjectLabel("tv monitor", "family room", 9),
     }
-    raw = labels_from_semantic_objects(FakeSemanticScene().objects, mapping="raw")
+    raw = labels_from_semantic_objects(OBJECTS, mapping="raw")
     assert raw[7].category == "kitchen chair" and raw[9].category == "tv"
 
 
-def test_semantic_id_attribute_wins_over_the_id_string():
-    class Obj:
-        id = "0_3_12"
-        semantic_id = 40
+def test_the_background_id_has_no_label_so_its_pixels_read_unknown():
+    labels = labels_from_semantic_objects(OBJECTS)  # background 0 by default
+    assert 0 not in labels and set(labels) == {7, 9}
+    rig = RigConfig(rgb_size=4, depth_size=3, semantic=True)
+    obs = _obs(rig)
+    obs["semantic_2"][:] = 0
+    pano = assemble_panorama(obs, rig, labels)
+    assert pano.labels[0].category == "unknown"
 
-    class Old:
-        id = "0_3_12"
 
-    assert semantic_instance_id(Obj()) == 40
-    assert semantic_instance_id(Old()) == 12
+def test_semantic_id_field_wins_over_the_id_string():
+    assert semantic_instance_id({"id": "0_3_12", "semantic_id": 40}) == 40
+    assert semantic_instance_id({"id": "0_3_12", "semantic_id": None}) == 12
+    assert semantic_instance_id({"id": "wall", "semantic_id": None}) is None
+    assert labels_from_records([{"id": "0_0_5", "category": None, "region": None}]) == {}
 
 
 def test_matterport_room_names():

@@ -1,28 +1,34 @@
 """``HabitatEnv``: the ``NavEnv`` protocol over habitat-sim, for paper-comparable R2R-CE runs.
 
-One ``habitat_sim.Simulator`` per scene, with the panorama rig of :mod:`.sensors` on agent 0
-(cylinder of radius 0.1 m and height 1.5 m, habitat-lab's defaults that VLN-CE keeps), a
-``move_forward`` action of 0.25 m and ``allow_sliding`` on, as Discrete-Continuous-VLN's task
-config. Episodes come from the R2R-CE files; the scene of an episode is
-``{scenes_dir}/{episode.scene_id}`` (VLN-CE's layout: ``mp3d/{scan}/{scan}.glb``, with the
-``.navmesh``, ``.house`` and ``_semantic.ply`` beside it).
+The simulator side lives in :mod:`.sidecar` (one file, Python 3.6+, so it also runs in
+VLN-CE's habitat-sim 0.1.7 environment); this class reaches it through a
+:class:`~.client.HabitatBackend`: in this process, or a sidecar over a local socket. Either
+way the episode logic is here and the simulator calls are the sidecar's, so both modes give
+the same trajectory for the same episode and seed.
 
-Supported habitat-sim versions: 0.1.7 (VLN-CE's; ``SensorSpec`` with ``parameters["hfov"]``
-and ``SimulatorConfiguration.scene.id``) and 0.2.x / 0.3.x (``CameraSensorSpec`` with
-``hfov`` and ``sensor_subtype``, ``SimulatorConfiguration.scene_id``). The simulator calls
-made after construction are the same in all of them (see :mod:`.actions`). habitat-lab is not
-needed: the task logic (MoveTo, metrics) is ours.
+Setup as Discrete-Continuous-VLN's task config: the panorama rig of :mod:`.sensors` on agent
+0, a cylinder of radius 0.1 m and height 1.5 m (habitat-lab's defaults that VLN-CE keeps), a
+``move_forward`` action of 0.25 m with ``allow_sliding`` on. An episode's scene is
+``{scenes_dir}/{episode.scene_id}`` (VLN-CE's layout: ``mp3d/{scan}/{scan}.glb``, with the
+``.navmesh``, ``.house`` and ``_semantic.ply`` beside it). habitat-lab is not needed: the
+task logic (MoveTo, metrics) is ours.
+
+``MoveTo(angle, distance)`` is Discrete-Continuous-VLN's ``MoveHighToLowActionEval``: set the
+rotation to ``heading + angle`` in place, then ``floor(distance / 0.25)`` ``move_forward``
+steps, recording each position, whether it collided and its geodesic distance to the goal.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
-from collections.abc import Callable
+import os
 from pathlib import Path
 from typing import Any
 
 from himemvln.core import (
+    FORWARD_STEP,
     Action,
     Episode,
     MoveTo,
@@ -32,95 +38,29 @@ from himemvln.core import (
     StepResult,
     Stop,
     TrajectoryRecord,
+    Vec3,
+    heading_from_quaternion,
+    quaternion_from_heading,
 )
-from himemvln.envs.habitat.actions import (
-    FORWARD_ACTION,
-    PathFactory,
-    SimulatorLike,
-    agent_heading,
-    agent_position,
-    execute_move_to,
-    geodesic_distance,
-    set_agent_pose,
+from himemvln.envs.habitat.client import (
+    HabitatBackend,
+    SidecarClient,
+    local_backend,
+    spawn_sidecar,
 )
-from himemvln.envs.habitat.labels import CategoryMapping, labels_from_semantic_objects
-from himemvln.envs.habitat.sensors import RigConfig, SensorSpecData, assemble_panorama, sensor_specs
+from himemvln.envs.habitat.labels import CategoryMapping, labels_from_records
+from himemvln.envs.habitat.sensors import RigConfig, panorama_from_views, sensor_specs
+from himemvln.envs.habitat.sidecar import TOKEN_ENV
 from himemvln.envs.recording import EpisodeRecorder
-from himemvln.errors import EnvError, MissingExtraError
+from himemvln.errors import ConfigError, EnvError
 
 logger = logging.getLogger(__name__)
 
-# himemvln needs Python >= 3.10: the stable aihabitat channel builds habitat-sim 0.3.3 for
-# Python 3.9 only, and VLN-CE's 0.1.7 for Python <= 3.8; the nightly channel has 3.10-3.12.
-CONDA_INSTALL = (
-    "conda install -c conda-forge -c aihabitat-nightly habitat-sim headless "
-    "(in the Python >= 3.10 environment himemvln is installed in; see docs/habitat.md)"
-)
 AGENT_RADIUS = 0.1
 AGENT_HEIGHT = 1.5
-
-# Builds a simulator for one scene file: (simulator, ShortestPath factory).
-SimulatorFactory = Callable[[Path], tuple[SimulatorLike, PathFactory]]
-
-
-def import_habitat_sim() -> Any:
-    """``habitat_sim``, or MissingExtraError naming the conda command."""
-    try:
-        import habitat_sim
-    except ImportError as exc:
-        raise MissingExtraError("the Habitat environment (habitat-sim)", CONDA_INSTALL) from exc
-    return habitat_sim
-
-
-def _camera_spec(habitat_sim: Any, spec: SensorSpecData) -> Any:
-    """The simulator's sensor spec for one camera, in the API of the installed version."""
-    kinds = {"rgb": "COLOR", "depth": "DEPTH", "semantic": "SEMANTIC"}
-    modern = hasattr(habitat_sim, "CameraSensorSpec")  # 0.2.0 and later
-    s = habitat_sim.CameraSensorSpec() if modern else habitat_sim.SensorSpec()
-    s.uuid = spec.uuid
-    s.sensor_type = getattr(habitat_sim.SensorType, kinds[spec.kind])
-    s.resolution = [spec.resolution[0], spec.resolution[1]]
-    s.position = list(spec.position)
-    s.orientation = list(spec.orientation)
-    if modern:
-        s.hfov = spec.hfov_deg
-        s.sensor_subtype = habitat_sim.SensorSubType.PINHOLE
-    else:
-        s.parameters["hfov"] = str(spec.hfov_deg)
-    if spec.kind != "rgb" and hasattr(s, "channels"):
-        s.channels = 1
-    return s
-
-
-def build_sim_config(
-    habitat_sim: Any,
-    scene: Path,
-    rig: RigConfig,
-    *,
-    allow_sliding: bool = True,
-    gpu_device_id: int = 0,
-    scene_dataset_config: str | None = None,
-) -> Any:
-    """``habitat_sim.Configuration`` for one scene with the panorama rig."""
-    sim_cfg = habitat_sim.SimulatorConfiguration()
-    if hasattr(sim_cfg, "scene_id"):
-        sim_cfg.scene_id = str(scene)
-    else:  # 0.1.7
-        sim_cfg.scene.id = str(scene)
-    if scene_dataset_config and hasattr(sim_cfg, "scene_dataset_config_file"):
-        sim_cfg.scene_dataset_config_file = scene_dataset_config
-    sim_cfg.allow_sliding = bool(allow_sliding)
-    sim_cfg.gpu_device_id = int(gpu_device_id)
-    agent_cfg = habitat_sim.agent.AgentConfiguration()
-    agent_cfg.radius = AGENT_RADIUS
-    agent_cfg.height = AGENT_HEIGHT
-    agent_cfg.sensor_specifications = [_camera_spec(habitat_sim, s) for s in sensor_specs(rig)]
-    agent_cfg.action_space = {
-        FORWARD_ACTION: habitat_sim.agent.ActionSpec(
-            FORWARD_ACTION, habitat_sim.agent.ActuationSpec(amount=0.25)
-        ),
-    }
-    return habitat_sim.Configuration(sim_cfg, [agent_cfg])
+# A start farther than this from the navmesh is not on it: the agent's radius (it stands on
+# the mesh up to its own size). Not tuned: R2R-CE starts are navmesh points.
+START_TOLERANCE = AGENT_RADIUS
 
 
 def resolve_scene(scenes_dir: Path, scene_id: str) -> Path:
@@ -141,6 +81,14 @@ def resolve_scene(scenes_dir: Path, scene_id: str) -> Path:
     )
 
 
+def _vec3(v: Any) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _distance(d: float | None) -> float:
+    return math.inf if d is None else float(d)  # the sidecar sends null for "no path"
+
+
 class HabitatEnv:
     """R2R-CE episodes in habitat-sim (see the module doc)."""
 
@@ -148,106 +96,139 @@ class HabitatEnv:
         self,
         scenes_dir: str | Path,
         *,
+        backend: HabitatBackend | None = None,
         rig: RigConfig | None = None,
         max_decision_steps: int = 15,
         allow_sliding: bool = True,
         gpu_device_id: int = 0,
         scene_dataset_config: str | None = None,
         category_mapping: CategoryMapping = "mpcat40",
-        simulator_factory: SimulatorFactory | None = None,
+        semantic_background_id: int | None = 0,
+        start_tolerance: float = START_TOLERANCE,
     ) -> None:
         self.scenes_dir = Path(scenes_dir)
         self.rig = rig or RigConfig()
         self.max_decision_steps = int(max_decision_steps)
         self.allow_sliding = allow_sliding
+        self.gpu_device_id = int(gpu_device_id)
+        self.scene_dataset_config = scene_dataset_config
         self.category_mapping: CategoryMapping = category_mapping
-        if simulator_factory is None:
-            habitat_sim = import_habitat_sim()
-
-            def simulator_factory(scene: Path) -> tuple[SimulatorLike, PathFactory]:
-                cfg = build_sim_config(
-                    habitat_sim,
-                    scene,
-                    self.rig,
-                    allow_sliding=allow_sliding,
-                    gpu_device_id=gpu_device_id,
-                    scene_dataset_config=scene_dataset_config,
-                )
-                return habitat_sim.Simulator(cfg), habitat_sim.ShortestPath
-
-        self._factory = simulator_factory
-        self._sim: SimulatorLike | None = None
-        self._path_factory: PathFactory | None = None
+        # habitat-sim clears semantic images to id 0, which Matterport also gives object 0
+        self.semantic_background_id = semantic_background_id
+        self.start_tolerance = float(start_tolerance)
+        self.backend: HabitatBackend = backend if backend is not None else local_backend()
+        self.reconfigurations = 0  # scene switches done with Simulator.reconfigure
+        self._sensors = [dataclasses.asdict(s) for s in sensor_specs(self.rig)]
         self._scene: Path | None = None
         self._labels: dict[int, ObjectLabel] = {}
         self._episode: Episode | None = None
         self._recorder: EpisodeRecorder | None = None
+        self._rotation: tuple[float, ...] = (0.0, 0.0, 0.0, 1.0)
+        self._closed = False
+
+    @property
+    def where(self) -> str:
+        return self.backend.where
 
     # -- scene ------------------------------------------------------------------------------
 
-    def _load_scene(self, scene: Path) -> SimulatorLike:
-        if self._sim is not None and self._scene == scene:
-            return self._sim
-        self._close_sim()
-        logger.info("habitat: loading scene %s", scene)
-        self._sim, self._path_factory = self._factory(scene)
+    def _open_scene(self, scene: Path) -> None:
+        if self._scene == scene:
+            return
+        logger.info("habitat: loading scene %s (%s)", scene, self.where)
+        result, _ = self.backend.call(
+            "open_scene",
+            scene=str(scene),
+            sensors=self._sensors,
+            agent={"radius": AGENT_RADIUS, "height": AGENT_HEIGHT, "forward_step": FORWARD_STEP},
+            allow_sliding=bool(self.allow_sliding),
+            gpu_device_id=self.gpu_device_id,
+            scene_dataset_config=self.scene_dataset_config,
+            category_mapping=self.category_mapping,
+        )
+        self.reconfigurations += bool(result.get("reconfigured"))
         self._scene = scene
         self._labels = {}
         if self.rig.semantic:
-            objects = getattr(getattr(self._sim, "semantic_scene", None), "objects", None) or []
-            self._labels = labels_from_semantic_objects(objects, mapping=self.category_mapping)
+            self._labels = labels_from_records(
+                result.get("objects") or [], background_id=self.semantic_background_id
+            )
             if not self._labels:
                 logger.warning("habitat: scene %s has no semantic annotations", scene)
-        return self._sim
-
-    def _close_sim(self) -> None:
-        if self._sim is not None:
-            self._sim.close()
-        self._sim = None
-        self._scene = None
 
     # -- NavEnv -----------------------------------------------------------------------------
 
     def reset(self, episode: Episode, *, seed: int | None = None) -> Observation:
-        sim = self._load_scene(resolve_scene(self.scenes_dir, episode.scene_id))
+        if self._closed:
+            raise EnvError("HabitatEnv.reset() after close(): build a new env")
+        self._open_scene(resolve_scene(self.scenes_dir, episode.scene_id))
         if seed is not None:
-            sim.seed(int(seed))
-        agent = sim.get_agent(0)
-        set_agent_pose(agent, episode.start_position, episode.start_rotation)
-        start = agent_position(agent)
-        if math.dist(start, episode.start_position) > 0.05:
-            raise EnvError(
-                f"episode {episode.episode_id}: the simulator moved the start "
-                f"{episode.start_position} to {start}; is {episode.scene_id} the right scene?"
-            )
+            self.backend.call("seed", seed=int(seed))
+        placed, _ = self.backend.call(
+            "place", position=list(episode.start_position), rotation=list(episode.start_rotation)
+        )
+        self._check_start(episode, placed)
+        start = _vec3(placed["position"])
+        self._rotation = tuple(placed["rotation"])
+        distance, _ = self.backend.call("distance", position=list(start), goals=self._goals(episode))
         self._episode = episode
         self._recorder = EpisodeRecorder(
             episode.episode_id,
             start,
-            self._distance(start),
-            agent_heading(agent),
+            _distance(distance["distance"]),
+            self._heading(),
             self.max_decision_steps,
         )
         return self._observe()
 
+    def _check_start(self, episode: Episode, placed: dict[str, Any]) -> None:
+        """An error naming the episode when its start is off the navmesh (set_state does not
+        snap, so a wrong scene or a bad start would otherwise walk from nowhere)."""
+        if placed.get("navigable"):
+            return
+        snapped = placed.get("snapped")
+        off = math.inf if snapped is None else math.dist(snapped, episode.start_position)
+        if off > self.start_tolerance:
+            near = "no navmesh near it" if snapped is None else "the nearest navigable point "
+            near += "" if snapped is None else f"{_vec3(snapped)} is {off:.2f} m away"
+            raise EnvError(
+                f"episode {episode.episode_id}: the start {episode.start_position} is off the "
+                f"navmesh of {episode.scene_id} ({near}; tolerance {self.start_tolerance} m): is "
+                "it the right scene, and its .navmesh the one built for radius 0.1 m?"
+            )
+        logger.info(
+            "episode %s: start %.3f m off the navmesh (within %.2f m), kept as given",
+            episode.episode_id, off, self.start_tolerance,
+        )  # fmt: skip
+
     def step(self, action: Action) -> StepResult:
-        rec, sim = self._running()
+        rec = self._running()
         if isinstance(action, Stop):
-            rec.add_stop(agent_heading(sim.get_agent(0)))
+            rec.add_stop(self._heading())
             return StepResult(self._observe(), stopped=True, truncated=False)
         if not isinstance(action, MoveTo):
             raise TypeError(f"HabitatEnv.step takes MoveTo or Stop, got {action!r}")
-        assert self._episode is not None and self._path_factory is not None
-        move = execute_move_to(
-            sim, action, self._episode.goal_position, path_factory=self._path_factory
-        )
-        rec.add_move(move.positions, move.geodesic_distances, sum(move.collided), move.heading)
+        assert self._episode is not None
+        heading = self._heading() + float(action.angle)
+        turned, _ = self.backend.call("set_rotation", rotation=list(quaternion_from_heading(heading)))
+        self._rotation = tuple(turned["rotation"])
+        positions: list[Vec3] = []
+        collided: list[bool] = []
+        distances: list[float] = []
+        if action.forward_steps:
+            moved, _ = self.backend.call(
+                "forward", steps=action.forward_steps, goals=self._goals(self._episode)
+            )
+            positions = [_vec3(p) for p in moved["positions"]]
+            collided = [bool(c) for c in moved["collided"]]
+            distances = [_distance(d) for d in moved["distances"]]
+        rec.add_move(positions, distances, sum(collided), heading)
         return StepResult(
             self._observe(),
             stopped=False,
             truncated=rec.truncated,
-            collided=move.any_collision,
-            forward_steps_taken=len(move.positions),
+            collided=any(collided),
+            forward_steps_taken=len(positions),
         )
 
     def trajectory(self) -> TrajectoryRecord:
@@ -256,35 +237,55 @@ class HabitatEnv:
         return self._recorder.record()
 
     def close(self) -> None:
-        self._close_sim()
+        if not self._closed:
+            self._closed = True
+            self.backend.close()
+        self._scene = None
         self._recorder = None
         self._episode = None
 
     # -- helpers ----------------------------------------------------------------------------
 
-    def _running(self) -> tuple[EpisodeRecorder, SimulatorLike]:
-        if self._recorder is None or self._sim is None:
+    @staticmethod
+    def _goals(episode: Episode) -> list[list[float]]:
+        # the metrics' goal: R2R-CE episodes have one, and the distances are to goals[0]
+        return [list(episode.goal_position)]
+
+    def _heading(self) -> float:
+        return heading_from_quaternion(self._rotation)
+
+    def _running(self) -> EpisodeRecorder:
+        if self._recorder is None:
             raise EnvError("HabitatEnv.step() before reset(): no episode has started")
         self._recorder.check_running()
-        return self._recorder, self._sim
-
-    def _distance(self, position: tuple[float, float, float]) -> float:
-        assert self._sim is not None and self._path_factory is not None
-        assert self._episode is not None
-        return geodesic_distance(
-            self._sim.pathfinder, self._path_factory, position, self._episode.goal_position
-        )
+        return self._recorder
 
     def _observe(self) -> Observation:
-        assert self._sim is not None and self._recorder is not None and self._episode is not None
-        pano = assemble_panorama(self._sim.get_sensor_observations(), self.rig, self._labels)
-        heading = agent_heading(self._sim.get_agent(0))
+        assert self._recorder is not None and self._episode is not None
+        _, views = self.backend.call("render")
+        pano = panorama_from_views(views, self.rig, self._labels)
         return Observation(
             panorama=pano,
             instruction=self._episode.instruction.text,
-            pose=Pose(self._recorder.position, heading),
+            pose=Pose(self._recorder.position, self._heading()),
             step=self._recorder.steps,
         )
+
+
+def make_backend(
+    *, habitat_python: str | None = None, habitat_server: str | None = None
+) -> HabitatBackend:
+    """In-process habitat-sim, a sidecar started with ``habitat_python``, or a running one."""
+    if habitat_python and habitat_server:
+        raise ConfigError(
+            "env.habitat_python starts a sidecar and env.habitat_server uses a running one: "
+            "set one of them"
+        )
+    if habitat_server:
+        return SidecarClient(habitat_server, token=os.environ.get(TOKEN_ENV))
+    if habitat_python:
+        return spawn_sidecar(habitat_python)
+    return local_backend()
 
 
 def make_habitat_env(
@@ -297,14 +298,21 @@ def make_habitat_env(
     allow_sliding: bool = True,
     gpu_device_id: int = 0,
     scene_dataset_config: str | None = None,
+    habitat_python: str | None = None,
+    habitat_server: str | None = None,
 ) -> HabitatEnv:
     """The env ``himemvln eval --env habitat --scenes-dir DIR`` runs episodes in.
 
-    Raises MissingExtraError (with the conda command) when habitat-sim is not installed.
+    In-process unless ``habitat_python`` (start a sidecar in that Python) or
+    ``habitat_server`` (``unix:///path`` or ``tcp://127.0.0.1:PORT`` of a running one; the
+    token from ``$HIMEMVLN_HABITAT_TOKEN``). Raises MissingExtraError (naming both ways) when
+    in-process habitat-sim is not installed.
     """
     rig = RigConfig(rgb_size=rgb_size, depth_size=depth_size, semantic=semantic)
+    backend = make_backend(habitat_python=habitat_python, habitat_server=habitat_server)
     return HabitatEnv(
         scenes_dir,
+        backend=backend,
         rig=rig,
         max_decision_steps=max_decision_steps,
         allow_sliding=allow_sliding,
@@ -314,10 +322,6 @@ def make_habitat_env(
 
 
 __all__ = [
-    "CONDA_INSTALL",
-    "HabitatEnv",
-    "build_sim_config",
-    "import_habitat_sim",
-    "make_habitat_env",
-    "resolve_scene",
-]
+    "AGENT_HEIGHT", "AGENT_RADIUS", "START_TOLERANCE", "HabitatEnv", "make_backend",
+    "make_habitat_env", "resolve_scene",
+]  # fmt: skip

@@ -1,14 +1,15 @@
 """Semantic instance id -> :class:`ObjectLabel` (category, room) from a scene's annotations.
 
 habitat-sim's semantic camera writes, per pixel, the instance id of the object seen; the
-scene's ``semantic_scene.objects`` says what each object is. Here the objects are read
-duck-typed (nothing imports habitat-sim), with the attribute names of the bindings:
+scene's ``semantic_scene.objects`` says what each object is. The sidecar reads them into
+plain records (:func:`~.sidecar.semantic_object_records`, the bindings' attribute names);
+here a record becomes a label:
 
-* the instance id: ``obj.semantic_id`` (habitat-sim >= 0.2) or the last ``_`` field of
-  ``obj.id`` (0.1.7 Matterport ids are ``"<level>_<region>_<object>"``);
-* the category: ``obj.category.name(mapping)`` (Matterport: ``"mpcat40"`` gives the 40
-  coarse classes, ``"raw"`` the annotators' names; HM3D: its raw names);
-* the room: ``obj.region.category.name()``, a Matterport region name such as
+* the instance id: ``semantic_id`` (habitat-sim >= 0.2) or the last ``_`` field of ``id``
+  (0.1.7 Matterport ids are ``"<level>_<region>_<object>"``);
+* the category: ``category.name(mapping)`` (Matterport: ``"mpcat40"`` gives the 40 coarse
+  classes, ``"raw"`` the annotators' names; HM3D: its raw names), cleaned of ``_`` and ``#``;
+* the room: the region category's name, a Matterport region name such as
   ``"familyroom/lounge"``, turned into a plain room word (``"family room"``).
 
 The Matterport room table is shared with the mesh scenes (``.house`` files), which give
@@ -18,10 +19,11 @@ region label codes (``'k'`` kitchen, ``'l'`` living room, ...).
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any, Literal
 
 from himemvln.core import ObjectLabel
+from himemvln.envs.habitat.sidecar import semantic_object_records
 
 logger = logging.getLogger(__name__)
 
@@ -91,12 +93,13 @@ def clean_category(name: str) -> str:
     return " ".join(name.replace("_", " ").replace("#", " ").strip().lower().split())
 
 
-def semantic_instance_id(obj: Any) -> int | None:
-    """The id the semantic camera writes for this object (None if it cannot be told)."""
-    sid = getattr(obj, "semantic_id", None)
+def semantic_instance_id(record: Mapping[str, Any]) -> int | None:
+    """The id the semantic camera writes for an object record (None if it cannot be told):
+    ``semantic_id`` (habitat-sim >= 0.2), else the last ``_`` field of ``id`` (0.1.7)."""
+    sid = record.get("semantic_id")
     if isinstance(sid, int) and not isinstance(sid, bool) and sid >= 0:
         return sid
-    raw = getattr(obj, "id", None)
+    raw = record.get("id")
     if raw is None:
         return None
     try:
@@ -105,55 +108,48 @@ def semantic_instance_id(obj: Any) -> int | None:
         return None
 
 
-def category_name(category: Any, mapping: CategoryMapping = "mpcat40") -> str | None:
-    if category is None:
-        return None
-    try:
-        name = category.name(mapping)
-    except TypeError:  # bindings whose name() takes no mapping (HM3D, Replica)
-        name = category.name()
-    if not name and mapping == "raw":
-        return category_name(category, "mpcat40")
-    return clean_category(str(name)) if name else None
-
-
-def region_room(obj: Any) -> str | None:
-    region = getattr(obj, "region", None)
-    category = getattr(region, "category", None) if region is not None else None
-    if category is None:
-        return None
-    try:
-        return room_from_region_name(str(category.name()))
-    except Exception:  # noqa: BLE001 - a region without a category binding has no room
-        return None
-
-
-def labels_from_semantic_objects(
-    objects: Iterable[Any], *, mapping: CategoryMapping = "mpcat40"
+def labels_from_records(
+    records: Iterable[Mapping[str, Any]], *, background_id: int | None = 0
 ) -> dict[int, ObjectLabel]:
-    """``{instance id: ObjectLabel(category, room, instance)}`` for every annotated object.
+    """``{instance id: ObjectLabel(category, room, instance)}`` of the sidecar's object records.
 
-    ``None`` entries (habitat-sim lists holes as None) and objects without an id or a
-    category are skipped; their pixels then have no label, which the taggers ignore.
+    ``background_id`` (default 0) is left out of the table, so its pixels read "unknown":
+    habitat-sim clears semantic images to 0 where nothing is hit, and Matterport numbers its
+    objects from 0, so without this empty space would be labelled as object 0. ``None`` keeps
+    it, for scenes whose id 0 is never the clear value. Objects without an id or a category
+    are skipped; their pixels then have no label, which the taggers ignore.
     """
     labels: dict[int, ObjectLabel] = {}
     skipped = 0
-    for obj in objects:
-        if obj is None:
-            continue
-        inst = semantic_instance_id(obj)
-        cat = category_name(getattr(obj, "category", None), mapping)
+    for record in records:
+        inst = semantic_instance_id(record)
+        cat = record.get("category")
         if inst is None or not cat:
             skipped += 1
             continue
-        labels[inst] = ObjectLabel(cat, region_room(obj), instance=inst)
+        if inst == background_id:
+            continue
+        labels[inst] = ObjectLabel(clean_category(str(cat)), room_from_region_name(
+            record.get("region")), instance=inst)  # fmt: skip
     if skipped:
         logger.debug("semantic scene: %d objects without an id or category skipped", skipped)
     return labels
 
 
+def labels_from_semantic_objects(
+    objects: Iterable[Any],
+    *,
+    mapping: CategoryMapping = "mpcat40",
+    background_id: int | None = 0,
+) -> dict[int, ObjectLabel]:
+    """:func:`labels_from_records` of habitat-sim's ``semantic_scene.objects`` (read here,
+    in-process, the way the sidecar reads them)."""
+    records = semantic_object_records(objects, mapping)
+    return labels_from_records(records, background_id=background_id)
+
+
 __all__ = [
-    "MP3D_REGIONS", "CategoryMapping", "category_name", "clean_category",
-    "labels_from_semantic_objects", "mp3d_room_from_code", "region_room",
-    "room_from_region_name", "semantic_instance_id",
+    "MP3D_REGIONS", "CategoryMapping", "clean_category", "labels_from_records",
+    "labels_from_semantic_objects", "mp3d_room_from_code", "room_from_region_name",
+    "semantic_instance_id",
 ]  # fmt: skip

@@ -142,33 +142,57 @@ def assemble_panorama(
     *,
     normalised_depth: bool = False,
 ) -> Panorama:
-    """The panorama of one ``get_sensor_observations()`` result.
+    """The panorama of one ``get_sensor_observations()`` result (``{uuid: image}``)."""
+    r, d = rig.rgb_size, rig.depth_size
+    views = {"rgb": _stack(obs, "rgb", (r, r))[..., :3], "depth": _stack(obs, "depth", (d, d))}
+    if rig.semantic:
+        views["semantic"] = _stack(obs, "semantic", (d, d))
+    return panorama_from_views(views, rig, labels, normalised_depth=normalised_depth)
 
-    RGB drops the alpha channel habitat-sim adds; depth goes through :func:`depth_to_metres`;
-    semantic ids (uint32 in habitat-sim) become int32 with ``labels`` as their table, where an
-    id the scene does not annotate (background, unlabelled objects) is ``"unknown"``, so every
-    id has a label (the taggers skip "unknown").
+
+def panorama_from_views(
+    views: Mapping[str, np.ndarray],
+    rig: RigConfig,
+    labels: Mapping[int, ObjectLabel] | None = None,
+    *,
+    normalised_depth: bool = False,
+) -> Panorama:
+    """The panorama of the rig's views stacked per kind (the sidecar's ``render``).
+
+    ``views``: ``rgb`` uint8 ``[12, H, W, 3 or 4]`` (an alpha channel is dropped), ``depth``
+    ``[12, H, W]`` through :func:`depth_to_metres`, and ``semantic`` ids ``[12, H, W]`` when
+    the rig has semantic cameras; they become int32 with ``labels`` as their table, where an
+    id the table lacks (the background, unlabelled objects) is ``"unknown"``, so every id has
+    a label (the taggers skip "unknown").
     """
     r, d = rig.rgb_size, rig.depth_size
-    rgb = _stack(obs, "rgb", (r, r))[..., :3]
-    rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
-    depth = depth_to_metres(_stack(obs, "depth", (d, d)), rig, normalised=normalised_depth)
+    kinds = ("rgb", "depth", "semantic") if rig.semantic else ("rgb", "depth")
+    for kind in kinds:
+        size = r if kind == "rgb" else d
+        a = views.get(kind)
+        if a is None or a.ndim < 3 or a.shape[:3] != (NUM_VIEWS, size, size):
+            got = "nothing" if a is None else f"shape {tuple(a.shape)}"
+            raise EnvError(
+                f"habitat render: {kind} must be [{NUM_VIEWS}, {size}, {size}, ...], got {got}: "
+                f"the simulator was configured without the panorama rig's {kind} cameras"
+            )
+    rgb = np.ascontiguousarray(views["rgb"][..., :3], dtype=np.uint8)
+    depth = depth_to_metres(views["depth"], rig, normalised=normalised_depth)
     semantic = None
+    table = dict(labels or {})
     if rig.semantic:
-        raw = _stack(obs, "semantic", (d, d))
+        raw = views["semantic"]
         if raw.ndim == 4:
             raw = raw[..., 0]
         semantic = np.ascontiguousarray(raw.astype(np.int64).astype(np.int32))
-        table = dict(labels or {})
         for i in np.unique(semantic).tolist():
             if i not in table:
                 table[i] = ObjectLabel("unknown", None, i)
-        labels = table
     return Panorama(
         rgb=rgb,
         depth=np.ascontiguousarray(depth),
         semantic=semantic,
-        labels=dict(labels or {}),
+        labels=table,
         hfov_deg=rig.hfov_deg,
         max_depth=rig.max_depth,
     )
@@ -181,5 +205,5 @@ def view_heading(heading: float, view: int) -> float:
 
 __all__ = [
     "KINDS", "RigConfig", "SensorKind", "SensorSpecData", "assemble_panorama",
-    "depth_to_metres", "sensor_specs", "sensor_uuid", "view_heading",
+    "depth_to_metres", "panorama_from_views", "sensor_specs", "sensor_uuid", "view_heading",
 ]  # fmt: skip

@@ -1,0 +1,235 @@
+"""How ``HabitatEnv`` reaches the simulator: in this process, or a sidecar over a local socket.
+
+Both are a :class:`HabitatBackend`: ``call(op, **args) -> (result, buffers)`` with the
+operations of :mod:`.sidecar`. :class:`LocalBackend` calls a :class:`~.sidecar.HabitatSession`
+directly (habitat-sim >= 0.3.4 on this Python); :class:`SidecarClient` sends the same call over
+a Unix socket or loopback TCP to ``sidecar.py`` running in the simulator's own Python, and
+:func:`spawn_sidecar` starts one there and stops it with the client. The session code is the
+same file in both, so an episode and seed give the same trajectory either way.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import select
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import weakref
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from himemvln.envs.habitat import sidecar
+from himemvln.errors import EnvError
+
+log = logging.getLogger(__name__)
+
+Buffers = dict[str, np.ndarray]
+SIDECAR_PATH = Path(sidecar.__file__).resolve()
+STARTUP_TIMEOUT_S = 120.0  # loading habitat_sim and its GL context takes seconds on a cold disk
+
+
+class HabitatBackend(Protocol):
+    """One simulator session, wherever it runs."""
+
+    where: str  # for error messages: "in-process habitat-sim 0.3.4", "sidecar unix:///..."
+
+    def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]: ...
+
+    def close(self) -> None: ...
+
+
+class LocalBackend:
+    """The session in this process (``import habitat_sim`` here)."""
+
+    def __init__(self, habitat_sim: Any) -> None:
+        self.session = sidecar.HabitatSession(habitat_sim)
+        self.where = f"in-process habitat-sim {getattr(habitat_sim, '__version__', '?')}"
+
+    def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
+        try:
+            result, buffers = self.session.dispatch(op, args)
+        except (RuntimeError, ValueError, KeyError, TypeError, IndexError) as exc:
+            raise EnvError(f"{self.where}: {op} failed: {type(exc).__name__}: {exc}") from exc
+        return result, dict(buffers)
+
+    def close(self) -> None:
+        self.session.op_close()
+
+
+class SidecarClient:
+    """A connection to a running sidecar (``unix:///path`` or ``tcp://127.0.0.1:PORT``)."""
+
+    def __init__(
+        self,
+        address: str,
+        *,
+        token: str | None = None,
+        timeout_s: float | None = 600.0,
+        process: subprocess.Popen[bytes] | None = None,
+        log_path: Path | None = None,
+    ) -> None:
+        self.address = address
+        self.where = f"habitat sidecar {address}"
+        self._process = process
+        self._log_path = log_path
+        try:
+            kind, target = sidecar.parse_address(address)
+        except ValueError as exc:
+            raise EnvError(f"env.habitat_server: {exc}") from None
+        family = socket.AF_UNIX if kind == "unix" else socket.AF_INET
+        if kind == "tcp" and ":" in target[0]:
+            family = socket.AF_INET6
+        self._sock = socket.socket(family, socket.SOCK_STREAM)
+        self._sock.settimeout(timeout_s)
+        try:
+            self._sock.connect(target)
+        except OSError as exc:
+            self._sock.close()
+            raise EnvError(
+                f"cannot connect to the habitat sidecar at {address}: {exc}. Start it in the "
+                f"habitat-sim environment with 'python sidecar.py --listen {address}' (see "
+                "docs/habitat.md), or set env.habitat_python to let himemvln start one"
+            ) from None
+        if kind == "tcp":
+            self._sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.info, _ = self.call("hello", token=token)
+        if self.info.get("protocol") != sidecar.PROTOCOL:
+            self.close()
+            raise EnvError(
+                f"{self.where} speaks protocol {self.info.get('protocol')}, this himemvln "
+                f"{sidecar.PROTOCOL}: copy this version's sidecar.py "
+                "('himemvln habitat-sidecar --print-path')"
+            )
+        self.where = f"habitat sidecar {address} (habitat-sim {self.info.get('habitat_sim')})"
+        self._finalizer = weakref.finalize(self, _shutdown, self._sock, process)
+
+    def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
+        try:
+            sidecar.send_message(self._sock, {"op": op, "args": args})
+            header, buffers = sidecar.recv_message(self._sock)
+        except (OSError, EOFError, sidecar.ProtocolError) as exc:
+            raise EnvError(f"{self.where}: {op}: the connection failed ({exc}){self._log()}") from None
+        if not header.get("ok"):
+            err = header.get("error") or {}
+            raise EnvError(
+                f"{self.where}: {op} failed: {err.get('type')}: {err.get('message')}"
+            )
+        return dict(header.get("result") or {}), buffers
+
+    def _log(self) -> str:
+        if self._log_path is None or not self._log_path.is_file():
+            return ""
+        tail = self._log_path.read_text(encoding="utf-8", errors="replace")[-2000:]
+        return f"; its log {self._log_path} ends:\n{tail}" if tail.strip() else ""
+
+    def close(self) -> None:
+        finalizer = getattr(self, "_finalizer", None)
+        if finalizer is not None:
+            finalizer()
+        else:
+            _shutdown(self._sock, self._process)
+
+
+def _shutdown(sock: socket.socket, process: subprocess.Popen[bytes] | None) -> None:
+    """Close the connection; a sidecar this process started exits with it (``--once``)."""
+    try:
+        sock.close()
+    finally:
+        if process is not None:
+            if process.stdin is not None:
+                process.stdin.close()  # --watch-stdin: the sidecar exits even mid-request
+            try:
+                process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+
+
+def spawn_sidecar(
+    python: str,
+    *,
+    env: Mapping[str, str] | None = None,
+    startup_timeout_s: float = STARTUP_TIMEOUT_S,
+) -> SidecarClient:
+    """Start ``python sidecar.py`` on a fresh Unix socket and connect to it.
+
+    The sidecar serves this client only and exits when it disconnects, or when this process
+    dies (its stdin is a pipe from here). Its stderr goes to a log file beside the socket,
+    quoted in the error when it fails.
+    """
+    exe = Path(python).expanduser()
+    if not exe.is_file() or not os.access(exe, os.X_OK):
+        raise EnvError(
+            f"env.habitat_python={python}: not an executable file; give the python of the "
+            "environment habitat-sim is installed in, e.g. ~/miniconda3/envs/vlnce/bin/python"
+        )
+    folder = Path(tempfile.mkdtemp(prefix="himemvln-habitat-"))
+    sock_path = folder / "sidecar.sock"
+    log_path = folder / "sidecar.log"
+    address = f"unix://{sock_path}"
+    cmd = [str(exe), str(SIDECAR_PATH), "--listen", address, "--once", "--watch-stdin"]
+    with open(log_path, "wb") as log_file:
+        process = subprocess.Popen(
+            cmd,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=log_file,
+            env=dict(os.environ if env is None else env),
+            cwd=str(folder),
+        )
+    assert process.stdout is not None
+    line = _ready_line(process, startup_timeout_s)
+    if not line.startswith("READY "):
+        process.kill()
+        process.wait()
+        tail = log_path.read_text(encoding="utf-8", errors="replace")[-2000:]
+        raise EnvError(
+            f"env.habitat_python={python}: the habitat sidecar did not start "
+            f"(exit code {process.returncode}); its log {log_path} ends:\n{tail}\n"
+            "Check that 'import habitat_sim' works in that python."
+        )
+    log.info("habitat sidecar started: %s (pid %d, log %s)", address, process.pid, log_path)
+    return SidecarClient(address, process=process, log_path=log_path)
+
+
+def _ready_line(process: subprocess.Popen[bytes], timeout_s: float) -> str:
+    """The sidecar's first stdout line ('READY <address>'), or '' if it exited or hung."""
+    assert process.stdout is not None
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([process.stdout], [], [], 0.5)
+        if ready:
+            return process.stdout.readline().decode("utf-8", "replace").strip()
+        if process.poll() is not None:
+            return ""
+    return ""
+
+
+def local_backend() -> LocalBackend:
+    """In-process habitat-sim, or MissingExtraError naming how to get it or use a sidecar."""
+    from himemvln.errors import MissingExtraError
+
+    try:
+        habitat_sim = sidecar.import_habitat_sim()
+    except ImportError as exc:
+        raise MissingExtraError(
+            "the Habitat environment (habitat-sim)",
+            f"conda install -c conda-forge -c aihabitat-nightly habitat-sim headless (>= 0.3.4,"
+            f" in this Python {sys.version_info[0]}.{sys.version_info[1]}), or run habitat-sim "
+            "in its own Python with --set env.habitat_python=/path/to/env/bin/python "
+            "(see docs/habitat.md)",
+        ) from exc
+    return LocalBackend(habitat_sim)
+
+
+__all__ = [
+    "SIDECAR_PATH", "HabitatBackend", "LocalBackend", "SidecarClient", "local_backend",
+    "spawn_sidecar",
+]  # fmt: skip
