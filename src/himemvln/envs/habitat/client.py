@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import select
+import shutil
 import socket
 import subprocess
 import sys
@@ -108,7 +109,8 @@ class SidecarClient:
                 "('himemvln habitat-sidecar --print-path')"
             )
         self.where = f"habitat sidecar {address} (habitat-sim {self.info.get('habitat_sim')})"
-        self._finalizer = weakref.finalize(self, _shutdown, self._sock, process)
+        folder = log_path.parent if log_path is not None and process is not None else None
+        self._finalizer = weakref.finalize(self, _shutdown, self._sock, process, folder)
 
     def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
         try:
@@ -134,11 +136,14 @@ class SidecarClient:
         if finalizer is not None:
             finalizer()
         else:
-            _shutdown(self._sock, self._process)
+            _shutdown(self._sock, self._process, None)
 
 
-def _shutdown(sock: socket.socket, process: subprocess.Popen[bytes] | None) -> None:
-    """Close the connection; a sidecar this process started exits with it (``--once``)."""
+def _shutdown(
+    sock: socket.socket, process: subprocess.Popen[bytes] | None, folder: Path | None
+) -> None:
+    """Close the connection; a sidecar this process started exits with it (``--once``), and
+    its folder (socket, log) goes unless it failed."""
     try:
         sock.close()
     finally:
@@ -150,6 +155,8 @@ def _shutdown(sock: socket.socket, process: subprocess.Popen[bytes] | None) -> N
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+            if folder is not None and process.returncode == 0:
+                shutil.rmtree(folder, ignore_errors=True)
 
 
 def spawn_sidecar(

@@ -465,8 +465,9 @@ def _error(kind, message):
 
 def _watch_stdin():
     """Exit when stdin closes: the process that started this sidecar has gone."""
+    fd = sys.stdin.fileno()  # the raw fd: a daemon thread in sys.stdin would abort shutdown
     try:
-        while sys.stdin.buffer.read(65536):
+        while os.read(fd, 65536):
             pass
     finally:
         os._exit(0)

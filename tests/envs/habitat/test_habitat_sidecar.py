@@ -1,0 +1,189 @@
+"""The sidecar as a real subprocess over a Unix socket and loopback TCP, against the double.
+
+The subprocess imports the strict double as ``habitat_sim`` (its folder on PYTHONPATH); the
+same episode and seed must give the same observations and trajectory as in-process.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from habitat_double import PYTHON, habitat_sim_double, make_episode, sidecar_env
+
+from himemvln.core import MoveTo, Stop
+from himemvln.envs.checker import check_env
+from himemvln.envs.habitat import (
+    SIDECAR_PATH,
+    HabitatEnv,
+    LocalBackend,
+    SidecarClient,
+    spawn_sidecar,
+)
+from himemvln.envs.habitat import sidecar as wire
+from himemvln.errors import EnvError
+
+MOVES = [MoveTo(0.3, 1.0), MoveTo(2.0, 0.75), MoveTo(5.5, 2.5), MoveTo(0.0, 3.0), Stop()]
+
+
+def _walk(env: HabitatEnv, episode, seed: int):
+    seen = [env.reset(episode, seed=seed)]
+    seen += [env.step(a).observation for a in MOVES]
+    return seen, env.trajectory()
+
+
+@pytest.mark.parametrize("version", ["0.1.7", "0.3.4"])
+def test_sidecar_and_in_process_give_identical_trajectories(small_rig, scenes_dir, version):
+    episode = make_episode(start=(0.5, 0.0, -0.5), heading=0.7, goal=(3.0, 0.0, 1.0))
+    local = HabitatEnv(scenes_dir, backend=LocalBackend(habitat_sim_double(version)), rig=small_rig)
+    remote = HabitatEnv(
+        scenes_dir, backend=spawn_sidecar(PYTHON, env=sidecar_env(version)), rig=small_rig
+    )
+    assert remote.backend.info["habitat_sim"] == version
+    check_env(remote, episode)
+    seen_a, traj_a = _walk(local, episode, seed=5)
+    seen_b, traj_b = _walk(remote, episode, seed=5)
+    assert traj_a.to_json() == traj_b.to_json()
+    assert traj_a.collisions > 0  # the walk reaches a wall: sliding is compared too
+    for a, b in zip(seen_a, seen_b, strict=True):
+        assert a.pose == b.pose
+        for kind in ("rgb", "depth", "semantic"):
+            assert getattr(a.panorama, kind).tobytes() == getattr(b.panorama, kind).tobytes()
+        assert a.panorama.labels == b.panorama.labels
+    process = remote.backend._process
+    remote.close()
+    local.close()
+    assert process.wait(timeout=10) == 0  # the sidecar stops with its client
+
+
+def test_errors_in_the_sidecar_come_back_as_env_errors(small_rig, scenes_dir):
+    env = HabitatEnv(
+        scenes_dir, backend=spawn_sidecar(PYTHON, env=sidecar_env("0.1.7")), rig=small_rig,
+        scene_dataset_config="/data/mp3d.scene_dataset_config.json",
+    )  # fmt: skip
+    with pytest.raises(EnvError, match="open_scene failed: ValueError: .*0.1.7 has no scene"):
+        env.reset(make_episode())
+    with pytest.raises(EnvError, match="unknown operation 'teleport'"):
+        env.backend.call("teleport")
+    env.close()
+
+
+def test_a_python_without_habitat_sim_is_named_in_the_error():
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    with pytest.raises(EnvError, match="(?s)did not start.*cannot import habitat_sim"):
+        spawn_sidecar(PYTHON, env=env)
+    with pytest.raises(EnvError, match="env.habitat_python=/no/such/python: not an executable"):
+        spawn_sidecar("/no/such/python")
+
+
+def _start_tcp(token: str) -> tuple[subprocess.Popen, str]:
+    env = sidecar_env("0.3.4")
+    env[wire.TOKEN_ENV] = token
+    proc = subprocess.Popen(
+        [PYTHON, str(SIDECAR_PATH), "--listen", "tcp://127.0.0.1:0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    line = proc.stdout.readline().decode().strip()
+    assert line.startswith("READY tcp://127.0.0.1:"), line
+    return proc, line.split()[1]
+
+
+def test_loopback_tcp_needs_the_token(small_rig, scenes_dir):
+    proc, address = _start_tcp("s3cret")
+    try:
+        with pytest.raises(EnvError, match="hello failed: PermissionError: wrong or missing"):
+            SidecarClient(address, token="guess")
+        with pytest.raises(EnvError, match="hello failed: PermissionError"):
+            SidecarClient(address)
+        client = SidecarClient(address, token="s3cret")
+        env = HabitatEnv(scenes_dir, backend=client, rig=small_rig)
+        check_env(env, make_episode())
+        env.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_tcp_refuses_other_hosts_and_needs_a_token():
+    for argv, message in (
+        (["--listen", "tcp://0.0.0.0:7788"], b"loopback only"),
+        (["--listen", "tcp://127.0.0.1:0"], b"needs a token"),
+        (["--listen", "http://x"], b"must be unix:///path or tcp://"),
+    ):
+        env = sidecar_env("0.3.4")
+        env.pop(wire.TOKEN_ENV, None)
+        done = subprocess.run([PYTHON, str(SIDECAR_PATH), *argv], capture_output=True, env=env)
+        assert done.returncode == 2 and message in done.stderr, done.stderr
+
+
+def test_the_wire_format_is_json_headers_and_raw_buffers_never_pickle():
+    a, b = socket.socketpair()
+    arrays = {
+        "rgb": np.arange(2 * 3 * 4 * 3, dtype=np.uint8).reshape(2, 3, 4, 3),
+        "depth": np.linspace(0, 9.5, 24, dtype=np.float32).reshape(2, 3, 4),
+        "ids": np.array([[0, 2**32 - 1]], np.uint32),
+        "big_endian": np.array([1.5, -2.0], dtype=">f8"),
+    }
+    wire.send_message(a, {"op": "render", "args": {"x": [1.0, None]}}, arrays)
+    header, got = wire.recv_message(b)
+    assert header == {"op": "render", "args": {"x": [1.0, None]}}
+    for name, arr in arrays.items():
+        assert got[name].shape == arr.shape and np.array_equal(got[name], arr)
+    # the bytes on the wire: length, JSON, then the buffers as they are in memory
+    wire.send_message(a, {"ok": True}, {"v": np.array([1, 2], np.int32)})
+    raw = b.recv(4096)
+    (n,) = wire._LENGTH.unpack(raw[:4])
+    assert json.loads(raw[4 : 4 + n])["buffers"] == [
+        {"name": "v", "dtype": "int32", "shape": [2]}
+    ]
+    assert raw[4 + n :] == np.array([1, 2], "<i4").tobytes()
+    imported = {
+        alias.name.split(".")[0]
+        for node in ast.walk(ast.parse(SIDECAR_PATH.read_text()))
+        if isinstance(node, ast.Import | ast.ImportFrom)
+        for alias in (node.names if isinstance(node, ast.Import) else [ast.alias(node.module)])
+    }
+    assert imported == {"argparse", "hmac", "json", "math", "os", "socket", "struct", "sys",
+                        "threading", "numpy", "habitat_sim"}  # fmt: skip
+    with pytest.raises(wire.ProtocolError):
+        wire.send_message(a, {}, {"o": np.array([object()])})
+    a.sendall(wire._LENGTH.pack(5) + b"[1,2]")
+    with pytest.raises(wire.ProtocolError, match="JSON object"):
+        wire.recv_message(b)
+    a.close()
+    with pytest.raises(EOFError):
+        wire.recv_message(b)
+    b.close()
+
+
+def test_inf_travels_as_null(small_rig, scenes_dir):
+    client = spawn_sidecar(PYTHON, env=sidecar_env("0.2.5"))
+    env = HabitatEnv(scenes_dir, backend=client, rig=small_rig)
+    env.reset(make_episode(goal=(9.0, 0.0, 0.0)))
+    assert env.trajectory().geodesic_distances == (math.inf,)
+    env.close()
+
+
+def _vermin(*args: str) -> subprocess.CompletedProcess[str]:
+    vermin = "import sys, vermin; sys.exit(vermin.main())"
+    done = subprocess.run([sys.executable, "-c", vermin, *args], capture_output=True, text=True)
+    if "No module named 'vermin'" in done.stderr:
+        pytest.fail("vermin is missing: pip install -e '.[dev]'")
+    return done
+
+
+def test_vermin_proves_the_sidecar_runs_on_python_3_6():
+    done = _vermin("-t=3.6-", "--no-tips", "--violations", "--eval-annotations", str(SIDECAR_PATH))
+    assert done.returncode == 0, done.stdout + done.stderr
+    report = _vermin("--no-tips", "--eval-annotations", str(SIDECAR_PATH)).stdout
+    minimum = report.split("Minimum required versions:")[1].split()[0]
+    assert (3, 0) < tuple(int(v) for v in minimum.split(".")) <= (3, 6), report
