@@ -5,6 +5,12 @@ It serves ``GET /v1/models`` and ``POST /v1/chat/completions`` from a stdlib
 :class:`Reply` items (one per request, in order; the last ``default`` when the script runs
 out). Every request is recorded (path, headers, JSON body) so tests can read exactly what the
 client sent: the prompt, the images, the bearer token, the response_format.
+
+Misbehaviours seen in real servers, selectable per reply or for the whole server:
+:func:`context_length_400`, :func:`auth_401_echo` (echoes the Authorization header, as some
+proxies do), :func:`rate_limited` (429 with ``Retry-After``), ``Reply(delay_s=...)`` (a stall),
+``reject_formats`` (400 naming the response_format) and ``reject_images`` (llama-cpp-python's
+deterministic HTTP 500 for image content sent to a text-only model).
 """
 
 from __future__ import annotations
@@ -23,13 +29,39 @@ from typing import Any
 class Reply:
     """One scripted answer: assistant ``content``, or an HTTP error ``status``.
 
-    ``delay_s`` stalls before answering (past the client's timeout, to test it).
+    ``delay_s`` stalls before answering (past the client's timeout, to test it); ``error`` is
+    the error body's message (default ``scripted <status>``); ``echo_auth`` appends the
+    request's Authorization header to it; ``headers`` are sent with the answer.
     """
 
     content: str = ""
     status: int = 200
     delay_s: float = 0.0
     finish_reason: str = "stop"
+    error: str | None = None
+    echo_auth: bool = False
+    headers: tuple[tuple[str, str], ...] = ()
+
+
+CONTEXT_LENGTH_MESSAGE = (
+    "This model's maximum context length is 2048 tokens. However, you requested 4096 tokens "
+    "(3584 in the messages, 512 in the completion). Please reduce the length of the messages."
+)
+IMAGE_500_MESSAGE = 'can only concatenate str (not "list") to str'
+
+
+def context_length_400() -> Reply:
+    """vLLM's answer to a prompt longer than the model's context."""
+    return Reply(status=400, error=CONTEXT_LENGTH_MESSAGE)
+
+
+def auth_401_echo() -> Reply:
+    """A 401 whose body echoes the Authorization header (the key leaks unless redacted)."""
+    return Reply(status=401, error="Invalid API key.", echo_auth=True)
+
+
+def rate_limited(retry_after: str) -> Reply:
+    return Reply(status=429, error="Rate limit reached", headers=(("Retry-After", retry_after),))
 
 
 @dataclass
@@ -58,12 +90,17 @@ class ScriptedServer:
     default: Reply = field(default_factory=lambda: Reply(json_answer(0)))
     models: tuple[str, ...] = ("scripted-model",)
     reject_formats: tuple[str, ...] = ()  # response_format types answered with HTTP 400
+    reject_images: bool = False  # image content answered with a deterministic HTTP 500
+    bind_port: int = 0  # 0: any free port; a fixed one restarts a "killed" server at its URL
+    # the server dies (its port closes: connection refused) after answering this many chat
+    # requests, as a server killed mid-run
+    die_after: int | None = None
 
     def __post_init__(self) -> None:
         self.queue: deque[Reply] = deque(self.script)
         self.requests: list[Recorded] = []
         self._lock = threading.Lock()
-        self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), self._handler_class())
+        self._httpd = ThreadingHTTPServer(("127.0.0.1", self.bind_port), self._handler_class())
         self._httpd.daemon_threads = True
         # A short poll interval keeps shutdown() (and so each test's teardown) fast.
         self._thread = threading.Thread(
@@ -101,6 +138,11 @@ class ScriptedServer:
 
     # ------------------------------------------------------------------ handler
 
+    def _maybe_die(self) -> None:
+        if self.die_after is not None and len(self.chat_requests()) >= self.die_after:
+            self.die_after = None
+            threading.Thread(target=self.stop, daemon=True).start()
+
     def _next_reply(self) -> Reply:
         with self._lock:
             return self.queue.popleft() if self.queue else self.default
@@ -112,12 +154,16 @@ class ScriptedServer:
             def log_message(self, format: str, *args: Any) -> None:  # keep test output quiet
                 pass
 
-            def _send(self, status: int, obj: Any) -> None:
+            def _send(
+                self, status: int, obj: Any, headers: tuple[tuple[str, str], ...] = ()
+            ) -> None:
                 data = json.dumps(obj).encode()
                 try:
                     self.send_response(status)
                     self.send_header("Content-Type", "application/json")
                     self.send_header("Content-Length", str(len(data)))
+                    for name, value in headers:
+                        self.send_header(name, value)
                     self.end_headers()
                     self.wfile.write(data)
                 except (BrokenPipeError, ConnectionResetError):
@@ -148,15 +194,30 @@ class ScriptedServer:
                 if fmt in server.reject_formats:
                     self._send(400, {"error": {"message": f"response_format {fmt} unsupported"}})
                     return
+                if server.reject_images and _has_images(body):
+                    self._send(500, {"error": {"message": IMAGE_500_MESSAGE}})
+                    return
                 reply = server._next_reply()
                 if reply.delay_s:
                     time.sleep(reply.delay_s)
                 if reply.status != 200:
-                    self._send(reply.status, {"error": {"message": f"scripted {reply.status}"}})
+                    message = reply.error or f"scripted {reply.status}"
+                    if reply.echo_auth:
+                        message += f" (Authorization: {self.headers.get('Authorization', '')})"
+                    self._send(reply.status, {"error": {"message": message}}, reply.headers)
                     return
                 self._send(200, _completion(body, reply))
+                server._maybe_die()
 
         return Handler
+
+
+def _has_images(body: dict[str, Any]) -> bool:
+    return any(
+        isinstance(m.get("content"), list)
+        and any(p.get("type") == "image_url" for p in m["content"])
+        for m in body.get("messages", [])
+    )
 
 
 def _completion(body: dict[str, Any], reply: Reply) -> dict[str, Any]:

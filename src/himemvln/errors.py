@@ -45,7 +45,15 @@ class CheckpointError(HiMemVLNError, ValueError):
 
 
 class LLMError(HiMemVLNError, RuntimeError):
-    """The LLM server could not be reached or kept failing after the retries."""
+    """The LLM server could not be reached or kept failing after the retries (this call)."""
+
+    fatal = False  # the runner stops the whole run on an exception whose ``fatal`` is True
+
+
+class LLMFatalError(LLMError):
+    """No later call can succeed (the key is refused, the model cannot take the input)."""
+
+    fatal = True
 
 
 class TrajectoryError(HiMemVLNError, ValueError):

@@ -97,7 +97,9 @@ def test_fixed_protocol_moves_exactly_n_times_and_ignores_early_stop(
 def test_llm_navigator_gets_both_memories_in_a_cache_friendly_prompt(
     mini_split: dict[str, Path],
 ) -> None:
-    config = _config(mini_split, "navigator.kind=llm", "env.max_decision_steps=4")
+    # the format pinned, as a run's workers get it after negotiation: no probe is sent
+    config = _config(mini_split, "navigator.kind=llm", "env.max_decision_steps=4",
+                     "navigator.response_format=json_schema")  # fmt: skip
     with ScriptedServer(default=Reply(json_answer(0))) as server:
         config = config.model_copy(
             update={"navigator": config.navigator.model_copy(update={"llm_url": server.url})}
@@ -105,8 +107,8 @@ def test_llm_navigator_gets_both_memories_in_a_cache_friendly_prompt(
         _, log = _run(config)
         prompts = [r.body["messages"] for r in server.chat_requests()]
     assert len(prompts) == len(log["steps"]) >= 2
-    assert log["counters"]["llm_calls"] == len(prompts)
-    assert log["counters"]["fallbacks"] == 0
+    assert log["llm_usage"]["calls"] == log["llm_usage"]["attempts"] == len(prompts)
+    assert log["counters"]["fallbacks"] == log["llm_usage"]["fallbacks"] == 0
     last_user = prompts[1][-1]["content"]
     text = last_user if isinstance(last_user, str) else json.dumps(last_user)
     assert "Review the direction you came from" in text  # the Globaler

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from himemvln.errors import LLMFatalError
 from himemvln.memory import (
     DeadReckoning,
     Globaler,
@@ -17,6 +20,7 @@ from himemvln.memory import (
     parse_schema_answer,
     rule_schema,
 )
+from himemvln.memory.globaler import ANSWER_SCHEMA
 
 INSTRUCTION = "Walk past the sofa and turn left into the hallway. Stop at the bathroom door."
 GOOD = json.dumps(
@@ -32,16 +36,22 @@ class ScriptedLLM:
         self.answers = list(answers)
         self.model_name = model_name
         self.calls: list[list[dict[str, str]]] = []
+        self.schemas: list[Mapping[str, Any]] = []
 
-    def complete(self, messages: list[dict[str, str]]) -> str:
+    def complete_schema(
+        self, messages: list[dict[str, str]], json_schema: Mapping[str, Any]
+    ) -> str:
         self.calls.append(messages)
+        self.schemas.append(json_schema)
         return self.answers.pop(0)
 
 
 class FailingLLM:
     model_name = "down"
 
-    def complete(self, messages: list[dict[str, str]]) -> str:
+    def complete_schema(
+        self, messages: list[dict[str, str]], json_schema: Mapping[str, Any]
+    ) -> str:
         raise ConnectionError("server unreachable")
 
 
@@ -65,14 +75,17 @@ def test_llm_answer_is_parsed_and_one_call_is_made(tmp_path: Path) -> None:
     roles = [m["role"] for m in llm.calls[0]]
     assert roles == ["system", "user"] and INSTRUCTION in llm.calls[0][1]["content"]
     assert g.stats.llm_calls == 1 and g.stats.fallbacks == 0
+    assert llm.schemas == [ANSWER_SCHEMA]  # sent as the response format's schema
 
 
 def test_garbage_answer_falls_back_to_the_rules_and_is_counted(tmp_path: Path) -> None:
     llm = ScriptedLLM(["I think you should go left.", '{"FinalTarget": ""}'])
     g = globaler(tmp_path, llm)
     assert g.reset(INSTRUCTION) == rule_schema(INSTRUCTION)
+    assert g.stats.fallbacks == 1 and g.stats.llm_calls == 1
     assert g.reset(INSTRUCTION) == rule_schema(INSTRUCTION)
-    assert g.stats.fallbacks == 2 and g.stats.llm_calls == 2
+    assert g.stats.fallbacks == 1 and g.stats.llm_calls == 1  # this episode's, not a sum
+    assert len(llm.calls) == 2
     assert not (tmp_path / "cache.json").exists()  # an unusable answer is not cached
 
 
@@ -80,6 +93,20 @@ def test_client_error_falls_back(tmp_path: Path) -> None:
     g = globaler(tmp_path, FailingLLM())
     assert g.reset(INSTRUCTION) == rule_schema(INSTRUCTION)
     assert g.stats.fallbacks == 1
+
+
+class RefusedKeyLLM:
+    model_name = "refused"
+
+    def complete_schema(
+        self, messages: list[dict[str, str]], json_schema: Mapping[str, Any]
+    ) -> str:
+        raise LLMFatalError("HTTP 401: the server rejected the API key")
+
+
+def test_fatal_llm_error_is_raised_not_hidden_behind_the_rules(tmp_path: Path) -> None:
+    with pytest.raises(LLMFatalError, match="401"):
+        globaler(tmp_path, RefusedKeyLLM()).reset(INSTRUCTION)
 
 
 def test_cache_hit_costs_no_call(tmp_path: Path) -> None:

@@ -10,15 +10,17 @@ import numpy as np
 import pytest
 from navtest_helpers import API_KEY, API_KEY_ENV, EPISODE, candidate, step_context
 
-from himemvln.errors import LLMError
+from himemvln.errors import LLMError, LLMFatalError
 from himemvln.navigator import LLMConfig, LLMNavigator, StepContext
 from scripted_server import Reply, ScriptedServer, json_answer
 
 
 def make_nav(srv: ScriptedServer, **overrides: object) -> LLMNavigator:
+    """A navigator as an eval worker builds it: the format pinned, so no probe is sent."""
     cfg = {
         "url": srv.url, "model": "scripted-model", "api_key_env": API_KEY_ENV,
-        "timeout_s": 1.0, "backoff_s": 0.01, "total_retry_s": 10.0, **overrides,
+        "timeout_s": 1.0, "first_call_timeout_s": 1.0, "backoff_s": 0.01,
+        "total_retry_s": 10.0, "response_format": "json_schema", **overrides,
     }  # fmt: skip
     nav = LLMNavigator(LLMConfig(**cfg))  # type: ignore[arg-type]
     nav.reset(EPISODE)
@@ -45,7 +47,7 @@ def test_valid_json_decision_tokens_and_latency(server_factory, api_key):
     assert rec.prompt_tokens > 0 and rec.completion_tokens > 0  # from the usage field
     assert rec.latency_s > 0
     assert nav.stats.ok == 1 and nav.stats.fallbacks == 0
-    assert nav.client.usage.calls == 1
+    assert nav.usage.calls == 1 and nav.usage.attempts == 1
     body = srv.chat_requests()[-1].body
     assert body["response_format"]["type"] == "json_schema"
     enum = body["response_format"]["json_schema"]["schema"]["properties"]["decision"]["enum"]
@@ -68,6 +70,7 @@ def test_wrong_id_is_repaired(server_factory, api_key):
     assert "7" in (d.record.error or "")
     assert d.record.llm_calls == 2
     assert nav.stats.repairs == 1 and nav.stats.repaired == 1 and nav.stats.fallbacks == 0
+    assert (nav.usage.repair_attempts, nav.usage.repair_successes, nav.usage.calls) == (1, 1, 2)
     repair_body = srv.chat_requests()[-1].body
     roles = [m["role"] for m in repair_body["messages"]]
     assert roles == ["system", "user", "assistant", "user"]
@@ -82,6 +85,7 @@ def test_wrong_id_twice_falls_back_to_highest_priority(server_factory, api_key):
     assert d.record.parse_status == "fallback"
     assert "9" in (d.record.fallback_reason or "")
     assert nav.stats.fallbacks == 1 and nav.stats.repairs == 1
+    assert (nav.usage.repair_attempts, nav.usage.repair_successes, nav.usage.fallbacks) == (1, 0, 1)
 
 
 def test_prose_with_decision_is_read(server_factory, api_key):
@@ -111,6 +115,7 @@ def test_http_500_then_success(server_factory, api_key):
     assert d.choice == 0 and d.record.parse_status == "ok"
     assert d.record.attempts == 3 and d.record.llm_calls == 1
     assert nav.stats.llm_errors == 0
+    assert (nav.usage.calls, nav.usage.attempts, nav.usage.failed_attempts) == (1, 3, 2)
 
 
 def test_429_is_retried(server_factory, api_key):
@@ -128,24 +133,27 @@ def test_stall_past_timeout_is_retried(server_factory, api_key):
 
 
 def test_server_failing_falls_back_then_gives_up(server_factory, api_key):
-    srv = server_factory(default=Reply(status=500))
+    srv = server_factory(default=Reply(status=503))
     nav = make_nav(srv, max_retries=1)
     nav.max_consecutive_failures = 2
     d = nav.decide(step_context())
     assert d.record.parse_status == "fallback" and d.choice == 1
-    assert "HTTP 500" in (d.record.fallback_reason or "")
+    assert "HTTP 503" in (d.record.fallback_reason or "")
     assert srv.url in (d.record.fallback_reason or "")
     with pytest.raises(LLMError, match="in a row"):
         nav.decide(step_context(step=1))
     assert nav.stats.llm_errors == 2
+    # every POST the server got is counted, the failed ones too
+    assert nav.usage.attempts == nav.usage.failed_attempts == len(srv.chat_requests()) == 4
+    assert nav.usage.calls == nav.usage.failed_calls == 2 and nav.usage.latency_s > 0
 
 
-def test_client_error_is_not_retried(server_factory, api_key):
+def test_refused_key_stops_at_once(server_factory, api_key):
     srv = server_factory(Reply(status=401))
-    nav = make_nav(srv, use_json_schema=False)
-    d = nav.decide(step_context())
-    assert d.record.parse_status == "fallback"
-    assert "API key" in (d.record.fallback_reason or "")
+    nav = make_nav(srv, response_format="none")
+    with pytest.raises(LLMFatalError, match="API key") as info:
+        nav.decide(step_context())
+    assert info.value.fatal  # the runner stops the run on it
     assert len(srv.chat_requests()) == 1
 
 
@@ -248,13 +256,22 @@ def test_unreachable_server_is_reported_with_its_url():
 
 
 def test_globaler_call_goes_through_the_same_client(server_factory, api_key):
-    srv = server_factory(Reply("PrimaryDir: left\nFinalTarget: lamp"))
+    from himemvln.memory.globaler import ANSWER_SCHEMA
+
+    answer = '{"PrimaryDir": "left", "FinalTarget": "lamp", "NavPattern": "lamp"}'
+    srv = server_factory(Reply(answer), Reply("a kitchen"), reject_formats=("json_schema",))
     nav = make_nav(srv)
     assert nav.llm.model_name == "scripted-model"
-    text = nav.llm.complete([{"role": "user", "content": "Extract the schema."}])
-    assert text.startswith("PrimaryDir")
-    assert "response_format" not in srv.chat_requests()[-1].body
-    assert nav.client.usage.calls == 1
+    text = nav.llm.complete_schema([{"role": "user", "content": "Extract."}], ANSWER_SCHEMA)
+    assert text == answer
+    # the negotiated format (here json_object, after the server refused json_schema)
+    formats = [r.body["response_format"] for r in srv.chat_requests()]
+    assert [f["type"] for f in formats] == ["json_schema", "json_object"]
+    assert formats[-1]["schema"] == ANSWER_SCHEMA
+    assert nav.llm.complete([{"role": "user", "content": "Name a room."}]) == "a kitchen"
+    assert "response_format" not in srv.chat_requests()[-1].body  # plain text (VLM tagger)
+    assert (nav.usage.calls, nav.usage.schema_calls, nav.usage.attempts) == (2, 1, 3)
+    assert nav.usage.format_fallbacks == 1
 
 
 def test_record_is_json_and_replayable(server_factory, api_key):

@@ -110,10 +110,10 @@ class HiMemVLNAgent:
     def start(self, episode_id: str, instruction: str, *, seed: int = 0) -> None:
         """Start an episode from its instruction alone (what a robot server has)."""
         self._state = _EpisodeState(episode_id=episode_id, instruction=instruction, seed=seed)
-        self._state.counters = {
-            "llm_calls": 0, "prompt_tokens": 0, "completion_tokens": 0, "llm_latency_s": 0.0,
-            "fallbacks": 0, "repairs": 0, "dead_ends": 0,
-        }  # fmt: skip
+        self._state.counters = {"fallbacks": 0, "repairs": 0, "dead_ends": 0}
+        llm = self.navigator.llm
+        if llm is not None:
+            llm.usage.reset()  # per-episode LLM counters; the schema call below is counted
         if self.localer is not None:
             self.localer.reset()
         schema: Mapping[str, str] | None = None
@@ -302,10 +302,6 @@ class HiMemVLNAgent:
         state = self._state
         rec = decision.record
         counters = state.counters
-        counters["llm_calls"] += rec.llm_calls
-        counters["prompt_tokens"] += rec.prompt_tokens
-        counters["completion_tokens"] += rec.completion_tokens
-        counters["llm_latency_s"] += rec.latency_s
         counters["fallbacks"] += int(rec.parse_status == "fallback")
         counters["repairs"] += int(rec.parse_status == "repaired")
         state.steps.append(
@@ -345,6 +341,7 @@ class HiMemVLNAgent:
             "instruction": state.instruction,
             "steps": state.steps,
             "counters": dict(state.counters),
+            "llm_usage": llm.usage.to_json() if (llm := self.navigator.llm) is not None else None,
             "localer": self.localer.to_json() if self.localer is not None else None,
             "globaler": self.globaler.to_json() if self.globaler is not None else None,
         }

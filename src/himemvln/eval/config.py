@@ -16,6 +16,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from himemvln.errors import ConfigError
+from himemvln.navigator.llm_client import API_KEY_ENV, LLMConfig
 
 
 class _Section(BaseModel):
@@ -31,6 +32,13 @@ class EnvSettings(_Section):
     allow_sliding: bool = True
     scenes_dir: str | None = None  # habitat / mesh scenes
     up_axis: Literal["auto", "y", "z"] = "auto"  # mesh scenes: Matterport's raw meshes are z-up
+    # habitat-sim >= 0.2: the scenes' dataset config (Matterport: mp3d.scene_dataset_config.json)
+    scene_dataset_config: str | None = None
+    # habitat-sim in its own Python (docs/habitat.md): start a sidecar per worker with this
+    # interpreter, or use a running one (unix:///path, tcp://127.0.0.1:PORT; the token in
+    # $HIMEMVLN_HABITAT_TOKEN); neither: habitat-sim in this process
+    habitat_python: str | None = None
+    habitat_server: str | None = None
 
 
 class WaypointSettings(_Section):
@@ -50,6 +58,9 @@ class EncoderSettings(_Section):
     checkpoint: str | None = None  # open_clip: local checkpoint file or directory
     model: str | None = None  # open_clip architecture name, e.g. ViT-B-16-SigLIP
     projection_dim: int | None = None
+    # where the network runs (None: the encoder's default, onnxruntime for efficientnet-lite0;
+    # open_clip runs on torch only); see himemvln.perception.encoders.runtime
+    backend: Literal["torch", "onnxruntime", "openvino"] | None = None
 
 
 class DescriberSettings(_Section):
@@ -72,15 +83,21 @@ class GlobalerSettings(_Section):
     last_k: int = Field(5, ge=1, le=50)
 
 
+_LLM = LLMConfig()  # one set of LLM defaults: the client's
+
+
 class NavigatorSettings(_Section):
     kind: Literal["heuristic", "llm"] = "heuristic"
-    llm_url: str = "http://127.0.0.1:8000/v1"
+    llm_url: str = _LLM.url
     model: str = "Qwen/Qwen2.5-VL-7B-Instruct"
-    api_key_env: str = "HIMEMVLN_API_KEY"
-    vision: bool = False
-    timeout_s: float = Field(60.0, gt=0)
-    max_tokens: int = Field(512, ge=16)
-    temperature: float = Field(0.0, ge=0.0, le=2.0)
+    api_key_env: str = API_KEY_ENV
+    vision: bool = _LLM.vision
+    timeout_s: float = Field(_LLM.timeout_s, gt=0)  # each attempt once the server answered
+    first_call_timeout_s: float = Field(_LLM.first_call_timeout_s, gt=0)  # a cold prompt
+    max_tokens: int = Field(_LLM.max_tokens, ge=16)
+    temperature: float = Field(_LLM.temperature, ge=0.0, le=2.0)
+    # "auto": negotiated with the server at the start of the run, which pins the result here
+    response_format: Literal["auto", "json_schema", "json_object", "none"] = _LLM.response_format
     # heuristic navigator: the weight of a candidate's move length (None: its default, 0.3;
     # 0 = the navigator before it preferred longer moves); see HeuristicConfig.w_distance
     move_length_weight: float | None = Field(None, ge=0.0)

@@ -78,6 +78,11 @@ def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
             rgb_size=env.rgb_size,
             depth_size=env.depth_size,
             semantic=env.semantic,
+        if env.habitat_server and config.run.workers > 1:
+            raise ConfigError(
+                f"env.habitat_server serves one client at a time, run.workers is "
+                f"{config.run.workers}: set env.habitat_python instead (a sidecar per worker)"
+            )
             max_decision_steps=env.max_decision_steps,
             allow_sliding=env.allow_sliding,
         )

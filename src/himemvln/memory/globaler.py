@@ -1,10 +1,12 @@
 """The Long-Term Globaler: the instruction's global schema and where the agent has been.
 
 Once per episode ``reset(instruction)`` extracts S = {PrimaryDir, FinalTarget, NavPattern}:
-with an injected :class:`SchemaLLM`, one text call answered as JSON and cached per
-(instruction, model) on disk so a rerun costs nothing; without one, or when its answer is
-unusable, the rule-based extractor of :mod:`himemvln.memory.schema` (fallbacks are counted).
-The memory layer may not import the navigator, hence the small protocol.
+with an injected :class:`SchemaLLM`, one call answered as JSON of :data:`ANSWER_SCHEMA` (in the
+response format the server negotiated) and cached per (instruction, model) on disk so a rerun
+costs nothing; without one, or when its answer is unusable, the rule-based extractor of
+:mod:`himemvln.memory.schema` (fallbacks are counted, per episode). A fatal LLM error (a
+refused key) is raised, not hidden behind the rules. The memory layer may not import the
+navigator, hence the small protocol.
 
 After each executed move, ``record_move(angle, distance)`` updates CameFrom, the dead-reckoned
 origin and the last k moves (:mod:`himemvln.memory.directions`). ``prompt_text`` is of constant
@@ -28,6 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 from himemvln.core.geometry import wrap_angle
+from himemvln.errors import LLMFatalError
 from himemvln.memory.directions import DeadReckoning, OriginEstimate
 from himemvln.memory.schema import (
     DIRECTION_ANGLES,
@@ -39,17 +42,30 @@ from himemvln.memory.schema import (
 
 log = logging.getLogger(__name__)
 
-PROMPT_VERSION = "schema-v1"  # part of the cache key: a changed prompt is a new question
+PROMPT_VERSION = "schema-v2"  # part of the cache key: a changed request is a new question
 CACHE_FILE = "schema_cache.json"
+# The answer's JSON schema, sent as the response format; lengths bound a looping small model.
+ANSWER_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "properties": {
+        "PrimaryDir": {"type": "string", "maxLength": 200},
+        "FinalTarget": {"type": "string", "maxLength": 120},
+        "NavPattern": {"type": "string", "maxLength": 300},
+    },
+    "required": ["PrimaryDir", "FinalTarget", "NavPattern"],
+    "additionalProperties": False,
+}
 
 
 @runtime_checkable
 class SchemaLLM(Protocol):
-    """What the Globaler needs of an LLM client: one completion of a chat."""
+    """What the Globaler needs of an LLM client: one completion answered as JSON."""
 
     model_name: str
 
-    def complete(self, messages: list[dict[str, str]]) -> str: ...
+    def complete_schema(
+        self, messages: list[dict[str, str]], json_schema: Mapping[str, Any]
+    ) -> str: ...
 
 
 def default_cache_path() -> Path:
@@ -209,7 +225,8 @@ class SchemaCache:
 
 @dataclass
 class GlobalerStats:
-    """Counters over the Globaler's lifetime (all episodes), for reports."""
+    """The schema extraction of the current episode (``reset`` starts them afresh), so an
+    episode's log holds its own counts and a run's sums do not depend on worker history."""
 
     extractions: int = 0
     llm_calls: int = 0
@@ -242,6 +259,7 @@ class Globaler:
     def reset(self, instruction: str) -> NavigationSchema | None:
         """Start an episode: extract the schema once (None when the Globaler is disabled)."""
         self.instruction = instruction
+        self.stats = GlobalerStats()
         self.reckoning.reset()
         self._pointer = 0
         self.schema = self._extract(instruction) if self.config.enabled else None
@@ -262,8 +280,10 @@ class Globaler:
             source = "llm"
             self.stats.llm_calls += 1
             try:
-                answer = llm.complete(schema_messages(instruction))
-            except Exception as exc:  # any client failure means: use the rules
+                answer = llm.complete_schema(schema_messages(instruction), ANSWER_SCHEMA)
+            except LLMFatalError:
+                raise
+            except Exception as exc:  # any other client failure means: use the rules
                 log.warning("schema extraction by %s failed (%s); using the rules", model, exc)
                 answer = ""
             fields = parse_schema_answer(answer)

@@ -13,11 +13,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
 from himemvln.core.priority import PRIORITY_RANKS
+
+if TYPE_CHECKING:
+    from himemvln.navigator.llm_client import LLMUsage
 
 ParseStatus = Literal["ok", "repaired", "fallback", "no_llm"]
 PARSE_STATUSES: tuple[str, ...] = ("ok", "repaired", "fallback", "no_llm")
@@ -180,6 +183,17 @@ class ChatModel(Protocol):
 
     def complete(self, messages: Sequence[Mapping[str, Any]]) -> str:
         """Plain chat completion: the assistant's text."""
+        ...
+
+    def complete_schema(
+        self, messages: Sequence[Mapping[str, Any]], json_schema: Mapping[str, Any]
+    ) -> str:
+        """A completion answered as JSON of ``json_schema`` (the server's negotiated format)."""
+        ...
+
+    @property
+    def usage(self) -> LLMUsage:
+        """This episode's LLM counters (the agent resets them when an episode starts)."""
         ...
 
 

@@ -4,7 +4,12 @@ An episode never dies of a bad answer: an unusable answer (no decision, a decisi
 a candidate, a cut-off answer) gets one repair call, then the deterministic fallback (the
 Localer's highest-priority candidate). A server that keeps failing within a step also falls
 back, but ``max_consecutive_failures`` such steps in a row raise LLMError — a dead server
-must not quietly turn an evaluation into a run of the fallback policy.
+must not quietly turn an evaluation into a run of the fallback policy — and an
+:class:`LLMFatalError` (a refused key) is raised at once.
+
+With ``response_format="auto"`` and ``check_on_start`` the navigator negotiates with the
+server when it is built; an evaluation negotiates once in its driver instead and pins the
+result in the configuration (``eval.llm_start``), so its workers only check the server.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ import time
 from dataclasses import dataclass, fields
 from typing import Any
 
-from himemvln.errors import ConfigError, LLMError
+from himemvln.errors import ConfigError, LLMError, LLMFatalError
 from himemvln.navigator.base import (
     ChatModel,
     Decision,
@@ -24,7 +29,13 @@ from himemvln.navigator.base import (
     StepRecord,
     fallback_choice,
 )
-from himemvln.navigator.llm_client import Completion, LLMClient, LLMConfig
+from himemvln.navigator.llm_client import (
+    Completion,
+    LLMClient,
+    LLMConfig,
+    LLMUsage,
+    Negotiation,
+)
 from himemvln.navigator.parsing import AnswerError, ParsedAnswer, decision_schema, parse_answer
 from himemvln.navigator.prompting import Message, PromptBuilder, redact_images
 
@@ -33,7 +44,7 @@ logger = logging.getLogger(__name__)
 
 @dataclass
 class NavigatorStats:
-    """Counters over the navigator's life; every fallback and repair is counted."""
+    """Counters over the navigator's life (per-episode ones: ``usage``)."""
 
     decisions: int = 0
     ok: int = 0
@@ -86,7 +97,10 @@ class LLMNavigator:
         self.stats = NavigatorStats()
         self._ctx: EpisodeContext | None = None
         self._consecutive_failures = 0
-        if config.check_on_start:
+        self.negotiation: Negotiation | None = None
+        if config.check_on_start and config.response_format == "auto":
+            self.negotiation = self.client.negotiate()
+        elif config.check_on_start:
             self.client.check_server()
 
     @classmethod
@@ -108,6 +122,11 @@ class LLMNavigator:
     def llm(self) -> ChatModel:
         return self.client
 
+    @property
+    def usage(self) -> LLMUsage:
+        """This episode's LLM counters (the client's, shared with the Globaler)."""
+        return self.client.usage
+
     def reset(self, ctx: EpisodeContext) -> None:
         self._ctx = ctx
         self._consecutive_failures = 0
@@ -128,6 +147,8 @@ class LLMNavigator:
         schema = decision_schema(step.candidate_ids)
         try:
             first = self.client.chat(messages, json_schema=schema)
+        except LLMFatalError:
+            raise
         except LLMError as exc:
             return self._llm_failed(step, messages, exc, calls, t0)
         calls.add(first)
@@ -145,8 +166,11 @@ class LLMNavigator:
             messages, first.text, problem, step.candidate_ids
         )
         self.stats.repairs += 1
+        self.usage.repair_attempts += 1
         try:
             second = self.client.chat(repair_msgs, json_schema=schema)
+        except LLMFatalError:
+            raise
         except LLMError as exc:
             return self._fallback(
                 step,
@@ -220,6 +244,7 @@ class LLMNavigator:
             self.stats.ok += 1
         else:
             self.stats.repaired += 1
+            self.usage.repair_successes += 1
         if parsed.method == "pattern":
             self.stats.pattern_parses += 1
         record = self._record(messages, raw, repair, status, problem, None, calls, t0)
@@ -236,6 +261,7 @@ class LLMNavigator:
         t0: float,
     ) -> Decision:
         self.stats.fallbacks += 1
+        self.usage.fallbacks += 1
         choice = fallback_choice(step)
         logger.info(
             "navigator fallback at step %d: %s -> %s",
