@@ -78,11 +78,6 @@ def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
             rgb_size=env.rgb_size,
             depth_size=env.depth_size,
             semantic=env.semantic,
-        if env.habitat_server and config.run.workers > 1:
-            raise ConfigError(
-                f"env.habitat_server serves one client at a time, run.workers is "
-                f"{config.run.workers}: set env.habitat_python instead (a sidecar per worker)"
-            )
             max_decision_steps=env.max_decision_steps,
             allow_sliding=env.allow_sliding,
         )
@@ -118,16 +113,9 @@ def build_navigator(config: EvalConfig):  # type: ignore[no-untyped-def]
             "navigator.move_length_weight is an option of the heuristic navigator, not of "
             "navigator.kind=llm; drop it"
         )
-    return make_navigator(
-        "llm",
-        url=nav.llm_url,
-        model=nav.model,
-        api_key_env=nav.api_key_env,
-        vision=nav.vision,
-        timeout_s=nav.timeout_s,
-        max_tokens=nav.max_tokens,
-        temperature=nav.temperature,
-    )
+    from himemvln.eval.llm_start import llm_options
+
+    return make_navigator("llm", **llm_options(nav))
 
 
 def build_agent(config: EvalConfig) -> HiMemVLNAgent:
