@@ -75,6 +75,16 @@ def test_errors_in_the_sidecar_come_back_as_env_errors(small_rig, scenes_dir):
     env.close()
 
 
+def test_a_sidecar_exits_when_its_parent_goes_and_a_dead_one_is_an_env_error():
+    client = spawn_sidecar(PYTHON, env=sidecar_env("0.3.4"))
+    process = client._process
+    process.stdin.close()  # what the parent's death does to the pipe
+    assert process.wait(timeout=10) == 0
+    with pytest.raises(EnvError, match="habitat sidecar unix://.*: state: the connection failed"):
+        client.call("state")
+    client.close()
+
+
 def test_a_python_without_habitat_sim_is_named_in_the_error():
     env = dict(os.environ)
     env.pop("PYTHONPATH", None)

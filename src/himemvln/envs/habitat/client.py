@@ -22,7 +22,7 @@ import time
 import weakref
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import IO, Any, Protocol
 
 import numpy as np
 
@@ -74,12 +74,12 @@ class SidecarClient:
         token: str | None = None,
         timeout_s: float | None = 600.0,
         process: subprocess.Popen[bytes] | None = None,
-        log_path: Path | None = None,
+        log: IO[bytes] | None = None,
     ) -> None:
         self.address = address
         self.where = f"habitat sidecar {address}"
         self._process = process
-        self._log_path = log_path
+        self._log_file = log
         try:
             kind, target = sidecar.parse_address(address)
         except ValueError as exc:
@@ -109,8 +109,7 @@ class SidecarClient:
                 "('himemvln habitat-sidecar --print-path')"
             )
         self.where = f"habitat sidecar {address} (habitat-sim {self.info.get('habitat_sim')})"
-        folder = log_path.parent if log_path is not None and process is not None else None
-        self._finalizer = weakref.finalize(self, _shutdown, self._sock, process, folder)
+        self._finalizer = weakref.finalize(self, _shutdown, self._sock, process, log)
 
     def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
         try:
@@ -126,10 +125,11 @@ class SidecarClient:
         return dict(header.get("result") or {}), buffers
 
     def _log(self) -> str:
-        if self._log_path is None or not self._log_path.is_file():
+        if self._process is None or self._log_file is None:
             return ""
-        tail = self._log_path.read_text(encoding="utf-8", errors="replace")[-2000:]
-        return f"; its log {self._log_path} ends:\n{tail}" if tail.strip() else ""
+        time.sleep(0.2)  # a sidecar that died mid-request is still writing its traceback
+        tail = _tail(self._log_file)
+        return f"; its stderr ends:\n{tail}" if tail.strip() else ""
 
     def close(self) -> None:
         finalizer = getattr(self, "_finalizer", None)
@@ -139,11 +139,16 @@ class SidecarClient:
             _shutdown(self._sock, self._process, None)
 
 
+def _tail(log: IO[bytes], chars: int = 2000) -> str:
+    log.flush()
+    log.seek(0)
+    return log.read().decode("utf-8", "replace")[-chars:]
+
+
 def _shutdown(
-    sock: socket.socket, process: subprocess.Popen[bytes] | None, folder: Path | None
+    sock: socket.socket, process: subprocess.Popen[bytes] | None, log: IO[bytes] | None
 ) -> None:
-    """Close the connection; a sidecar this process started exits with it (``--once``), and
-    its folder (socket, log) goes unless it failed."""
+    """Close the connection; a sidecar this process started exits with it (``--once``)."""
     try:
         sock.close()
     finally:
@@ -155,8 +160,8 @@ def _shutdown(
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
-            if folder is not None and process.returncode == 0:
-                shutil.rmtree(folder, ignore_errors=True)
+            if log is not None:
+                log.close()
 
 
 def spawn_sidecar(
@@ -168,8 +173,8 @@ def spawn_sidecar(
     """Start ``python sidecar.py`` on a fresh Unix socket and connect to it.
 
     The sidecar serves this client only and exits when it disconnects, or when this process
-    dies (its stdin is a pipe from here). Its stderr goes to a log file beside the socket,
-    quoted in the error when it fails.
+    dies (its stdin is a pipe from here). Its stderr goes to an unnamed temporary file, quoted
+    in the error when it fails; the socket file goes once connected (the connection stays).
     """
     exe = Path(python).expanduser()
     if not exe.is_file() or not os.access(exe, os.X_OK):
@@ -179,31 +184,37 @@ def spawn_sidecar(
         )
     folder = Path(tempfile.mkdtemp(prefix="himemvln-habitat-"))
     sock_path = folder / "sidecar.sock"
-    log_path = folder / "sidecar.log"
     address = f"unix://{sock_path}"
     cmd = [str(exe), str(SIDECAR_PATH), "--listen", address, "--once", "--watch-stdin"]
-    with open(log_path, "wb") as log_file:
-        process = subprocess.Popen(
-            cmd,
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=log_file,
-            env=dict(os.environ if env is None else env),
-            cwd=str(folder),
-        )
-    assert process.stdout is not None
-    line = _ready_line(process, startup_timeout_s)
-    if not line.startswith("READY "):
-        process.kill()
-        process.wait()
-        tail = log_path.read_text(encoding="utf-8", errors="replace")[-2000:]
-        raise EnvError(
-            f"env.habitat_python={python}: the habitat sidecar did not start "
-            f"(exit code {process.returncode}); its log {log_path} ends:\n{tail}\n"
-            "Check that 'import habitat_sim' works in that python."
-        )
-    log.info("habitat sidecar started: %s (pid %d, log %s)", address, process.pid, log_path)
-    return SidecarClient(address, process=process, log_path=log_path)
+    stderr = tempfile.TemporaryFile()
+    process = subprocess.Popen(
+        cmd,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=stderr,
+        env=dict(os.environ if env is None else env),
+    )
+    try:
+        line = _ready_line(process, startup_timeout_s)
+        if not line.startswith("READY "):
+            process.kill()
+            process.wait()
+            raise EnvError(
+                f"env.habitat_python={python}: the habitat sidecar did not start (exit code "
+                f"{process.returncode}); its stderr ends:\n{_tail(stderr)}\n"
+                "Check that 'import habitat_sim' works in that python."
+            )
+        client = SidecarClient(address, process=process, log=stderr)
+    except BaseException:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        stderr.close()
+        raise
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    log.info("habitat sidecar started: %s (pid %d)", address, process.pid)
+    return client
 
 
 def _ready_line(process: subprocess.Popen[bytes], timeout_s: float) -> str:
