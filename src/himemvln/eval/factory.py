@@ -73,27 +73,27 @@ def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
     if env.kind == "habitat":
         from himemvln.envs.habitat import make_habitat_env
 
+        if env.habitat_server and config.run.workers > 1:
+            raise ConfigError(
+                f"env.habitat_server serves one client at a time, run.workers is "
+                f"{config.run.workers}: set env.habitat_python instead (a sidecar per worker)"
+            )
         return make_habitat_env(  # type: ignore[no-any-return]
             _scenes_dir(config, dataset),
             rgb_size=env.rgb_size,
             depth_size=env.depth_size,
             # semantic cameras only for the tagger that reads them: 24 cameras, as VLN-CE
             semantic=env.semantic and config.describer.tagger == "sim",
-        if env.habitat_server and config.run.workers > 1:
-            raise ConfigError(
-                f"env.habitat_server serves one client at a time, run.workers is "
-                f"{config.run.workers}: set env.habitat_python instead (a sidecar per worker)"
-            )
             max_decision_steps=env.max_decision_steps,
             allow_sliding=env.allow_sliding,
+            scene_dataset_config=env.scene_dataset_config,
+            habitat_python=env.habitat_python,
+            habitat_server=env.habitat_server,
         )
     from himemvln.envs.mesh import make_mesh_env
 
     return make_mesh_env(  # type: ignore[no-any-return]
         _scenes_dir(config, dataset),
-            scene_dataset_config=env.scene_dataset_config,
-            habitat_python=env.habitat_python,
-            habitat_server=env.habitat_server,
         rgb_size=env.rgb_size,
         depth_size=env.depth_size,
         semantic=env.semantic,
