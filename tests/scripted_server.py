@@ -19,7 +19,7 @@ import json
 import threading
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
@@ -91,6 +91,8 @@ class ScriptedServer:
     models: tuple[str, ...] = ("scripted-model",)
     reject_formats: tuple[str, ...] = ()  # response_format types answered with HTTP 400
     reject_images: bool = False  # image content answered with a deterministic HTTP 500
+    # replies chosen from the request body (deterministic runs); None: the script, in order
+    respond: Callable[[dict[str, Any]], Reply] | None = None
     bind_port: int = 0  # 0: any free port; a fixed one restarts a "killed" server at its URL
     # the server dies (its port closes: connection refused) after answering this many chat
     # requests, as a server killed mid-run
@@ -197,7 +199,7 @@ class ScriptedServer:
                 if server.reject_images and _has_images(body):
                     self._send(500, {"error": {"message": IMAGE_500_MESSAGE}})
                     return
-                reply = server._next_reply()
+                reply = server.respond(body) if server.respond else server._next_reply()
                 if reply.delay_s:
                     time.sleep(reply.delay_s)
                 if reply.status != 200:

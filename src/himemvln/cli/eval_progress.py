@@ -95,6 +95,8 @@ class EvalProgress:
         )
         self.out.print(main)
         self.out.print(amnesia)
+        for warning in summary["warnings"]:  # after the table, where the eye lands
+            self.out.print(f"[bold yellow]warning:[/bold yellow] {warning}", highlight=False)
         errors = summary["errors"]["count"]
         if errors:
             self.out.print(f"[red]{errors} episode(s) failed[/red]: see {outcome.out_dir}/run.log")

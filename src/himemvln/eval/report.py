@@ -58,6 +58,21 @@ def amnesia_table_md(rows: Sequence[tuple[str, Mapping[str, float | None]]]) -> 
     return "\n".join(out)
 
 
+def llm_use_md(llm: Mapping[str, Any]) -> str:
+    """The LLM counters of a run in one paragraph (all zero for a navigator without one)."""
+    get = llm.get
+    return (
+        f"{get('calls', 0)} calls ({get('calls_per_step', 0.0):.2f} per decision step, plus "
+        f"{get('schema_calls', 0)} schema calls; {get('failed_calls', 0)} failed), "
+        f"{get('attempts', 0)} HTTP attempts ({get('failed_attempts', 0)} failed), "
+        f"{get('repair_attempts', 0)} repair calls ({get('repair_successes', 0)} repaired), "
+        f"{get('format_fallbacks', 0)} response-format fallbacks; "
+        f"{get('prompt_tokens_per_step', 0.0):.0f} prompt and "
+        f"{get('completion_tokens_per_step', 0.0):.0f} completion tokens per step, "
+        f"{1000 * get('latency_per_step_s', 0.0):.0f} ms latency per step."
+    )
+
+
 def write_report(
     path: Path,
     summary: dict[str, Any],
@@ -73,6 +88,7 @@ def write_report(
     parts = [
         f"# {title}",
         "",
+        *[f"**Warning: {w}.**\n" for w in summary["warnings"]],
         f"Split `{summary['split']}`, {summary['episodes']} episodes "
         f"({'complete' if summary['complete'] else 'incomplete: resume with the same command'}), "
         f"protocol `{protocol}` (SR needs {'STOP and ' if protocol == 'vlnce' else ''}"
@@ -86,10 +102,7 @@ def write_report(
         "",
         "## LLM use",
         "",
-        f"{llm['calls']:.0f} calls ({llm['calls_per_step']:.2f} per decision step, plus "
-        f"{llm['schema_calls']:.0f} schema calls), {llm['prompt_tokens_per_step']:.0f} prompt and "
-        f"{llm['completion_tokens_per_step']:.0f} completion tokens per step, "
-        f"{1000 * llm['latency_per_step_s']:.0f} ms latency per step. Fallbacks: "
+        llm_use_md(llm) + " Fallbacks: "
         + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["fallbacks"].items())
         + f". Errors: {summary['errors']['count']}.",
         "",

@@ -7,7 +7,7 @@ has the same summary as one that ran straight through.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from himemvln.eval.dataset import EvalDataset
@@ -34,41 +34,57 @@ def _finite(v: float) -> float | None:
     return None if isinstance(v, float) and math.isnan(v) else v
 
 
-def llm_usage(lines: Sequence[dict[str, Any]]) -> dict[str, float]:
-    """LLM calls, tokens and latency, in total and per decision step."""
-    totals = {"llm_calls": 0.0, "prompt_tokens": 0.0, "completion_tokens": 0.0,
-              "llm_latency_s": 0.0}  # fmt: skip
+# Above this share of fallback decisions a run measures the fallback policy more than the
+# model: said on the terminal and at the top of report.md (the share is issue #15's).
+FALLBACK_WARNING_SHARE = 0.2
+USAGE_FLOATS = ("latency_s",)
+
+
+def llm_usage(lines: Sequence[dict[str, Any]]) -> dict[str, float | int]:
+    """Sums of the episodes' ``llm_usage`` counters (schema calls and failed attempts
+    included), and per decision step."""
+    totals: dict[str, float | int] = {}
     steps = 0
     for line in lines:
-        counters = (line.get("log") or {}).get("counters") or {}
-        for key in totals:
-            totals[key] += float(counters.get(key, 0))
-        steps += len((line.get("log") or {}).get("steps") or [])
-    schema_calls = sum(
-        ((line.get("log") or {}).get("globaler") or {}).get("stats", {}).get("llm_calls", 0)
-        for line in lines
-    )
+        log = line.get("log") or {}
+        for key, value in (log.get("llm_usage") or {}).items():
+            totals[key] = totals.get(key, 0) + value
+        steps += len(log.get("steps") or [])
+    decision_calls = totals.get("calls", 0) - totals.get("schema_calls", 0)
     return {
-        "calls": totals["llm_calls"] + schema_calls,
-        "schema_calls": float(schema_calls),
-        "decision_steps": float(steps),
-        "calls_per_step": _per_step(totals["llm_calls"], steps),
-        "prompt_tokens": totals["prompt_tokens"],
-        "completion_tokens": totals["completion_tokens"],
-        "prompt_tokens_per_step": _per_step(totals["prompt_tokens"], steps),
-        "completion_tokens_per_step": _per_step(totals["completion_tokens"], steps),
-        "latency_per_step_s": _per_step(totals["llm_latency_s"], steps),
+        **{k: (round(v, 6) if k in USAGE_FLOATS else v) for k, v in sorted(totals.items())},
+        "decision_steps": steps,
+        "calls_per_step": _per_step(decision_calls, steps),
+        "prompt_tokens_per_step": _per_step(totals.get("prompt_tokens", 0), steps),
+        "completion_tokens_per_step": _per_step(totals.get("completion_tokens", 0), steps),
+        "latency_per_step_s": _per_step(totals.get("latency_s", 0.0), steps),
+        "fallback_share": _per_step(totals.get("fallbacks", 0), steps),
     }
 
 
+def llm_warnings(llm: Mapping[str, Any]) -> list[str]:
+    """What a reader must see before trusting the table (one line each)."""
+    share = float(llm.get("fallback_share", 0.0))
+    if share <= FALLBACK_WARNING_SHARE:
+        return []
+    return [
+        f"{100 * share:.0f} % of the decisions ({llm.get('fallbacks', 0)} of "
+        f"{llm.get('decision_steps', 0)}) were fallbacks, not the model's: the table measures "
+        "the fallback policy; see run.log and the episodes' fallback_reason"
+    ]
+
+
 def fallback_counts(lines: Sequence[dict[str, Any]]) -> dict[str, int]:
-    counts = {"navigator_fallbacks": 0, "navigator_repairs": 0, "schema_fallbacks": 0,
+    counts = {"navigator_fallbacks": 0, "navigator_repair_attempts": 0,
+              "navigator_repair_successes": 0, "schema_fallbacks": 0,
               "dead_ends": 0}  # fmt: skip
     for line in lines:
         log = line.get("log") or {}
         counters = log.get("counters") or {}
+        usage = log.get("llm_usage") or {}
         counts["navigator_fallbacks"] += int(counters.get("fallbacks", 0))
-        counts["navigator_repairs"] += int(counters.get("repairs", 0))
+        counts["navigator_repair_attempts"] += int(usage.get("repair_attempts", 0))
+        counts["navigator_repair_successes"] += int(usage.get("repair_successes", 0))
         counts["dead_ends"] += int(counters.get("dead_ends", 0))
         stats = (log.get("globaler") or {}).get("stats") or {}
         counts["schema_fallbacks"] += int(stats.get("fallbacks", 0))
@@ -110,6 +126,7 @@ def build_summary(
         "amnesia": {k: main[k] for k in AMNESIA_KEYS},
         "llm": llm_usage(lines),
         "fallbacks": fallback_counts(lines),
+        "warnings": llm_warnings(llm_usage(lines)),
         "errors": {"count": len(errors), "episodes": sorted(errors)},
         "timing": {
             "episode_wall_s_total": wall,

@@ -1,0 +1,108 @@
+"""The LLM counters of a run add up: summary.json against the server's own request log."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from eval_helpers import eval_argv
+
+from himemvln.cli.main import main
+from scripted_server import Reply, ScriptedServer, json_answer
+
+SCHEMA_ANSWER = json.dumps({"PrimaryDir": "straight, then left", "FinalTarget": "the bed",
+                            "NavPattern": "hallway -> bed"})  # fmt: skip
+LATENCY_KEYS = ("latency_s", "latency_per_step_s")
+
+
+def mixed_server() -> Callable[[dict[str, Any]], Reply]:
+    """Replies fixed by the request alone, so any two runs of an episode get the same ones:
+    schema calls answered, some decisions a wrong id (a repair, sometimes a fallback), some
+    requests a 503 the first time they are seen (a failed attempt, then the answer)."""
+    seen: set[str] = set()
+
+    def respond(body: dict[str, Any]) -> Reply:
+        fmt = body.get("response_format") or {}
+        if (fmt.get("json_schema") or {}).get("name") == "navigation_schema":
+            return Reply(SCHEMA_ANSWER)
+        key = hashlib.sha256(json.dumps(body["messages"], sort_keys=True).encode()).hexdigest()
+        h = int(key[:8], 16)
+        if h % 6 == 0 and key not in seen:
+            seen.add(key)
+            return Reply(status=503, error="loading")
+        return Reply(json_answer(9 if h % 3 == 0 else 0))
+
+    return respond
+
+
+def llm_argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
+    return eval_argv(split, out, "--navigator", "llm", "--llm-url", url, "--model",
+                     "scripted-model", "--no-plots", "--set", "globaler.extractor=llm",
+                     *extra)  # fmt: skip
+
+
+def _without_timing(summary: dict[str, Any]) -> dict[str, Any]:
+    out = {k: v for k, v in summary.items() if k != "timing"}
+    out["llm"] = {k: v for k, v in summary["llm"].items() if k not in LATENCY_KEYS}
+    return out
+
+
+def _probes(summary: dict[str, Any]) -> int:
+    """Chat requests a run's start-up negotiation sent (recorded with what it found)."""
+    return int((summary["llm"].get("negotiated") or {}).get("probes", 0))
+
+
+@pytest.fixture
+def no_schema_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("HIMEMVLN_SCHEMA_CACHE", "")  # every schema call reaches the server
+
+
+def test_summary_counts_what_the_server_saw_and_a_resumed_run_agrees(
+    mini_split: dict[str, Path], tmp_path: Path, no_schema_cache: None
+) -> None:
+    with ScriptedServer(respond=mixed_server()) as server:
+        assert main(llm_argv(mini_split, tmp_path / "straight", server.url, "--limit", "3")) == 0
+        posts = len(server.chat_requests())
+    straight = json.loads((tmp_path / "straight" / "summary.json").read_text())
+    llm = straight["llm"]
+    assert posts == llm["attempts"] + _probes(straight)  # every POST counted, failed ones too
+    assert llm["schema_calls"] == 3  # one per episode, not 1 + 2 + 3
+    assert llm["failed_attempts"] > 0 and llm["repair_attempts"] > 0
+    assert llm["calls"] == llm["decision_steps"] + llm["repair_attempts"] + 3
+    assert llm["prompt_tokens"] > 0 and llm["latency_s"] > 0
+    assert straight["fallbacks"]["navigator_repair_attempts"] == llm["repair_attempts"]
+    assert straight["fallbacks"]["schema_fallbacks"] == 0
+    lines = [json.loads(x) for x in (tmp_path / "straight" / "episodes.jsonl").open()]
+    assert sum(x["log"]["llm_usage"]["attempts"] for x in lines) == llm["attempts"]
+    assert all(x["log"]["llm_usage"]["schema_calls"] == 1 for x in lines)
+
+    resumed = tmp_path / "resumed"  # one episode, stopped, then the same command for three
+    with ScriptedServer(respond=mixed_server()) as server:
+        assert main(llm_argv(mini_split, resumed, server.url, "--limit", "1")) == 0
+    with ScriptedServer(respond=mixed_server()) as server:
+        assert main(llm_argv(mini_split, resumed, server.url, "--limit", "3")) == 0
+    again = json.loads((resumed / "summary.json").read_text())
+    assert _without_timing(again) == _without_timing(straight)
+
+
+def test_a_run_of_fallbacks_says_so(
+    mini_split: dict[str, Path], tmp_path: Path, no_schema_cache: None,
+    capsys: pytest.CaptureFixture[str],
+) -> None:  # fmt: skip
+    out = tmp_path / "fallbacks"
+    with ScriptedServer(default=Reply("I am not sure where to go.")) as server:
+        main(llm_argv(mini_split, out, server.url, "--limit", "1"))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["llm"]["fallbacks"] == summary["llm"]["decision_steps"] > 0
+    assert summary["llm"]["fallback_share"] == 1.0
+    (warning,) = summary["warnings"]
+    assert "100 % of the decisions" in warning and "fallback" in warning
+    terminal = capsys.readouterr().out
+    assert terminal.index("100 % of the decisions") > terminal.index("SR")  # after the table
+    report = (out / "report.md").read_text().splitlines()
+    top = "\n".join(report[:6])
+    assert "100 % of the decisions" in top
