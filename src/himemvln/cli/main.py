@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "himemvln.cli.calibrate",
     "himemvln.cli.serve",
     "himemvln.cli.drive",
+    "himemvln.cli.habitat_sidecar",
     "himemvln.cli.bench",
 )
 
