@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -45,7 +46,32 @@ def test_inspect_human_with_gt(
     r2r_episodes_path: Path, r2r_gt_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert main(["dataset", "inspect", str(r2r_episodes_path), "--gt", str(r2r_gt_path)]) == 0
-    assert "100/100 episodes (100%)" in capsys.readouterr().out
+    assert "100/100 episodes (100.0%)" in capsys.readouterr().out
+
+
+def test_inspect_gt_names_the_missing_episode_and_never_rounds_to_100(
+    tmp_path: Path, r2r_dir: Path, r2r_gt_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the 1,839-style case: one missing of many must not print 100 %
+    with gzip.open(r2r_gt_path, "rt") as f:
+        gt = json.load(f)
+    del gt["11"]
+    partial = tmp_path / "partial_gt.json.gz"
+    partial.write_bytes(gzip.compress(json.dumps(gt).encode()))
+    episodes = r2r_dir / "val_unseen_opennav100.json.gz"
+    assert main(["dataset", "inspect", str(episodes), "--gt", str(partial)]) == 0
+    out = capsys.readouterr().out
+    assert "99/100 episodes (99.0%)" in out
+    assert "without gt" in out and "1: 11" in out
+    assert main(["dataset", "inspect", str(episodes), "--gt", str(partial), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["gt_missing"] == ["11"]
+
+
+def test_inspect_the_unscored_test_split(r2r_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["dataset", "inspect", str(r2r_dir / "test.json.gz"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["episodes"] == 3408 and data["scored"] is False
+    assert data["geodesic_distance"] is None
 
 
 def test_inspect_errors_exit_2_naming_the_file(
@@ -67,17 +93,19 @@ def test_dataset_without_subcommand_prints_help(capsys: pytest.CaptureFixture[st
 
 @pytest.fixture()
 def run_file(tmp_path: Path, r2r_episodes_path: Path, r2r_gt_path: Path) -> Path:
-    """Three episodes walked along the gt: two stop, the third never calls STOP."""
+    """Three episodes walked along the gt: two stop, the third never calls STOP. Distances
+    are Euclidean, scaled so the first is the episode's geodesic distance (score checks it)."""
     episodes = load_episodes(r2r_episodes_path)[:3]
     gt = load_ground_truth(r2r_gt_path, episodes=episodes)
     lines = []
     for i, ep in enumerate(episodes):
         locs = gt[ep.episode_id].locations
         goal = np.asarray(ep.goal_position)
+        euclid = [float(np.linalg.norm(np.asarray(p) - goal)) for p in locs]
         lines.append(json.dumps({
             "episode_id": ep.episode_id,
             "positions": [list(p) for p in locs],
-            "geodesic_distances": [float(np.linalg.norm(np.asarray(p) - goal)) for p in locs],
+            "geodesic_distances": [d * ep.geodesic_distance / euclid[0] for d in euclid],
             "stopped": i < 2, "collisions": 0, "steps": 3,
             "decision_indices": [0, len(locs) // 2, len(locs) - 1],
         }))  # fmt: skip
@@ -170,6 +198,75 @@ def test_score_gt_missing_a_scored_episode(
     assert main(_score_args(r2r_episodes_path, partial, run_file)) == 2
     err = capsys.readouterr().err
     assert str(partial) in err and "episode 11" in err
+
+
+def _edited_episodes(tmp_path: Path, source: Path, episode_id: str, edit: Any) -> Path:
+    with gzip.open(source, "rt") as f:
+        data = json.load(f)
+    for ep in data["episodes"]:
+        if str(ep["episode_id"]) == episode_id:
+            edit(ep)
+    path = tmp_path / "other_episodes.json.gz"
+    path.write_bytes(gzip.compress(json.dumps(data).encode()))
+    return path
+
+
+def test_score_refuses_records_of_other_episodes(
+    tmp_path: Path,
+    run_file: Path,
+    r2r_episodes_path: Path,
+    r2r_gt_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # the same ids, another start: a run of another house set must not score
+    def move_start(ep: dict[str, Any]) -> None:
+        ep["start_position"][0] += 0.5
+
+    moved = _edited_episodes(tmp_path, r2r_episodes_path, "11", move_start)
+    assert main(_score_args(moved, r2r_gt_path, run_file)) == 2
+    err = capsys.readouterr().err
+    assert "episode 11" in err and "field 'positions[0]'" in err and "0.50 m" in err
+
+    # the same start, another goal distance: the record was measured to another goal
+    def stretch(ep: dict[str, Any]) -> None:
+        ep["info"]["geodesic_distance"] *= 1.2
+
+    stretched = _edited_episodes(tmp_path, r2r_episodes_path, "13", stretch)
+    assert main(_score_args(stretched, r2r_gt_path, run_file)) == 2
+    err = capsys.readouterr().err
+    assert "episode 13" in err and "field 'geodesic_distances[0]'" in err
+    assert "info.geodesic_distance" in err
+
+
+def test_score_skips_error_lines_and_says_so(
+    tmp_path: Path,
+    run_file: Path,
+    r2r_episodes_path: Path,
+    r2r_gt_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    error = {"episode_id": "17", "status": "error", "walked": None,
+             "error": {"type": "LLMError", "message": "server down", "traceback": ""}}  # fmt: skip
+    with_error = tmp_path / "with_error.jsonl"
+    with_error.write_text(run_file.read_text() + json.dumps(error) + "\n")
+    assert main(_score_args(r2r_episodes_path, r2r_gt_path, with_error, "--json")) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["episodes"] == 3
+    assert "1 errored episode(s) skipped" in captured.err and "17" in captured.err
+
+
+def test_score_help_says_where_ne_sr_spl_come_from(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["score", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "NE, SR and SPL come from the geodesic distances stored in each record" in text
+
+
+def test_score_refuses_an_unscored_split(
+    r2r_dir: Path, r2r_gt_path: Path, run_file: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(_score_args(r2r_dir / "test.json.gz", r2r_gt_path, run_file)) == 2
+    assert "unscored split" in capsys.readouterr().err
 
 
 def test_score_requires_its_files(capsys: pytest.CaptureFixture[str]) -> None:

@@ -15,6 +15,7 @@ from himemvln.core.types import Episode, GroundTruthPath
 from himemvln.datasets.r2r import (
     EpisodeFile,
     dataset_statistics,
+    is_scored,
     load_episode_file,
     load_episodes,
     load_ground_truth,
@@ -454,3 +455,53 @@ def test_saving_refuses_what_loading_would(
     broken = {"7": replace(gt["7"], forward_steps=gt["7"].forward_steps + 1)}
     with pytest.raises(DatasetError, match="forward_steps"):
         save_ground_truth(tmp_path / "bad_gt.json.gz", broken)
+
+
+# --------------------------------------------------------------------------------------------
+# Unscored (leaderboard) splits: no info, goals or reference_path
+
+
+def test_the_real_test_split_loads_as_unscored(r2r_dir: Path, tmp_path: Path) -> None:
+    path = r2r_dir / "test.json.gz"
+    loaded = load_episode_file(path)
+    assert len(loaded.episodes) == 3408
+    assert not any(is_scored(e) for e in loaded.episodes)
+    first = loaded.episodes[0]
+    assert first.episode_id == "1" and first.instruction.text.startswith("Go down the staircase")
+    stats = dataset_statistics(loaded.episodes)
+    assert not stats.scored and stats.geodesic_distance is None
+    # a round trip writes none of the three keys back, and the same JSON otherwise
+    out = tmp_path / "test.json.gz"
+    save_episode_file(out, loaded)
+    assert _read_gz_json(out) == _read_gz_json(path)
+
+
+@pytest.mark.parametrize("kept", ["info", "goals", "reference_path"])
+def test_an_episode_with_only_some_scoring_keys_is_refused(
+    tmp_path: Path, raw_episodes: dict[str, Any], kept: str
+) -> None:
+    data = dict(raw_episodes)
+    data["episodes"] = copy.deepcopy(raw_episodes["episodes"][:3])
+    victim = data["episodes"][1]
+    for key in ("info", "goals", "reference_path"):
+        if key != kept:
+            del victim[key]
+    path = _write_gz_json(tmp_path / "partial.json.gz", data)
+    with pytest.raises(DatasetError) as err:
+        load_episodes(path)
+    msg = str(err.value)
+    assert f"episode {victim['episode_id']}" in msg and "missing" in msg
+    assert "unscored leaderboard split" in msg
+
+
+def test_a_file_mixing_scored_and_unscored_episodes_is_refused(
+    tmp_path: Path, raw_episodes: dict[str, Any]
+) -> None:
+    data = dict(raw_episodes)
+    data["episodes"] = copy.deepcopy(raw_episodes["episodes"][:3])
+    for key in ("info", "goals", "reference_path"):
+        del data["episodes"][2][key]
+    path = _write_gz_json(tmp_path / "mixed.json.gz", data)
+    with pytest.raises(DatasetError, match="expected one kind per file") as err:
+        load_episodes(path)
+    assert f"episode {data['episodes'][2]['episode_id']}" in str(err.value)

@@ -104,8 +104,9 @@ def test_resuming_with_another_configuration_is_refused(
         evaluate(config, full_run, plots=False)
 
 
-def test_a_failing_episode_is_recorded_and_the_run_goes_on(mini_split: dict[str, Path],
-                                                           tmp_path: Path) -> None:  # fmt: skip
+def test_an_errored_episode_is_recorded_not_scored_and_the_run_goes_on(
+    mini_split: dict[str, Path], tmp_path: Path
+) -> None:
     config = load_config(None, _overrides(mini_split))
     dataset = resolve_dataset(config.run, config.env.scenes_dir)
     broken = dataclasses.replace(dataset.episodes[1], scene_id="house/does-not-exist")
@@ -113,18 +114,22 @@ def test_a_failing_episode_is_recorded_and_the_run_goes_on(mini_split: dict[str,
         dataset, episodes=(dataset.episodes[0], broken, *dataset.episodes[2:])
     )
     outcome = evaluate(config, tmp_path / "out", dataset=dataset, plots=False)
-    assert outcome.summary["errors"] == {"count": 1, "episodes": [broken.episode_id]}
-    lines = {
-        str(line["episode_id"]): line
-        for line in read_result_lines(tmp_path / "out" / "episodes.jsonl")
-    }
-    assert len(lines) == 4
-    error = lines[broken.episode_id]["error"]
+    summary = outcome.summary
+    assert summary["errors"]["count"] == 1 and summary["errors"]["episodes"] == [broken.episode_id]
+    assert summary["episodes"] == 3 and summary["episodes_errored"] == 1
+    assert not summary["complete"] and not outcome.complete
+    lines = read_result_lines(tmp_path / "out" / "episodes.jsonl")
+    errored = [line for line in lines if line["episode_id"] == broken.episode_id]
+    assert len(errored) == 1 and errored[0]["status"] == "error"
+    error = errored[0]["error"]
     assert error["type"] == "EnvError" and "does-not-exist" in error["message"]
-    assert "Traceback" in error["traceback"]
-    assert lines[broken.episode_id]["metrics"]["vlnce"]["SR"] == 0.0  # a failure, not a gap
+    assert "Traceback" in error["traceback"] and len(error["traceback_digest"]) == 12
+    assert "positions" not in errored[0] and "metrics" not in errored[0]  # not a result
+    assert errored[0]["walked"] is None  # it failed in reset: nothing walked
     assert "does-not-exist" in (tmp_path / "out" / "run.log").read_text()
-    assert sum(1 for line in lines.values() if line["error"] is None) == 3
+    assert outcome.report is not None and broken.episode_id not in outcome.report.per_episode
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert report.split("\n")[2].startswith("**1 episode errored")
 
 
 def test_killed_run_resumes_to_the_same_summary(full_run: Path, mini_split: dict[str, Path],

@@ -43,6 +43,20 @@ def _range(s: Any, unit: str = "", digits: int = 2, whole: bool = False) -> str:
     return f"mean {s.mean:.{digits}f}{unit} (min {lo}, max {hi})"
 
 
+def _coverage(stats: Any) -> str:
+    """'1838/1839 episodes (99.9%)': one decimal, so one missing episode of 1,839 shows."""
+    coverage = 100 * (stats.gt_coverage or 0.0)
+    if stats.gt_missing and coverage > 99.9:
+        coverage = 99.9  # never rounds up to 100 % while an episode lacks its gt
+    return f"{stats.gt_episodes}/{stats.episodes} episodes ({coverage:.1f}%)"
+
+
+def _listed(ids: Any, limit: int = 20) -> str:
+    shown = ", ".join(ids[:limit])
+    return f"{len(ids)}: {shown}" + (f" ... (+{len(ids) - limit}; --json lists all)"
+                                     if len(ids) > limit else "")  # fmt: skip
+
+
 def _inspect(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
@@ -72,10 +86,9 @@ def _inspect(args: argparse.Namespace) -> int:
     table.add_row("instruction tokens", stats.token_form())
     table.add_row("reference path nodes", _range(stats.reference_path_nodes, "", 1, whole=True))
     if stats.gt_episodes is not None:
-        coverage = stats.gt_coverage or 0.0
-        table.add_row(
-            "gt coverage", f"{stats.gt_episodes}/{stats.episodes} episodes ({100 * coverage:.0f}%)"
-        )
+        table.add_row("gt coverage", _coverage(stats))
+        if stats.gt_missing:
+            table.add_row("without gt", _listed(stats.gt_missing))
         table.add_row("gt locations", _range(stats.gt_locations, "", 1, whole=True))
     console = Console(highlight=False)
     console.print(headline, soft_wrap=True)

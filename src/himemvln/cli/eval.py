@@ -13,9 +13,11 @@ def register(subparsers: Any) -> None:
         help="evaluate HiMemVLN on a split (the main job)",
         description="Run HiMemVLN on R2R-CE-style episodes and write episodes.jsonl, "
         "summary.json, report.md, stats_*.json and plots/ to --out. Rerunning with the same "
-        "--out resumes: finished episodes are skipped. With no arguments: the embedded house "
-        "simulator, depth waypoints, EfficientNet-Lite encoder and heuristic navigator on "
-        "house-val.",
+        "--out resumes: finished episodes are skipped, errored ones run again. Exit status: 0 "
+        "every selected episode finished; 3 some errored (not scored) or the circuit breaker "
+        "stopped the run; 2 a usage or configuration error. With no arguments: the embedded "
+        "house simulator, depth waypoints, EfficientNet-Lite encoder and heuristic navigator "
+        "on house-val.",
     )
     data = p.add_argument_group("episodes")
     data.add_argument("--split", help="built-in split: house-val (default), house-train, "
@@ -45,6 +47,12 @@ def register(subparsers: Any) -> None:
                      metavar="KEY=VALUE", help="override a config key, e.g. env.rgb_size=64")  # fmt: skip
     run.add_argument("--out", type=Path, help="output folder (default runs/<split>-<navigator>)")
     run.add_argument("--no-plots", action="store_true", help="skip the per-episode maps")
+    run.add_argument("--max-consecutive-errors", type=int, metavar="N",
+                     help="circuit breaker: stop after N errored episodes in a row, the rest "
+                     "left pending (default 3; 0 never stops)")  # fmt: skip
+    run.add_argument("--no-retry-errors", action="store_true",
+                     help="on a rerun, keep the errored episodes as they are instead of "
+                     "running them again")  # fmt: skip
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_eval)
 
@@ -59,6 +67,8 @@ def overrides_from_args(args: argparse.Namespace) -> list[str]:
         ("run.workers", args.workers),
         ("run.seed", args.seed),
         ("run.protocol", args.protocol),
+        ("run.max_consecutive_errors", args.max_consecutive_errors),
+        ("run.retry_errors", False if args.no_retry_errors else None),
         ("env.kind", args.env),
         ("env.scenes_dir", args.scenes_dir),
         ("navigator.kind", args.navigator),
@@ -78,10 +88,6 @@ def run_eval(args: argparse.Namespace) -> int:
     from himemvln.eval.pipeline import evaluate
 
     config = load_config(args.config, overrides_from_args(args) + list(args.overrides))
-    if config.run.episodes is not None and config.run.gt is None:
-        from himemvln.errors import ConfigError
-
-        raise ConfigError("--episodes needs --gt (the matching *_gt.json.gz file)")
     out = args.out or default_out_dir(config)
     progress = EvalProgress(enabled=not args.quiet)
     with progress:
@@ -93,7 +99,12 @@ def run_eval(args: argparse.Namespace) -> int:
             plots=not args.no_plots,
         )
     progress.print_result(outcome)
-    return 0
+    return EXIT_OK if outcome.complete else EXIT_INCOMPLETE
+
+
+# Exit codes (README "Exit codes"): 2 is a usage or configuration error (cli.main).
+EXIT_OK = 0  # every selected episode finished
+EXIT_INCOMPLETE = 3  # some episodes errored, or the circuit breaker stopped the run
 
 
 def default_out_dir(config: Any) -> Path:

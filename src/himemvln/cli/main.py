@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "himemvln.cli.compare",
     "himemvln.cli.dataset",
     "himemvln.cli.score",
+    "himemvln.cli.predictions",
     "himemvln.cli.episodes",
     "himemvln.cli.render",
     "himemvln.cli.calibrate",

@@ -18,7 +18,12 @@ def register(subparsers: Any) -> None:
         help="score a saved run against R2R-CE episodes",
         description="Score trajectory records (one JSON object per line, as the runner writes "
         "them) with the VLN-CE metrics (TL, NE, nDTW, OSR, SR, SPL, SDTW) and the "
-        "navigation-amnesia metrics (revisit rate, loop count, reversal rate).",
+        "navigation-amnesia metrics (revisit rate, loop count, reversal rate). NE, SR and SPL "
+        "come from the geodesic distances stored in each record (measured by the simulator "
+        "that ran it), nDTW from the gt file; so every record is checked first: its episode "
+        "must exist, it must start at the episode's start_position (within 0.05 m), and its "
+        "first geodesic distance must match info.geodesic_distance (within 5 %). The "
+        "runner's error lines (episodes ended by an exception) are skipped and counted.",
     )
     parser.add_argument(
         "--episodes", required=True, metavar="EPISODES", help="episode file, {split}.json.gz"
@@ -47,22 +52,41 @@ def _score(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from himemvln.cli.common import print_json
-    from himemvln.datasets.r2r import load_episodes, load_ground_truth
-    from himemvln.eval.trajectories import read_trajectories, score_run, score_tables
+    from himemvln.datasets.r2r import is_scored, load_episodes, load_ground_truth
+    from himemvln.errors import DatasetError
+    from himemvln.eval.trajectories import (
+        check_records,
+        read_trajectories,
+        score_run,
+        score_tables,
+    )
 
     episodes = load_episodes(args.episodes)
+    if episodes and not is_scored(episodes[0]):
+        raise DatasetError(
+            f"{args.episodes}: an unscored split (no info, goals, reference_path: a leaderboard "
+            "split); nothing here can score it. Write its predictions with 'himemvln "
+            "predictions RUN_DIR --out FILE' and submit them to the leaderboard"
+        )
     by_id = {e.episode_id: e for e in episodes}
-    records = read_trajectories(args.trajectories, by_id)
+    errored: list[str] = []
+    records = read_trajectories(args.trajectories, by_id, errored=errored)
+    check_records(records, by_id, args.trajectories)
     scored = {r.episode_id for r in records}
     gt = load_ground_truth(args.gt, episodes=[e for e in episodes if e.episode_id in scored])
     report = score_run(records, episodes, gt, args.protocol)
 
-    note = ""
+    notes = []
     if report.unscored:
-        note = (
+        notes.append(
             f"note: {len(report.unscored)} of the {len(episodes)} episodes have no record "
             "and are not counted"
         )
+    still_errored = sorted(set(errored) - scored)
+    if still_errored:
+        notes.append(f"note: {len(still_errored)} errored episode(s) skipped (not results): "
+                     + ", ".join(still_errored[:10]))  # fmt: skip
+    note = "\n".join(notes)
     if args.json:
         print_json(report.to_json())
         if note:

@@ -16,6 +16,10 @@ Instruction tokens come in two forms: 200 ids into the file's own R2R vocabulary
 word-piece ids (``instruction_vocab`` is then BERT's 30,522-entry table). Both load as a
 plain tuple of ints.
 
+An *unscored* split (R2R-CE's leaderboard ``test``) has none of ``info``, ``goals`` and
+``reference_path``: its episodes load with no goals, ``geodesic_distance`` NaN and no gt
+file; an episode with only some of the three, or a file mixing both kinds, is an error.
+
 Loading validates everything: the first problem raises one :class:`DatasetError` naming the
 file, the episode and the field and saying what was expected. Writing keeps the file's key
 order and numbers as they were read, so ``load -> save`` gives back the same JSON text (the
@@ -40,7 +44,7 @@ from himemvln.errors import DatasetError, where
 
 __all__ = [
     "DatasetStats", "EpisodeFile", "Summary", "dataset_statistics", "episode_from_json",
-    "episode_to_json", "load_episode_file", "load_episodes", "load_ground_truth",
+    "episode_to_json", "is_scored", "load_episode_file", "load_episodes", "load_ground_truth",
     "save_episode_file", "save_episodes", "save_ground_truth",
 ]  # fmt: skip
 
@@ -49,6 +53,8 @@ EPISODE_KEYS: tuple[str, ...] = (
     "episode_id", "trajectory_id", "scene_id", "start_position", "start_rotation", "info",
     "goals", "instruction", "reference_path",
 )  # fmt: skip
+# What a scored split has and an unscored (leaderboard) split leaves out.
+SCORING_KEYS: tuple[str, ...] = ("info", "goals", "reference_path")
 INSTRUCTION_KEYS: tuple[str, ...] = ("instruction_text", "instruction_tokens")
 GOAL_KEYS: tuple[str, ...] = ("position", "radius")
 GT_KEYS: tuple[str, ...] = ("locations", "forward_steps", "actions")
@@ -291,6 +297,17 @@ def _parse_goals(c: _Checker, raw: Any) -> tuple[Goal, ...]:
     return tuple(goals)
 
 
+def is_unscored_json(raw: Mapping[str, Any]) -> bool:
+    """An episode object of an unscored split: none of ``info``, ``goals``,
+    ``reference_path`` (R2R-CE's leaderboard ``test`` file)."""
+    return not any(k in raw for k in SCORING_KEYS)
+
+
+def is_scored(episode: Episode) -> bool:
+    """Whether metrics can be computed for the episode (it has a goal)."""
+    return bool(episode.goals)
+
+
 def episode_from_json(
     raw: Any, *, path: str | Path = "<memory>", index: int = 0, vocab_size: int | None = None
 ) -> Episode:
@@ -321,28 +338,35 @@ def episode_from_json(
     norm = math.sqrt(sum(float(v) ** 2 for v in start_rotation))
     if abs(norm - 1.0) > 1e-3:
         raise c.fail("start_rotation", f"expected {quat}, got one of norm {norm:.4f}")
-    info = c.obj(
-        req("info", "an object {geodesic_distance: d}"), "info", "an object {geodesic_distance: d}"
-    )
-    geodesic = c.number(
-        c.get(
-            info,
-            "geodesic_distance",
-            "info.geodesic_distance",
-            "the geodesic start-to-goal distance in metres",
-        ),
-        "info.geodesic_distance",
-        minimum=0.0,
-    )
-    goals = _parse_goals(c, req("goals", "a non-empty list of goals {position, radius}"))
     instruction = _parse_instruction(
         c, req("instruction", "an object {instruction_text, instruction_tokens}"), vocab_size
     )
-    reference_path = c.path_list(
-        req("reference_path", "the list of [x, y, z] path nodes (first = start, last = goal)"),
-        "reference_path",
-        nonempty=True,
-    )
+    if is_unscored_json(raw):  # a leaderboard split: where the goal is stays secret
+        geodesic: float = math.nan
+        goals: tuple[Goal, ...] = ()
+        reference_path: tuple[tuple[float, float, float], ...] = ()
+        info: dict[str, Any] = {}
+    else:
+        missing = [k for k in SCORING_KEYS if k not in raw]
+        if missing:
+            raise c.fail(
+                missing[0],
+                f"missing; expected {', '.join(SCORING_KEYS)} together (a scored split) or "
+                "none of them (an unscored leaderboard split, such as R2R-CE test)",
+            )
+        info = c.obj(raw["info"], "info", "an object {geodesic_distance: d}")
+        geodesic = c.number(
+            c.get(
+                info,
+                "geodesic_distance",
+                "info.geodesic_distance",
+                "the geodesic start-to-goal distance in metres",
+            ),
+            "info.geodesic_distance",
+            minimum=0.0,
+        )
+        goals = _parse_goals(c, raw["goals"])
+        reference_path = c.path_list(raw["reference_path"], "reference_path", nonempty=True)
     x, y, z, w = start_rotation
     return Episode(
         episode_id=str(episode_id),
@@ -394,6 +418,9 @@ def episode_to_json(episode: Episode) -> dict[str, Any]:
         "instruction": instruction,
         "reference_path": [list(p) for p in episode.reference_path],
     }
+    if not is_scored(episode):  # unscored split: the file has none of the three
+        for key in SCORING_KEYS:
+            del out[key]
     out.update(episode.extra)
     return out
 
@@ -448,6 +475,13 @@ def _parse_episode_file(path: Path, data: Any) -> EpisodeFile:
     seen: dict[str, int] = {}
     for i, item in enumerate(raw):
         ep = episode_from_json(item, path=path, index=i, vocab_size=vocab_size)
+        if episodes and is_scored(ep) != is_scored(episodes[0]):
+            kinds = ("unscored (no info, goals, reference_path)", "scored")
+            raise DatasetError(
+                f"{where(path, episode=ep.episode_id, field='goals')}: episode #{i} is "
+                f"{kinds[is_scored(ep)]} but episode #0 is {kinds[is_scored(episodes[0])]}; "
+                "expected one kind per file (split the file in two)"
+            )
         if ep.episode_id in seen:
             raise DatasetError(
                 f"{where(path, episode=ep.episode_id, field='episode_id')}: duplicate (episodes "
@@ -623,6 +657,8 @@ class DatasetStats:
     episodes_per_scene: Mapping[str, int]
     gt_episodes: int | None = None  # episodes that have a gt entry (None: no gt given)
     gt_locations: Summary | None = None  # gt locations per covered episode
+    gt_missing: tuple[str, ...] = ()  # episodes without a gt entry, in file order
+    scored: bool = True  # False for an unscored (leaderboard) split
 
     @property
     def gt_coverage(self) -> float | None:
@@ -653,6 +689,8 @@ class DatasetStats:
             "gt_episodes": self.gt_episodes,
             "gt_coverage": self.gt_coverage,
             "gt_locations": opt(self.gt_locations),
+            "gt_missing": list(self.gt_missing),
+            "scored": self.scored,
             "episodes_per_scene": dict(self.episodes_per_scene),
         }
 
@@ -662,16 +700,20 @@ def dataset_statistics(
 ) -> DatasetStats:
     """Counts and ranges of an episode list; gt coverage when ``gt`` is given."""
     scenes = Counter(e.scene_id for e in episodes)
+    scored = [e for e in episodes if is_scored(e)]
     covered = [gt[e.episode_id] for e in episodes if e.episode_id in gt] if gt is not None else []
+    missing = [e.episode_id for e in episodes if e.episode_id not in gt] if gt is not None else []
     return DatasetStats(
         episodes=len(episodes),
         scenes=len(scenes),
         trajectories=len({e.trajectory_id for e in episodes}),
-        geodesic_distance=Summary.of([float(e.geodesic_distance) for e in episodes]),
+        geodesic_distance=Summary.of([float(e.geodesic_distance) for e in scored]),
         instruction_words=Summary.of([float(len(e.instruction.text.split())) for e in episodes]),
-        reference_path_nodes=Summary.of([float(len(e.reference_path)) for e in episodes]),
+        reference_path_nodes=Summary.of([float(len(e.reference_path)) for e in scored]),
         token_lengths=dict(Counter(len(e.instruction.tokens) for e in episodes)),
         episodes_per_scene=dict(sorted(scenes.items())),
         gt_episodes=None if gt is None else len(covered),
+        gt_missing=tuple(missing),
         gt_locations=None if gt is None else Summary.of([float(len(g.locations)) for g in covered]),
+        scored=len(scored) == len(episodes),
     )

@@ -6,9 +6,11 @@ act/step until the environment says the episode ended.
 
 from __future__ import annotations
 
+import hashlib
 import time
 import traceback
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 from himemvln.core import Action, Episode, MoveTo, Observation, StepResult, Stop, TrajectoryRecord
@@ -33,19 +35,47 @@ class EpisodeAgent(Protocol):
 
 @dataclass
 class EpisodeOutcome:
+    """How an episode ended: a ``record`` (finished, scored) or an ``error`` (not scored).
+
+    ``walked`` is what an errored episode walked before the exception, when the environment
+    could still say (``None`` if it failed before or during ``reset``).
+    """
+
     episode_id: str
     record: TrajectoryRecord | None
     log: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
-    error: dict[str, str] | None = None
+    error: dict[str, Any] | None = None
+    walked: TrajectoryRecord | None = None
+
+
+def error_info(exc: BaseException) -> dict[str, Any]:
+    """The ``error`` of an errored episode: reason, full traceback and a digest of it.
+
+    The digest hashes the frames (file, function) and the exception type, not the message or
+    line numbers, so the same failure in different episodes has the same digest.
+    """
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = "|".join(f"{Path(f.filename).name}:{f.name}" for f in frames)
+    digest = hashlib.sha256(f"{type(exc).__name__}|{where}".encode()).hexdigest()[:12]
+    return {
+        "type": type(exc).__name__,
+        "message": str(exc),
+        "fatal": bool(getattr(exc, "fatal", False)),
+        "traceback_digest": digest,
+        "traceback": "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)),
+    }
 
 
 def run_episode(env: NavEnv, agent: EpisodeAgent, episode: Episode, *, seed: int) -> EpisodeOutcome:
-    """Run one episode to its end. An exception is caught and recorded, never raised: one bad
-    episode must not end a 100-episode run."""
+    """Run one episode to its end. An exception is caught and returned as the outcome's
+    ``error``, never raised: one bad episode must not end a 100-episode run, and the runner
+    decides whether the run goes on (its circuit breaker)."""
     start = time.perf_counter()
+    reset_done = False
     try:
         observation = env.reset(episode, seed=seed)
+        reset_done = True
         agent.reset(episode, seed=seed)
         while True:
             action = agent.act(observation)
@@ -62,16 +92,18 @@ def run_episode(env: NavEnv, agent: EpisodeAgent, episode: Episode, *, seed: int
             agent.episode_log(),
             time.perf_counter() - start,
         )
-    except Exception as exc:  # noqa: BLE001 - recorded with its traceback, the run goes on
+    except Exception as exc:  # noqa: BLE001 - MemoryError included: recorded, not scored
         log: dict[str, Any] = {}
         try:
             log = agent.episode_log()
         except Exception:  # noqa: BLE001 - the log is best effort after a failure
             log = {}
+        walked = None
+        if reset_done:
+            try:
+                walked = env.trajectory()
+            except Exception:  # noqa: BLE001 - what it walked is best effort too
+                walked = None
         return EpisodeOutcome(
-            episode.episode_id,
-            None,
-            log,
-            time.perf_counter() - start,
-            {"type": type(exc).__name__, "message": str(exc), "traceback": traceback.format_exc()},
+            episode.episode_id, None, log, time.perf_counter() - start, error_info(exc), walked
         )

@@ -13,6 +13,8 @@ from himemvln.eval.config import EvalConfig
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.factory import resolve_dataset
 from himemvln.eval.plots import house_outline, plot_episode
+from himemvln.eval.predictions import write_predictions
+from himemvln.eval.provenance import build_provenance
 from himemvln.eval.report import write_report, write_vlnce_stats
 from himemvln.eval.runner import EvalRunner, ProgressCallback
 from himemvln.eval.summary import build_summary, score_lines
@@ -23,11 +25,23 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class EvalOutcome:
+    """What an ``evaluate`` call left in ``out_dir``. ``report`` is None when nothing is
+    scored (an unscored leaderboard split, or no episode finished yet)."""
+
     out_dir: Path
     summary: dict[str, Any]
-    report: ScoreReport
+    report: ScoreReport | None
     new_episodes: int
     wall_s: float
+    stopped_by: str | None = None  # the circuit breaker's reason, when it stopped the run
+    predictions: Path | None = None  # the leaderboard file of an unscored split
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.summary["complete"])
+
+
+PREDICTIONS_FILE = "predictions.json"
 
 
 def evaluate(
@@ -39,38 +53,67 @@ def evaluate(
     on_start: Any = None,
     plots: bool = True,
 ) -> EvalOutcome:
-    """Run the pending episodes of ``config`` into ``out_dir`` and (re)write its outputs."""
+    """Run the pending episodes of ``config`` into ``out_dir`` and (re)write its outputs.
+
+    Start-up (dataset, LLM negotiation, provenance) happens before the folder is touched, so
+    a failed start leaves nothing behind that would refuse the fixed command.
+    """
     start = time.perf_counter()
     dataset = dataset or resolve_dataset(config.run, config.env.scenes_dir)
-    runner = EvalRunner(config, dataset, out_dir)
-    finished = runner.prepare()
-    pending = runner.pending(finished)
+    config, negotiation = _negotiate(config)
+    model_id = negotiation.model_id if negotiation is not None else None
+    runner = EvalRunner(config, dataset, out_dir, build_provenance(config, dataset, model_id))
+    state = runner.prepare()
+    todo = runner.pending(state)
     if on_start is not None:
-        on_start(runner, finished, pending)
-    lines = runner.run(on_result=on_result)
-    selected = set(runner.selected_ids())
-    lines = [line for line in lines if str(line["episode_id"]) in selected]
+        on_start(runner, list(state.finished.values()), todo)
+    state = runner.run(state, todo, on_result=on_result)
+    selected = runner.selected_ids()
+    state = state.select(selected)
+    lines = [state.finished[eid] for eid in selected if eid in state.finished]
+    stopped_by = runner.tripped.reason if runner.tripped is not None else None
     summary = build_summary(
         lines,
         dataset,
         protocol=config.run.protocol,
         fingerprint=config.fingerprint(),
         selected=len(selected),
+        errored=state.errored,
+        stopped_by=stopped_by,
     )
+    if negotiation is not None:
+        summary["llm"]["negotiated"] = negotiation.to_json()
     wall = time.perf_counter() - start
     summary["timing"]["invocation_wall_s"] = wall
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2), encoding="utf-8")
-    report = score_lines(lines, dataset, config.run.protocol)
+    report = score_lines(lines, dataset, config.run.protocol) if summary["metrics"] else None
     title = (
         f"HiMemVLN on {dataset.name} — navigator {config.navigator.kind}"
         + ("" if config.localer.enabled else ", no Localer")
         + ("" if config.globaler.enabled else ", no Globaler")
     )
-    write_report(out_dir / "report.md", summary, report, lines, title)
-    write_vlnce_stats(out_dir, dataset.name, report)
-    if plots:
-        write_episode_plots(out_dir / "plots", lines, dataset, config, report)
-    return EvalOutcome(out_dir, summary, report, len(pending), wall)
+    write_report(out_dir / "report.md", summary, report, lines, title, errored=state.errored)
+    predictions = None
+    if report is not None:
+        write_vlnce_stats(out_dir, dataset.name, report)
+        if plots:
+            write_episode_plots(out_dir / "plots", lines, dataset, config, report)
+    elif not summary["scored"] and summary["complete"]:
+        predictions = write_predictions(out_dir / PREDICTIONS_FILE, lines, dataset.episodes)
+    return EvalOutcome(out_dir, summary, report, len(todo), wall, stopped_by, predictions)
+
+
+def _negotiate(config: EvalConfig) -> tuple[EvalConfig, Any]:
+    """Ask the LLM server once what it can do, before any worker starts (issue 15's
+    ``llm_start``); workers get the pinned result and do not probe again."""
+    if config.navigator.kind != "llm":
+        return config, None
+    from himemvln.eval.llm_start import negotiate_run, with_negotiation
+
+    negotiation = negotiate_run(config)
+    if negotiation is None:
+        return config, None
+    return with_negotiation(config, negotiation), negotiation
 
 
 def write_episode_plots(

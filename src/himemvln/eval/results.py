@@ -1,8 +1,12 @@
-"""``episodes.jsonl``: one line per finished episode, appended and flushed as each ends.
+"""``episodes.jsonl``: one line per episode that ended, appended and flushed as each ends.
 
-A line is the ``TrajectoryRecord`` fields (what ``himemvln score`` reads) plus ``metrics``,
-``log`` (decision-step records, memory state), ``seed``, ``wall_s`` and ``error``.
-Resuming reads the finished ids back; a last line cut off by a kill is dropped and rewritten.
+A *finished* line is the ``TrajectoryRecord`` fields (what ``himemvln score`` reads) plus
+``metrics``, ``log`` (decision-step records, memory state), ``seed``, ``wall_s`` and
+``"error": null``. An *error* line (the episode ended by an exception: LLM server down, env
+crash, a dead worker) has ``"status": "error"``, ``error`` (type, message, traceback and its
+digest), ``walked`` (the record of what it walked so far, or null) and no top-level record,
+so nothing scores it. A retried episode appends a new line; a finished line wins over any
+error line of the same episode. A last line cut off by a kill is dropped and rewritten.
 """
 
 from __future__ import annotations
@@ -10,7 +14,8 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -88,3 +93,36 @@ def _json_default(obj: Any) -> Any:
 def iter_finished_ids(lines: list[dict[str, Any]]) -> Iterator[str]:
     for line in lines:
         yield str(line["episode_id"])
+
+
+def is_error_line(line: dict[str, Any]) -> bool:
+    """An episode that ended by an exception (not scored), in this format or the old one."""
+    return line.get("status") == "error" or bool(line.get("error"))
+
+
+@dataclass(frozen=True)
+class RunLines:
+    """The episodes of a results file by state: ``finished`` (scored) and ``errored`` (the
+    latest error line of an episode that has no finished line)."""
+
+    finished: dict[str, dict[str, Any]]
+    errored: dict[str, dict[str, Any]]
+
+    @classmethod
+    def of(cls, lines: Iterable[dict[str, Any]]) -> RunLines:
+        finished: dict[str, dict[str, Any]] = {}
+        errored: dict[str, dict[str, Any]] = {}
+        for line in lines:
+            eid = str(line["episode_id"])
+            if is_error_line(line):
+                errored[eid] = line
+            else:
+                finished.setdefault(eid, line)
+        return cls(finished, {k: v for k, v in errored.items() if k not in finished})
+
+    def select(self, ids: Iterable[str]) -> RunLines:
+        wanted = set(ids)
+        return RunLines(
+            {k: v for k, v in self.finished.items() if k in wanted},
+            {k: v for k, v in self.errored.items() if k in wanted},
+        )

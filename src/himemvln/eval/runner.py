@@ -3,7 +3,8 @@
 Layout of ``--out DIR``::
 
     config.yaml        the resolved configuration (resuming compares against it)
-    episodes.jsonl     one line per finished episode (see ``results.py``)
+    provenance.json    package version, content hashes of the data files, the LLM's model id
+    episodes.jsonl     one line per episode that ended: finished or errored (``results.py``)
     run.log            warnings and per-episode tracebacks
     summary.json       aggregate metrics under both protocols, amnesia, LLM use, errors
     report.md          the paper-style table and the per-episode list
@@ -13,30 +14,44 @@ Layout of ``--out DIR``::
 Every episode gets its own seed (from the run seed and its id), so an episode's result does
 not depend on which worker ran it or what ran before: a run killed and resumed ends with the
 same results as one that was never interrupted.
+
+An episode ended by an exception (the LLM server down, the simulator crashing, a worker
+killed) is an error line, not a result: it is not scored, a rerun retries it, and
+``run.max_consecutive_errors`` of them in a row (or one exception marked ``fatal``, such as
+a refused API key) stop the run with the rest left pending (the circuit breaker).
 """
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
+import json
 import logging
 import multiprocessing
 import os
 import time
+import traceback
 import zlib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterator
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from himemvln.core import Episode, TrajectoryRecord
-from himemvln.errors import ConfigError
+from himemvln.core import Episode
+from himemvln.errors import ConfigError, HiMemVLNError
 from himemvln.eval.config import EvalConfig, config_differences, dump_config
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.episode_loop import EpisodeOutcome, run_episode
-from himemvln.eval.results import ResultWriter, read_result_lines
+from himemvln.eval.results import ResultWriter, RunLines, is_error_line, read_result_lines
+
+__all__ = ["EvalDataset", "EvalRunner", "episode_seed", "outcome_to_line"]
 
 log = logging.getLogger(__name__)
+
+PROVENANCE_FILE = "provenance.json"
 
 
 def episode_seed(run_seed: int, episode_id: str) -> int:
@@ -45,30 +60,33 @@ def episode_seed(run_seed: int, episode_id: str) -> int:
 
 
 def outcome_to_line(outcome: EpisodeOutcome, episode: Episode, seed: int) -> dict[str, Any]:
-    """The JSON line of a finished (or failed) episode.
+    """The JSON line of an episode that ended: its record (finished), or an error line.
 
-    A failed episode still gets a trajectory — what it walked before the failure, or just its
-    start — so it counts as a failure in every metric instead of vanishing from the means.
+    An error line has no top-level record, so no reader scores it; what the episode walked
+    before the exception is kept under ``walked``.
     """
-    record = outcome.record or TrajectoryRecord(
-        episode_id=episode.episode_id,
-        positions=(episode.start_position,),
-        geodesic_distances=(episode.geodesic_distance,),
-        stopped=False,
-        collisions=0,
-        steps=0,
-        decision_indices=(0,),
-    )
-    line = record.to_json()
-    line.update(
-        {
-            "seed": seed,
-            "wall_s": round(outcome.wall_s, 4),
-            "error": outcome.error,
-            "log": outcome.log,
-        }
-    )
+    common = {"seed": seed, "wall_s": round(outcome.wall_s, 4), "log": outcome.log}
+    if outcome.record is None:
+        walked = outcome.walked.to_json() if outcome.walked is not None else None
+        return {"episode_id": episode.episode_id, "status": "error", "error": outcome.error,
+                "walked": walked, **common}  # fmt: skip
+    line = outcome.record.to_json()
+    if not episode.goals:  # an unscored (leaderboard) episode: no goal to measure from
+        line["geodesic_distances"] = None
+    line.update(common)
+    line["error"] = None
     return line
+
+
+def _worker_died_line(episode: Episode, exc: BaseException) -> dict[str, Any]:
+    message = (
+        f"the worker process running episode {episode.episode_id} died ({exc}); it was killed "
+        "(out of memory?) or crashed in native code"
+    )
+    error = {"type": "WorkerDied", "message": message, "fatal": False,
+             "traceback_digest": "worker-died", "traceback": ""}  # fmt: skip
+    return {"episode_id": episode.episode_id, "status": "error", "error": error, "walked": None,
+            "seed": None, "wall_s": 0.0, "log": {}}  # fmt: skip
 
 
 # --- worker process state -------------------------------------------------------------------
@@ -105,11 +123,34 @@ def _init_worker(
     _WORKER["seed"] = config.run.seed
 
 
+def _init_pool_worker(*args: Any) -> None:
+    """The pool's initializer: a start-up error is kept and handed to the driver with the
+    first episode, so it is reported once, as ``--workers 1`` reports it (an exception in
+    the initializer would print a traceback per worker and break the pool)."""
+    try:
+        _init_worker(*args)
+    except Exception as exc:  # noqa: BLE001 - re-raised in the driver
+        _WORKER["start_error"] = {
+            "type": type(exc).__name__,
+            "message": str(exc),
+            "ours": isinstance(exc, HiMemVLNError),
+            "traceback": traceback.format_exc(),
+        }
+
+
 def _run_in_worker(episode_id: str) -> dict[str, Any]:
+    if "start_error" in _WORKER:
+        return {"start_error": _WORKER["start_error"]}
     episode = _WORKER["episodes"][episode_id]
     seed = episode_seed(_WORKER["seed"], episode_id)
     outcome = run_episode(_WORKER["env"], _WORKER["agent"], episode, seed=seed)
     return outcome_to_line(outcome, episode, seed)
+
+
+def _raise_start_error(error: dict[str, Any]) -> None:
+    if error["ours"]:
+        raise HiMemVLNError(error["message"])
+    raise RuntimeError(f"a worker process failed to start:\n{error['traceback']}")
 
 
 # --- the run ----------------------------------------------------------------------------------
@@ -117,32 +158,44 @@ def _run_in_worker(episode_id: str) -> dict[str, Any]:
 ProgressCallback = Callable[[dict[str, Any]], None]
 
 
+@dataclass(frozen=True)
+class BreakerTrip:
+    """Why the circuit breaker stopped a run (one line for the terminal and the summary)."""
+
+    reason: str
+    errors_in_a_row: int
+
+
 class EvalRunner:
     """Runs the episodes of a dataset that ``out_dir`` does not hold yet."""
 
-    def __init__(self, config: EvalConfig, dataset: EvalDataset, out_dir: Path) -> None:
+    def __init__(
+        self,
+        config: EvalConfig,
+        dataset: EvalDataset,
+        out_dir: Path,
+        provenance: dict[str, Any] | None = None,
+    ) -> None:
         self.config = config
         self.dataset = dataset
         self.out_dir = out_dir
+        self.provenance = provenance
         self.results_path = out_dir / "episodes.jsonl"
+        self.tripped: BreakerTrip | None = None
+        self.errored_before: set[str] = set()  # errored episodes the folder held at start
         self._by_id = {e.episode_id: e for e in dataset.episodes}
 
     # resuming
-    def prepare(self) -> list[dict[str, Any]]:
-        """Create the output folder or check that it belongs to this configuration; return the
-        lines already finished."""
+    def prepare(self) -> RunLines:
+        """Create the output folder or check that it belongs to this configuration and
+        provenance; return its episodes. A folder without a finished episode takes the new
+        configuration (a failed start must not block its fix)."""
         self.out_dir.mkdir(parents=True, exist_ok=True)
+        state = RunLines.of(read_result_lines(self.results_path))
+        self.errored_before = set(state.errored)
         config_path = self.out_dir / "config.yaml"
-        if config_path.exists():
-            old = yaml.safe_load(config_path.read_text(encoding="utf-8")) or {}
-            try:
-                old_cfg = EvalConfig.model_validate(old)
-            except Exception as exc:  # noqa: BLE001 - any invalid old config is a refusal
-                raise ConfigError(
-                    f"{config_path}: cannot read the previous run's configuration ({exc}). "
-                    "Use a new --out directory."
-                ) from exc
-            diffs = config_differences(old_cfg.behaviour_dict(), self.config.behaviour_dict())
+        if state.finished:
+            diffs = self._config_differences(config_path) + self._provenance_differences()
             if diffs:
                 raise ConfigError(
                     f"{self.out_dir} holds a run with a different configuration; refusing to mix "
@@ -150,15 +203,45 @@ class EvalRunner:
                     + "\n  ".join(diffs)
                     + "\nUse another --out directory, or the previous settings to resume."
                 )
+        elif config_path.exists():
+            log.info("%s: no finished episode yet, the folder takes this configuration",
+                     self.out_dir)  # fmt: skip
         dump_config(self.config, config_path)
-        return read_result_lines(self.results_path)
+        if self.provenance is not None:
+            (self.out_dir / PROVENANCE_FILE).write_text(
+                json.dumps(self.provenance, indent=2) + "\n", encoding="utf-8"
+            )
+        return state
 
-    def pending(self, finished: Iterable[dict[str, Any]]) -> list[Episode]:
-        done = {str(line["episode_id"]) for line in finished}
-        episodes = list(self.dataset.episodes)
-        if self.config.run.limit is not None:
-            episodes = episodes[: self.config.run.limit]
-        return [e for e in episodes if e.episode_id not in done]
+    def _config_differences(self, config_path: Path) -> list[str]:
+        if not config_path.exists():
+            return [f"config.yaml: missing -> {config_path}"]
+        old = yaml.safe_load(config_path.read_text(encoding="utf-8")) or {}
+        try:
+            old_cfg = EvalConfig.model_validate(old)
+        except Exception as exc:  # noqa: BLE001 - any invalid old config is a refusal
+            raise ConfigError(
+                f"{config_path}: cannot read the previous run's configuration ({exc}). "
+                "Use a new --out directory."
+            ) from exc
+        return config_differences(old_cfg.behaviour_dict(), self.config.behaviour_dict())
+
+    def _provenance_differences(self) -> list[str]:
+        from himemvln.eval.provenance import provenance_differences
+
+        if self.provenance is None:
+            return []
+        path = self.out_dir / PROVENANCE_FILE
+        if not path.exists():
+            return [f"{PROVENANCE_FILE}: missing (a run from before provenance was recorded)"]
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ConfigError(
+                f"{path}: unreadable ({exc}); it records what the finished episodes ran with. "
+                "Use a new --out directory."
+            ) from None
+        return provenance_differences(old, self.provenance)
 
     def selected_ids(self) -> list[str]:
         episodes = list(self.dataset.episodes)
@@ -166,38 +249,73 @@ class EvalRunner:
             episodes = episodes[: self.config.run.limit]
         return [e.episode_id for e in episodes]
 
-    def run(self, on_result: ProgressCallback | None = None) -> list[dict[str, Any]]:
-        """Run what is pending; return every line of the run (old and new)."""
-        finished = self.prepare()
-        todo = self.pending(finished)
-        lines = list(finished)
+    def pending(self, state: RunLines) -> list[Episode]:
+        """The selected episodes to run: not finished, and not errored unless retried."""
+        skip = set(state.finished)
+        if not self.config.run.retry_errors:
+            skip |= set(state.errored)
+        return [self._by_id[eid] for eid in self.selected_ids() if eid not in skip]
+
+    def run(
+        self, state: RunLines, todo: list[Episode], on_result: ProgressCallback | None = None
+    ) -> RunLines:
+        """Run ``todo`` (until the circuit breaker trips); return the folder's new state."""
+        finished, errored = dict(state.finished), dict(state.errored)
         if not todo:
-            return lines
+            return state
         _setup_file_log(self.out_dir / "run.log")
         workers = min(self.config.run.workers, len(todo))
-        with ResultWriter(self.results_path) as writer:
-            for line in self._execute(todo, workers):
-                line["metrics"] = self.line_metrics(line)
-                writer.write(line)
-                lines.append(line)
-                if line.get("error"):
-                    log.error(
-                        "episode %s failed: %s\n%s",
-                        line["episode_id"],
-                        line["error"]["message"],
-                        line["error"]["traceback"],
-                    )
-                if on_result is not None:
-                    on_result(line)
-        return lines
+        in_a_row = 0
+        stream = self._execute(todo, workers)
+        try:
+            with ResultWriter(self.results_path) as writer:
+                for line in stream:
+                    eid = str(line["episode_id"])
+                    if is_error_line(line):
+                        in_a_row += 1
+                        errored[eid] = line
+                        error = line["error"]
+                        log.error("episode %s errored: %s: %s\n%s", eid, error["type"],
+                                  error["message"], error["traceback"])  # fmt: skip
+                    else:
+                        in_a_row = 0
+                        line["metrics"] = self.line_metrics(line)
+                        finished[eid] = line
+                        errored.pop(eid, None)
+                    writer.write(line)
+                    if on_result is not None:
+                        on_result(line)
+                    self.tripped = self._breaker(line, in_a_row)
+                    if self.tripped is not None:
+                        log.error("circuit breaker: %s", self.tripped.reason)
+                        break
+        finally:
+            stream.close()
+        return RunLines(finished, errored)
 
-    def line_metrics(self, line: dict[str, Any]) -> dict[str, dict[str, float | None]]:
-        """The episode's metrics under both protocols (stored in its line for readers)."""
+    def _breaker(self, line: dict[str, Any], in_a_row: int) -> BreakerTrip | None:
+        if not is_error_line(line):
+            return None
+        error = line["error"]
+        cause = f"{error['type']}: {error['message']}"
+        if error.get("fatal"):
+            return BreakerTrip(f"stopped at once: {cause} (retrying cannot fix this)", in_a_row)
+        limit = self.config.run.max_consecutive_errors
+        if limit and in_a_row >= limit:
+            return BreakerTrip(f"stopped after {in_a_row} errored episodes in a row; the last: "
+                               f"{cause}", in_a_row)  # fmt: skip
+        return None
+
+    def line_metrics(self, line: dict[str, Any]) -> dict[str, dict[str, float | None]] | None:
+        """The episode's metrics under both protocols (stored in its line for readers);
+        None for an unscored (leaderboard) episode."""
         from himemvln.eval.metrics import episode_metrics
         from himemvln.eval.trajectories import record_from_json
 
+        episode = self._by_id[str(line["episode_id"])]
+        if not episode.goals:
+            return None
         record = record_from_json(line)
-        episode = self._by_id[record.episode_id]
         gt = self.dataset.gt[record.episode_id].locations
         out: dict[str, dict[str, float | None]] = {}
         for protocol in ("vlnce", "opennav"):
@@ -205,7 +323,7 @@ class EvalRunner:
             out[protocol] = {k: (None if v != v else v) for k, v in values.items()}  # NaN->null
         return out
 
-    def _execute(self, todo: list[Episode], workers: int) -> Iterable[dict[str, Any]]:
+    def _execute(self, todo: list[Episode], workers: int) -> Iterator[dict[str, Any]]:
         config_data = self.config.to_dict()
         # One torch thread per worker: W processes on W cores, and the encoder's numbers do
         # not depend on how many threads ran it.
@@ -214,16 +332,56 @@ class EvalRunner:
             for episode in todo:
                 yield _run_in_worker(episode.episode_id)
             return
+        queue = collections.deque(todo)
+        while queue:  # a new pool after a worker died; its episodes became error lines
+            yield from self._pool_pass(queue, workers, config_data)
+
+    def _pool_pass(
+        self, queue: collections.deque[Episode], workers: int, config_data: dict[str, Any]
+    ) -> Iterator[dict[str, Any]]:
+        """Run from ``queue`` with at most ``workers`` episodes in flight (so a breaker trip
+        or a dead worker leaves the rest pending, not half-submitted)."""
         context = multiprocessing.get_context("spawn")  # no forked torch/embree thread state
-        with cf.ProcessPoolExecutor(
+        pool = cf.ProcessPoolExecutor(
             max_workers=workers,
             mp_context=context,
-            initializer=_init_worker,
+            initializer=_init_pool_worker,
             initargs=(config_data, self.dataset, 1, 1),
-        ) as pool:
-            futures = [pool.submit(_run_in_worker, e.episode_id) for e in todo]
-            for future in cf.as_completed(futures):
-                yield future.result()
+        )
+        inflight: dict[cf.Future[dict[str, Any]], Episode] = {}
+        try:
+            while queue or inflight:
+                while queue and len(inflight) < workers:
+                    episode = queue.popleft()
+                    inflight[pool.submit(_run_in_worker, episode.episode_id)] = episode
+                done, _ = cf.wait(inflight, return_when=cf.FIRST_COMPLETED)
+                for future in done:
+                    episode = inflight.pop(future)
+                    try:
+                        line = future.result()
+                    except BrokenProcessPool as exc:
+                        lost = [episode, *inflight.values()]
+                        inflight.clear()
+                        for ep in lost:
+                            yield _worker_died_line(ep, exc)
+                        return
+                    if "start_error" in line:
+                        _raise_start_error(line["start_error"])
+                    yield line
+        finally:
+            _stop_pool(pool)
+
+
+def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop now: a broken run must not wait for episodes still in flight (stuck in LLM
+    retries, minutes); they stay pending."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(timeout=10)
 
 
 def _setup_file_log(path: Path) -> None:

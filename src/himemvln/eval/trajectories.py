@@ -34,7 +34,10 @@ from himemvln.eval.metrics import (
 if TYPE_CHECKING:
     from rich.table import Table
 
-__all__ = ["ScoreReport", "read_trajectories", "record_from_json", "score_run", "score_tables"]
+__all__ = [
+    "ScoreReport", "check_records", "read_trajectories", "record_from_json", "score_run",
+    "score_tables",
+]  # fmt: skip
 
 REQUIRED_KEYS: tuple[str, ...] = (
     "episode_id", "positions", "geodesic_distances", "stopped", "collisions", "steps",
@@ -182,12 +185,16 @@ def _lines(path: Path) -> list[str]:
 
 
 def read_trajectories(
-    path: str | Path, episodes_by_id: Mapping[str, Episode] | None = None
+    path: str | Path,
+    episodes_by_id: Mapping[str, Episode] | None = None,
+    errored: list[str] | None = None,
 ) -> list[TrajectoryRecord]:
     """Every record of a run file (``.jsonl``, or ``.jsonl.gz``), in file order.
 
-    Blank lines are skipped. With ``episodes_by_id`` a record of an episode not in it is an
-    error; so is a second record of the same episode (which one would count?).
+    Blank lines are skipped, and so are the runner's error lines (an episode ended by an
+    exception is not a result; their ids go to ``errored`` when given). With
+    ``episodes_by_id`` a record of an episode not in it is an error; so is a second record
+    of the same episode (which one would count?).
     """
     path = Path(path)
     records: list[TrajectoryRecord] = []
@@ -202,6 +209,10 @@ def read_trajectories(
                 f"{where(path, line=n)}: not valid JSON ({exc.msg} at column {exc.colno}); "
                 "expected one JSON object per line"
             ) from None
+        if isinstance(obj, dict) and (obj.get("status") == "error" or obj.get("error")):
+            if errored is not None:
+                errored.append(str(obj.get("episode_id")))
+            continue
         rec = record_from_json(obj, path=path, line=n, episodes_by_id=episodes_by_id)
         if rec.episode_id in first_line:
             raise TrajectoryError(
@@ -214,6 +225,47 @@ def read_trajectories(
     if not records:
         raise TrajectoryError(f"{path}: no records; expected one JSON object per line")
     return records
+
+
+# Tolerances of check_records: a record of another episode that shares the id is caught by
+# its start (house and Matterport starts are metres apart) or its first geodesic distance.
+START_TOLERANCE_M = 0.05
+GEODESIC_TOLERANCE = 0.05  # relative, of info.geodesic_distance
+
+
+def check_records(
+    records: Iterable[TrajectoryRecord],
+    episodes_by_id: Mapping[str, Episode],
+    path: str | Path = "<memory>",
+) -> None:
+    """Refuse records that are not of these episodes: each must start at its episode's
+    ``start_position`` (within 5 cm) with a first geodesic distance within 5 % of
+    ``info.geodesic_distance``. NE, SR and SPL come from the record's own distances, so a
+    run of other episodes with the same ids would otherwise score without a word."""
+    for rec in records:
+        ep = episodes_by_id.get(rec.episode_id)
+        if ep is None:
+            raise TrajectoryError(
+                f"{where(path, episode=rec.episode_id, field='episode_id')}: unknown episode: "
+                "expected an id of the episodes file"
+            )
+        start = rec.positions[0]
+        off = math.dist(start, ep.start_position)
+        if off > START_TOLERANCE_M:
+            raise TrajectoryError(
+                f"{where(path, episode=rec.episode_id, field='positions[0]')}: the record starts "
+                f"at ({start[0]:.2f}, {start[1]:.2f}, {start[2]:.2f}), {off:.2f} m from the "
+                f"episode's start_position; expected within {START_TOLERANCE_M} m: the run is "
+                "of other episodes (another split or house set with the same ids?)"
+            )
+        d0, expected = rec.geodesic_distances[0], float(ep.geodesic_distance)
+        if abs(d0 - expected) > GEODESIC_TOLERANCE * expected:
+            raise TrajectoryError(
+                f"{where(path, episode=rec.episode_id, field='geodesic_distances[0]')}: "
+                f"{d0:.2f} m at the start, but the episode's info.geodesic_distance is "
+                f"{expected:.2f} m; expected within {100 * GEODESIC_TOLERANCE:.0f} %: the "
+                "record was measured to another goal (a run of other episodes?)"
+            )
 
 
 # --------------------------------------------------------------------------------------------

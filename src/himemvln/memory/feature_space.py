@@ -120,6 +120,31 @@ class FeatureSpace:
             raise ConfigError(f"{p}: {exc}") from exc
 
 
+# Encoders the package ships a space for: a missing file is a broken install, not "no space".
+SHIPPED_ENCODERS = ("efficientnet-lite0",)
+
+
+def shipped_feature_space_path(encoder_name: str) -> Path | None:
+    """The packaged space file of ``encoder_name``; None when the package ships none for it.
+
+    Raises when the package should ship it and the install lacks it (a wheel built without
+    its data files would otherwise compare raw features: other results, no error).
+    """
+    res = resources.files("himemvln.memory").joinpath(SHIPPED_DIR, encoder_name + SUFFIX)
+    path = Path(str(res))
+    if path.is_file():
+        return path
+    if encoder_name in SHIPPED_ENCODERS:
+        raise ConfigError(
+            f"{path}: missing; the installed himemvln package lacks its Localer feature space "
+            f"for {encoder_name} (a wheel or sdist built without its package data). Reinstall "
+            "himemvln from a complete wheel or a source checkout (pip install -e .), or set "
+            "localer.feature_space to a file written by 'himemvln calibrate-localer "
+            "--save-feature-space'"
+        )
+    return None
+
+
 @cache
 def shipped_feature_space(encoder_name: str) -> FeatureSpace | None:
     """The packaged space of ``encoder_name``, or ``None`` when the package has none.
@@ -127,11 +152,10 @@ def shipped_feature_space(encoder_name: str) -> FeatureSpace | None:
     Read once per process: the server builds an agent per episode. The arrays are made
     read-only, since every caller shares them.
     """
-    res = resources.files("himemvln.memory").joinpath(SHIPPED_DIR, encoder_name + SUFFIX)
-    if not res.is_file():
+    path = shipped_feature_space_path(encoder_name)
+    if path is None:
         return None
-    with resources.as_file(res) as path:
-        space = FeatureSpace.load(path)
+    space = FeatureSpace.load(path)
     for array in (space.mean, space.basis):
         if array is not None:
             array.flags.writeable = False
