@@ -14,6 +14,7 @@ spinning OpenMP threads made generation ~15x slower (0.5 vs 8 tokens/s).
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import socket
 import subprocess
@@ -26,7 +27,10 @@ from pathlib import Path
 import pytest
 from navtest_helpers import EPISODE, candidate, step_context
 
+from himemvln.errors import LLMFatalError
+from himemvln.memory.globaler import ANSWER_SCHEMA, schema_messages
 from himemvln.navigator import LLMConfig, LLMNavigator
+from himemvln.navigator.llm_client import negotiate
 
 SERVER_MODULES = ("llama_cpp", "uvicorn", "fastapi", "sse_starlette", "starlette_context",
                   "pydantic_settings")  # fmt: skip
@@ -91,10 +95,33 @@ def llama_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             proc.wait()
 
 
+def _config(url: str, **overrides: object) -> LLMConfig:
+    cfg = {"url": url, "model": "smollm2-135m", "timeout_s": 120.0,
+           "first_call_timeout_s": 300.0, "total_retry_s": 30.0, "api_key_env": None,
+           **overrides}  # fmt: skip
+    return LLMConfig(**cfg)  # type: ignore[arg-type]
+
+
+def test_negotiation_finds_json_object_with_a_schema(llama_server: str) -> None:
+    # llama-cpp-python takes {"type": "json_object", "schema": ...} (a grammar), not the
+    # OpenAI json_schema form: negotiation must step down to it, and only to it.
+    n = negotiate(_config(llama_server))
+    assert n.response_format == "json_object"
+    assert n.model_id is not None and n.model_id.endswith(MODEL_FILE)  # what /models reports
+    assert n.probes == 2 and not n.vision
+
+
+def test_vision_with_a_text_only_model_is_refused_at_start(llama_server: str) -> None:
+    with pytest.raises(LLMFatalError, match="--vision") as info:
+        negotiate(_config(llama_server, vision=True))
+    assert "cannot take images" in str(info.value)
+
+
 def test_navigator_runs_against_llama_cpp(llama_server: str) -> None:
-    nav = LLMNavigator(LLMConfig(url=llama_server, model="smollm2-135m", timeout_s=120.0,
-                                 total_retry_s=30.0, api_key_env=None))  # fmt: skip
+    nav = LLMNavigator(_config(llama_server))
+    assert nav.negotiation is not None and nav.negotiation.response_format == "json_object"
     nav.reset(EPISODE)
+    nav.usage.reset()  # as the agent does at an episode's start
     cands = (
         candidate(0, 0, (("door", 2.5),), "hallway", priority=0.2),
         candidate(1, 90, (("sofa", 1.5), ("lamp", 2.0)), "living room", priority=0.9),
@@ -109,15 +136,16 @@ def test_navigator_runs_against_llama_cpp(llama_server: str) -> None:
         )  # fmt: skip
         decisions.append(nav.decide(step))
     outputs = [d.record.raw_output for d in decisions]
-    # llama-cpp-python takes {"type": "json_object", "schema": ...} (a grammar), not the
-    # OpenAI json_schema form: the client must have negotiated down to it.
     assert nav.client.format_mode == "json_object"
     assert nav.stats.fallbacks == 0 and nav.stats.llm_errors == 0, outputs
     for d in decisions:
         assert d.choice in (None, 0, 1, 2)
         assert d.record.parse_status in ("ok", "repaired"), outputs
         assert d.record.prompt_tokens > 0 and d.record.completion_tokens > 0
-    # The Globaler's once-per-episode call goes through the same client, as plain text.
-    text = nav.llm.complete([{"role": "user", "content": "Name one room of a house. One word."}])
-    assert text.strip()
-    assert nav.client.usage.calls >= 3
+    # The Globaler's schema call goes through the same client, in the negotiated format.
+    answer = nav.llm.complete_schema(schema_messages(EPISODE.instruction), ANSWER_SCHEMA)
+    assert set(json.loads(answer)) == {"PrimaryDir", "FinalTarget", "NavPattern"}, answer
+    u = nav.usage
+    assert u.schema_calls == 1 and u.calls == 3 + u.repair_attempts
+    assert u.attempts == u.calls and u.failed_attempts == 0
+    assert u.prompt_tokens > 0 and u.latency_s > 0
