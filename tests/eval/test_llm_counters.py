@@ -1,4 +1,5 @@
-"""The LLM counters of a run add up: summary.json against the server's own request log."""
+"""An LLM run end to end: counters against the server's own request log, fallback warnings,
+and a key that never reaches a file or the terminal."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 from eval_helpers import eval_argv
 
 from himemvln.cli.main import main
-from scripted_server import Reply, ScriptedServer, json_answer
+from scripted_server import Reply, ScriptedServer, auth_401_echo, json_answer
 
 SCHEMA_ANSWER = json.dumps({"PrimaryDir": "straight, then left", "FinalTarget": "the bed",
                             "NavPattern": "hallway -> bed"})  # fmt: skip
@@ -106,3 +107,34 @@ def test_a_run_of_fallbacks_says_so(
     report = (out / "report.md").read_text().splitlines()
     top = "\n".join(report[:6])
     assert "100 % of the decisions" in top
+
+
+SECRET = "sk-run-3c1f9e-never-in-a-file"
+
+
+@pytest.mark.parametrize("refused_at", ["start", "first decision"])
+def test_an_echoed_key_reaches_no_file_and_no_terminal(
+    mini_split: dict[str, Path], tmp_path: Path, no_schema_cache: None,
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], refused_at: str,
+) -> None:  # fmt: skip
+    monkeypatch.setenv("HIMEMVLN_API_KEY", SECRET)
+    probes = 0 if refused_at == "start" else 1
+
+    def respond(body: dict[str, Any]) -> Reply:
+        nonlocal probes
+        if probes:  # the negotiation probe passes, the next request is refused
+            probes -= 1
+            return Reply('{"ok": true}')
+        return auth_401_echo()
+
+    out = tmp_path / "refused"
+    with ScriptedServer(respond=respond) as server:
+        code = main(llm_argv(mini_split, out, server.url, "--limit", "2"))
+        sent = [r.headers for r in server.chat_requests()]
+    assert code != 0
+    assert any(SECRET in json.dumps(h) for h in sent)  # the key went out, and came back
+    terminal = capsys.readouterr()
+    assert "401" in terminal.out + terminal.err
+    files = [f for f in out.rglob("*") if f.is_file()] if out.exists() else []
+    for text in [terminal.out, terminal.err, *(f.read_text(errors="replace") for f in files)]:
+        assert SECRET not in text and "Bearer sk" not in text

@@ -183,6 +183,7 @@ def test_redact_removes_the_key_and_any_bearer_token():
     clean = redact(text, [API_KEY])
     assert API_KEY not in clean and "abc.DEF-123" not in clean
     assert clean.count("[redacted]") == 3
+    assert clean.startswith("auth failed for Bearer [redacted]; other")  # once, not twice
 
 
 def test_429_waits_as_long_as_retry_after_says(server_factory, api_key):

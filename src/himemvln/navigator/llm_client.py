@@ -64,7 +64,7 @@ ERROR_BODY_CHARS = 300
 _FORMAT_WORDS = re.compile(
     r"response[_ ]format|json[_ ]schema|json_object|grammar|guided[_ ]?(?:json|decoding)", re.I
 )
-_BEARER = re.compile(r"(Bearer\s+)[^\s'\",;}\]]+", re.I)
+_BEARER = re.compile(r"(Bearer\s+)(?!\[redacted\])[^\s'\",;}\]]+", re.I)
 PROBE_SCHEMA: dict[str, Any] = {
     "type": "object",
     "properties": {"ok": {"type": "boolean"}},
