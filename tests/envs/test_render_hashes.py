@@ -19,7 +19,7 @@ from himemvln.core import Panorama, heading_from_quaternion
 from himemvln.datasets.house_episodes import house_episodes
 from himemvln.envs.house.generate import generate_house
 from himemvln.envs.house.mesh import build_mesh, export_glb
-from himemvln.envs.house.render import PanoramaRenderer as house_renderer
+from himemvln.envs.house.surfaces import house_renderer
 from himemvln.envs.mesh import load_surface_mesh
 from himemvln.envs.raycast import CameraConfig, MeshRenderer, SurfaceMesh
 

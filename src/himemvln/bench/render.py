@@ -79,7 +79,8 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
     from himemvln.envs.house.generate import generate_house
     from himemvln.envs.house.mesh import build_mesh
     from himemvln.envs.house.navgrid import NavGrid
-    from himemvln.envs.house.render import CameraConfig, PanoramaRenderer
+    from himemvln.envs.house.surfaces import house_renderer
+    from himemvln.envs.raycast import CameraConfig
 
     spec = generate_house(seed, num_rooms=9, footprint=(20.0, 20.0))
     grid = NavGrid(spec)
@@ -103,7 +104,7 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
     }
     results = []
 
-    with PanoramaRenderer(mesh, CameraConfig(threads=threads)) as renderer:
+    with house_renderer(mesh, CameraConfig(threads=threads)) as renderer:
         out["render_threads"] = renderer.threads
         k = iter(range(10**9))
 

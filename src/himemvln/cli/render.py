@@ -132,8 +132,9 @@ def run(args: argparse.Namespace) -> int:
     from himemvln.envs.house.env import house_id_of, house_spec_provider
     from himemvln.envs.house.mesh import build_mesh
     from himemvln.envs.house.navgrid import NavGrid
-    from himemvln.envs.house.render import CameraConfig, PanoramaRenderer
     from himemvln.envs.house.spec import HouseSpec
+    from himemvln.envs.house.surfaces import house_renderer
+    from himemvln.envs.raycast import CameraConfig
     from himemvln.errors import ConfigError, DatasetError
 
     if args.size < 8:
@@ -165,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
         position = (cx, 0.0, cz)
     heading = heading if heading is not None else 0.0
     cam = CameraConfig(rgb_size=args.size, depth_size=args.size)
-    with PanoramaRenderer(build_mesh(spec), cam) as renderer:
+    with house_renderer(build_mesh(spec), cam) as renderer:
         pano = renderer.render(position, heading)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -1,26 +1,34 @@
-"""Panoramas of any triangle mesh by ray casting with Embree (``embreex``), shaded in numpy.
+"""Panoramas of a triangle mesh by ray casting with Embree (``embreex``), shaded in numpy: the
+one renderer of the environments that render their own images.
 
-Shared by the environments that render their own images (the mesh scenes, and the house world
-whose procedural patterns are a :data:`SurfaceHook` on top): a :class:`SurfaceMesh` is an
-indexed triangle mesh with per-face colour, instance id and optional texture (per-vertex UVs,
-per-face texture index, RGB images), plus the id -> :class:`ObjectLabel` table.
+A :class:`SurfaceMesh` is an indexed triangle mesh with per-face colour, instance id and
+optional texture (per-vertex UVs, per-face texture index, RGB images), plus the id ->
+:class:`ObjectLabel` table. The mesh env renders scene files with it; the house world renders
+its houses with it (``envs/house/surfaces.py``: the house mesh as a SurfaceMesh, its floor and
+wall patterns as the :data:`SurfaceHook`, lighting ``"lambert_faces"``).
 
 One panorama is 12 pinhole views 30 degrees apart; view k looks at ``heading + k * 30deg``
 (counter-clockwise, so view 3 looks LEFT), all from ``camera_height`` above the floor
-position. Row 0 of an image is its top. All 12 views are traced as one batch at the larger of
-the RGB and depth sizes; each ray has unit component along its view's optical axis, so Embree's
-hit distance *is* the z-depth (as Habitat's depth camera). Depth is clipped to ``max_depth``,
-0 where nothing is hit; ids come at the depth size; RGB is shaded on the trace pixels nearest
-each RGB pixel (as the house world's renderer does).
+position. Row 0 of an image is its top. All 12 views are traced at the larger of the RGB and
+depth sizes; each ray has unit component along its view's optical axis, so Embree's hit
+distance *is* the z-depth (as Habitat's depth camera). Depth is clipped to ``max_depth``, 0
+where nothing is hit; ids come at the depth size; RGB is shaded on the trace pixels nearest
+each RGB pixel.
 
 Shading: ``"flat"`` shows the surface colour as it is (scanned meshes such as Matterport3D
 and HM3D have their lighting baked into the textures, and Habitat renders them unlit);
-``"lambert"`` lights it with the house world's two fixed lights and ambient, plus fog (for
-synthetic meshes with plain colours); ``"auto"`` picks flat when the mesh has textures. Textures are sampled
+``"lambert"`` lights it with two fixed lights and ambient on the side each ray meets, plus
+fog (for synthetic meshes with plain colours); ``"lambert_faces"`` is the house world's: the
+same lights, but each face lit once per panorama from the side the eye is on (exact for
+planar faces, and cheaper), and the colour truncated rather than rounded to uint8 (the two
+differ in the last bit, and each world keeps its own so its panoramas stay bit-identical);
+``"auto"`` picks flat when the mesh has textures, else lambert. Textures are sampled
 nearest-texel at the barycentric UV of the hit, wrapping (glTF's default ``REPEAT``).
 
-The batch is split into ``threads`` contiguous groups of views traced concurrently (embreex
-releases the GIL); the split does not change any ray's result.
+The batch is split into ``threads`` contiguous groups of views (default min(2, cpu count):
+views 0-5 and 6-11) traced and shaded concurrently on worker threads shared by every renderer
+(embreex and numpy release the GIL); the split does not change any ray's result, so the
+output bytes depend only on the scene and the pose.
 """
 
 from __future__ import annotations
@@ -28,10 +36,12 @@ from __future__ import annotations
 import functools
 import math
 import os
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Literal
+from types import MappingProxyType
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -48,14 +58,14 @@ from himemvln.core import (
 )
 from himemvln.errors import MissingExtraError
 
-Lighting = Literal["auto", "flat", "lambert"]
+Lighting = Literal["auto", "flat", "lambert", "lambert_faces"]
 
-# The house world's lights: a sun, a fill light and ambient, on the side of each face the
-# camera sees (flat per face, so a quad's two triangles show no seam); fog is a depth cue.
+# A sun, a fill light and ambient, on the side of each face the camera sees (flat per face, so
+# a quad's two triangles show no seam); fog is the per-pixel depth cue.
 SUN_DIRECTION = np.array([0.35, 1.0, 0.25], np.float32) / np.linalg.norm([0.35, 1.0, 0.25])
 FILL_DIRECTION = np.array([-0.6, 0.2, 0.8], np.float32) / np.linalg.norm([-0.6, 0.2, 0.8])
 AMBIENT, SUN, FILL = 0.5, 0.4, 0.3
-FOG = 0.025  # brightness lost per metre under "lambert"
+FOG = 0.025  # brightness lost per metre under "lambert" and "lambert_faces"
 
 
 @dataclass(frozen=True)
@@ -124,6 +134,7 @@ class SurfaceMesh:
     texture_ids: np.ndarray | None = None  # int16/int32 [F]
     textures: tuple[np.ndarray, ...] = ()  # uint8 [H, W, 3] each
     name: str = ""
+    normals: np.ndarray | None = None  # float32 [F, 3] the source's own; None: from the winding
 
     def __post_init__(self) -> None:
         f = len(self.faces)
@@ -136,6 +147,9 @@ class SurfaceMesh:
                 raise ValueError(f"SurfaceMesh.{name} needs one entry per face ({f})")
         if self.texture_ids is not None and len(self.texture_ids) != f:
             raise ValueError(f"SurfaceMesh.texture_ids needs one entry per face ({f})")
+        if self.normals is not None and self.normals.shape != (f, 3):
+            raise ValueError(f"SurfaceMesh.normals must be [F, 3] ({f} faces), got "
+                             f"{self.normals.shape}")  # fmt: skip
 
     @property
     def num_faces(self) -> int:
@@ -155,8 +169,9 @@ class SurfaceMesh:
         return self._triangles
 
     def face_normals(self) -> np.ndarray:
-        """float32 [F, 3] unit normals from the winding, 0 for degenerate faces (computed once)."""
-        return self._normals
+        """float32 [F, 3] unit normals: the mesh's own if it has them, else from the winding
+        (0 for degenerate faces; computed once)."""
+        return self.normals if self.normals is not None else self._normals
 
     @functools.cached_property
     def _triangles(self) -> np.ndarray:
@@ -194,7 +209,7 @@ class RayCaster:
 
 
 # A hook that scales the brightness of hits (the house world's floor and wall patterns):
-# (face index [N], hit points [N, 3]) -> factor [N].
+# (face index [N], hit points [N, 3]) -> factor [N]; see MeshRenderer's hook_faces.
 SurfaceHook = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
@@ -206,29 +221,49 @@ def _pad(a: np.ndarray, fill: float) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class _Rays:
-    """Per-pixel ray tables of one camera. Trace size: world directions at heading h are
-    ``a cos h + b sin h + y`` ([12 * T * T, 3] each). Shading size (the RGB size): ``select``
-    picks, per view, the trace pixels nearest the RGB pixels (None when the sizes agree)."""
+    """Per-pixel ray tables of one camera (shared by every renderer with that camera).
 
-    a: np.ndarray
-    b: np.ndarray
-    y: np.ndarray
+    Trace size: ``x0``, ``z0`` [12 * T * T] are the heading-0 directions' x and z; at heading h
+    the world direction is (x0 cos h + z0 sin h, y, z0 cos h - x0 sin h), and ``template``
+    [12 * T * T, 3] holds the y components. Shading size (the RGB size): ``select`` picks, per
+    view, the trace pixels nearest the RGB pixels (None when the sizes agree).
+    """
+
+    x0: np.ndarray
+    z0: np.ndarray
+    template: np.ndarray
     select: np.ndarray | None
 
 
-@functools.lru_cache(maxsize=8)
+_RAYS: dict[tuple[int, int, float], _Rays] = {}
+_POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
+_LOCK = threading.Lock()
+
+
 def _rays(trace: int, shade: int, hfov_deg: float) -> _Rays:
-    d0 = view_directions(trace, hfov_deg).reshape(-1, 3)
-    a = d0.copy()
-    a[:, 1] = 0.0
-    b = np.stack([d0[:, 2], np.zeros_like(d0[:, 0]), -d0[:, 0]], axis=1).astype(np.float32)
-    y = np.zeros_like(d0)
-    y[:, 1] = d0[:, 1]
-    select = None
-    if shade != trace:
-        ix = nearest_index(shade, trace)
-        select = (ix[:, None] * trace + ix[None, :]).ravel()
-    return _Rays(a, b, y, select)
+    key = (trace, shade, hfov_deg)
+    with _LOCK:
+        if key not in _RAYS:
+            d0 = view_directions(trace, hfov_deg).reshape(-1, 3)
+            template = np.zeros_like(d0)
+            template[:, 1] = d0[:, 1]
+            select = None
+            if shade != trace:
+                ix = nearest_index(shade, trace)
+                select = (ix[:, None] * trace + ix[None, :]).ravel()
+            _RAYS[key] = _Rays(np.ascontiguousarray(d0[:, 0]), np.ascontiguousarray(d0[:, 2]),
+                               template, select)  # fmt: skip
+        return _RAYS[key]
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """Worker threads shared by every renderer; a forked child gets its own (the parent's
+    threads do not exist there)."""
+    key = (os.getpid(), threads)
+    with _LOCK:
+        if key not in _POOLS:
+            _POOLS[key] = ThreadPoolExecutor(threads, thread_name_prefix="render")
+        return _POOLS[key]
 
 
 def face_light(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -247,12 +282,18 @@ class MeshRenderer:
 
     def __init__(self, mesh: SurfaceMesh, config: CameraConfig | None = None, *,
                  lighting: Lighting = "auto", surface_hook: SurfaceHook | None = None,
+                 hook_faces: np.ndarray | None = None,
                  caster: RayCaster | None = None) -> None:  # fmt: skip
+        """``hook_faces`` (bool [F]): the faces ``surface_hook`` changes, so only their hits
+        are passed to it (None: every hit)."""
+        if lighting not in get_args(Lighting):
+            raise ValueError(f"MeshRenderer lighting {lighting!r}: use one of {get_args(Lighting)}")
         self.mesh = mesh
         self.config = c = config or CameraConfig()
         self.lighting: Lighting = ("flat" if mesh.textured else "lambert") if lighting == "auto" \
             else lighting  # fmt: skip
         self._hook = surface_hook
+        self._hook_faces = None if hook_faces is None else _pad(np.asarray(hook_faces, bool), 0)
         self.caster = caster or RayCaster(mesh.vertices, mesh.faces)
         t = self.trace_size = max(c.rgb_size, c.depth_size)
         self._rays = _rays(t, c.rgb_size, float(c.hfov_deg))
@@ -260,11 +301,23 @@ class MeshRenderer:
         self.threads = max(1, min(threads, NUM_VIEWS))
         self._groups = [slice(i * NUM_VIEWS // self.threads, (i + 1) * NUM_VIEWS // self.threads)
                         for i in range(self.threads)]  # fmt: skip
-        self._pool: ThreadPoolExecutor | None = None  # made on first use, per process
-        self._pool_pid = 0
+        # per view group: ray directions (y fixed, x and z set per heading) and origins, reused:
+        # fresh 10 MB arrays per render cost as much again in page faults
+        self._buffers = {
+            g.start: (self._rays.template[g.start * t * t : g.stop * t * t].copy(),
+                      np.empty(((g.stop - g.start) * t * t, 3), np.float32))
+            for g in self._groups
+        }  # fmt: skip
+        self._render_lock = threading.Lock()  # the buffers serve one render at a time
+        # per view group: each shading pixel's row in the group's trace (None: the same sizes)
+        self._to_trace: dict[int, np.ndarray] = {}
+        if self._rays.select is not None:
+            for g in self._groups:
+                rows = np.arange(g.stop - g.start)[:, None] * (t * t) + self._rays.select
+                self._to_trace[g.start] = rows.ravel()
         self._depth_index = None if c.depth_size == t else nearest_index(c.depth_size, t)
         self._ids = _pad(mesh.instance_ids.astype(np.int32), 0)
-        self._labels = dict(mesh.labels)
+        self._labels = MappingProxyType(dict(mesh.labels))
         # per-face shading inputs in one table, so each hit costs one gather of one row:
         # colour (0..255, 3), then under "lambert" the light from the front and from the
         # back and the normal (3) that tells which side a ray meets
@@ -274,6 +327,9 @@ class MeshRenderer:
             front, back = face_light(n)
             columns += [front[:, None], back[:, None], n]
         self._table = _pad(np.concatenate(columns, axis=1).astype(np.float32), 0.0)
+        if self.lighting == "lambert_faces":
+            self._normals = mesh.face_normals().astype(np.float32)
+            self._centroids = mesh.triangles().mean(axis=1).astype(np.float32)
         self._tex_ids = None
         if mesh.textured:
             assert mesh.texture_ids is not None and mesh.uvs is not None
@@ -282,20 +338,12 @@ class MeshRenderer:
             self._face_uv = mesh.uvs.astype(np.float32)[mesh.faces]  # [F, 3, 2]
 
     @property
-    def labels(self) -> dict[int, ObjectLabel]:
-        return dict(self._labels)
-
-    def _workers(self) -> ThreadPoolExecutor:
-        """The render threads; a forked child makes its own (the parent's do not exist there)."""
-        if self._pool is None or self._pool_pid != os.getpid():
-            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="mesh-render")
-            self._pool_pid = os.getpid()
-        return self._pool
+    def labels(self) -> Mapping[int, ObjectLabel]:
+        """Instance id -> ObjectLabel for every id the mesh can show (read-only)."""
+        return self._labels
 
     def close(self) -> None:
-        if self._pool is not None and self._pool_pid == os.getpid():
-            self._pool.shutdown(wait=False)
-        self._pool = None
+        """Nothing to release (the worker threads are shared); kept for ``with`` blocks."""
 
     def __enter__(self) -> MeshRenderer:
         return self
@@ -316,28 +364,33 @@ class MeshRenderer:
         depth = np.empty((NUM_VIEWS, dsz, dsz), np.float32)
         sem = np.empty((NUM_VIEWS, dsz, dsz), np.int32) if cfg.semantic else None
         c, s = math.cos(heading), math.sin(heading)
-        jobs = [(g, eye, c, s, rgb, depth, sem) for g in self._groups]
-        if len(jobs) == 1:
-            self._render_views(*jobs[0])
-        else:
-            for _ in self._workers().map(lambda job: self._render_views(*job), jobs):
-                pass
+        lit = self._lit_faces(eye) if self.lighting == "lambert_faces" else None
+        jobs = [(g, eye, c, s, lit, rgb, depth, sem) for g in self._groups]
+        with self._render_lock:
+            if len(jobs) == 1:
+                self._render_views(*jobs[0])
+            else:
+                for _ in _pool(len(jobs)).map(lambda job: self._render_views(*job), jobs):
+                    pass
         return Panorama(rgb=rgb, depth=depth, semantic=sem, labels=self._labels,
                         hfov_deg=cfg.hfov_deg, max_depth=cfg.max_depth)  # fmt: skip
 
     def _render_views(self, views: slice, eye: np.ndarray, c: float, s: float,
-                      rgb_out: np.ndarray, depth_out: np.ndarray,
+                      lit: np.ndarray | None, rgb_out: np.ndarray, depth_out: np.ndarray,
                       sem_out: np.ndarray | None) -> None:  # fmt: skip
+        """Trace, shade and resample a group of views, writing into the output arrays."""
         cfg = self.config
         t = self.trace_size
         rays = self._rays
         lo, hi = views.start * t * t, views.stop * t * t
         nv = views.stop - views.start
-        dirs = np.multiply(rays.a[lo:hi], np.float32(c))
-        dirs += rays.b[lo:hi] * np.float32(s)
-        dirs += rays.y[lo:hi]
-        origins = np.empty_like(dirs)
-        origins[:] = eye
+        dirs, origins = self._buffers[views.start]
+        x0, z0 = rays.x0[lo:hi], rays.z0[lo:hi]
+        cs, sn = np.float32(c), np.float32(s)
+        dirs[:, 0] = x0 * cs + z0 * sn
+        dirs[:, 2] = z0 * cs - x0 * sn
+        for k in range(3):  # per column: numpy's broadcast of a 3-vector is 5x slower
+            origins[:, k] = eye[k]
         res = self.caster.cast(origins, dirs)
         prim, tfar = res["primID"], res["tfar"]
         tt = np.where(prim >= 0, tfar, np.float32(0.0))
@@ -352,16 +405,29 @@ class MeshRenderer:
                 ids = ids[:, self._depth_index][:, :, self._depth_index]
             sem_out[views] = ids
         u, v = res["u"], res["v"]
-        if rays.select is not None:
-            pick = rays.select
-
-            def sub(a: np.ndarray) -> np.ndarray:
-                return np.take(a.reshape(nv, t * t, *a.shape[1:]), pick, axis=1).reshape(
-                    -1, *a.shape[1:])  # fmt: skip
-
-            prim, tt, u, v, dirs = sub(prim), sub(tt), sub(u), sub(v), sub(dirs)
+        to_trace = self._to_trace.get(views.start)
+        if to_trace is not None:
+            prim, tt = np.take(prim, to_trace), np.take(tt, to_trace)
+            if self._tex_ids is not None:
+                u, v = np.take(u, to_trace), np.take(v, to_trace)
         r = cfg.rgb_size
-        rgb_out[views] = self._shade(eye, dirs, tt, prim, u, v).reshape(nv, r, r, 3)
+        rgb_out[views] = self._shade(eye, dirs, to_trace, tt, prim, u, v, lit).reshape(
+            nv, r, r, 3)  # fmt: skip
+
+    def _lit_faces(self, eye: np.ndarray) -> np.ndarray:
+        """[F + 1, 3] lit colour (0..255) of every face seen from ``eye`` (last row: a miss).
+
+        A planar face is seen from one side only, so which side faces the camera (and is
+        lit) is one test per face.
+        """
+        n = self._normals
+        towards = np.einsum("ij,ij->i", n, self._centroids - eye) < 0  # normal faces the eye
+        nf = np.where(towards[:, None], n, -n)
+        light = (AMBIENT + SUN * np.maximum(nf @ SUN_DIRECTION, 0.0)
+                 + FILL * np.maximum(nf @ FILL_DIRECTION, 0.0))  # fmt: skip
+        out = np.zeros((len(n) + 1, 3), np.float32)
+        out[:-1] = self._table[:-1, :3] * light[:, None]
+        return out
 
     def _surface_colour(self, rows: np.ndarray, prim: np.ndarray, u: np.ndarray,
                         v: np.ndarray) -> np.ndarray:  # fmt: skip
@@ -387,11 +453,26 @@ class MeshRenderer:
             img[sel[ok]] *= texel
         return img
 
-    def _shade(self, eye: np.ndarray, dirs: np.ndarray, tt: np.ndarray, prim: np.ndarray,
-               u: np.ndarray, v: np.ndarray) -> np.ndarray:  # fmt: skip
+    def _shade(self, eye: np.ndarray, dirs: np.ndarray, to_trace: np.ndarray | None,
+               tt: np.ndarray, prim: np.ndarray, u: np.ndarray, v: np.ndarray,
+               lit: np.ndarray | None) -> np.ndarray:  # fmt: skip
+        """RGB 0..255 of the shading pixels; ``dirs`` are the trace's ray directions and
+        ``to_trace`` each shading pixel's row in them (None: the same pixels)."""
+        if lit is not None:  # "lambert_faces": colour x face light, then fog
+            img = np.take(lit, prim, axis=0)
+            light = np.minimum(tt, np.float32(10.0))
+            light *= np.float32(-FOG)
+            light += np.float32(1.0)
+            self._apply_hook(light, eye, dirs, to_trace, tt, prim)
+            img *= light[:, None]
+            np.clip(img, 0.0, 255.0, out=img)
+            return img.astype(np.uint8)
         rows = np.take(self._table, prim, axis=0)
         img = self._surface_colour(rows, prim, u, v)
         if self.lighting == "lambert":
+            if to_trace is not None:
+                dirs = np.take(dirs, to_trace, axis=0)
+                to_trace = None
             # the ray meets a face's front when it runs against the face's normal
             dn = rows[:, 5] * dirs[:, 0]
             dn += rows[:, 6] * dirs[:, 1]
@@ -400,15 +481,24 @@ class MeshRenderer:
             light *= 1.0 - np.float32(FOG) * np.minimum(tt, np.float32(10.0))
         else:
             light = np.ones(len(prim), np.float32)
-        if self._hook is not None:
-            hit = np.flatnonzero(prim >= 0)
-            if len(hit):
-                pts = eye + np.take(dirs, hit, axis=0) * np.take(tt, hit)[:, None]
-                light[hit] *= self._hook(np.take(prim, hit), pts)
+        self._apply_hook(light, eye, dirs, to_trace, tt, prim)
         img *= light[:, None]
         np.clip(img, 0.0, 255.0, out=img)
         img += 0.5
         return img.astype(np.uint8)
+
+    def _apply_hook(self, light: np.ndarray, eye: np.ndarray, dirs: np.ndarray,
+                    to_trace: np.ndarray | None, tt: np.ndarray,
+                    prim: np.ndarray) -> None:  # fmt: skip
+        """Scale ``light`` in place by the surface hook's factor at its faces' hits."""
+        if self._hook is None:
+            return
+        on = prim >= 0 if self._hook_faces is None else np.take(self._hook_faces, prim)
+        hit = np.flatnonzero(on)
+        if len(hit):
+            rows = hit if to_trace is None else np.take(to_trace, hit)
+            pts = eye + np.take(dirs, rows, axis=0) * np.take(tt, hit)[:, None]
+            light[hit] *= self._hook(np.take(prim, hit), pts)
 
 
 __all__ = [

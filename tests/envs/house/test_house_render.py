@@ -12,13 +12,14 @@ from himemvln.core import ObjectLabel, Panorama
 from himemvln.envs.house.generate import generate_house
 from himemvln.envs.house.mesh import build_mesh
 from himemvln.envs.house.navgrid import NavGrid
-from himemvln.envs.house.render import CameraConfig, PanoramaRenderer
+from himemvln.envs.house.surfaces import house_renderer
+from himemvln.envs.raycast import CameraConfig
 
 SMALL = CameraConfig(rgb_size=48, depth_size=64)
 
 
 def render(spec, position, heading=0.0, config=SMALL) -> tuple[Panorama, dict]:
-    with PanoramaRenderer(build_mesh(spec), config) as r:
+    with house_renderer(build_mesh(spec), config) as r:
         return r.render(position, heading), r.labels
 
 
@@ -133,7 +134,7 @@ def test_same_seed_same_panorama_bytes() -> None:
     assert pa.semantic is not None and pb.semantic is not None
     assert pa.semantic.tobytes() == pb.semantic.tobytes()
     # and a renderer gives the same bytes on every call, with one thread or two
-    with PanoramaRenderer(build_mesh(a), CameraConfig(48, 64, threads=1)) as one:
+    with house_renderer(build_mesh(a), CameraConfig(48, 64, threads=1)) as one:
         p1 = one.render(p, 1.1)
     assert p1.rgb.tobytes() == pa.rgb.tobytes() and p1.depth.tobytes() == pa.depth.tobytes()
 

@@ -3,7 +3,8 @@
 - ``generate_house(seed)`` -> :class:`HouseSpec` (``spec.py``; JSON round-trips exactly);
 - ``NavGrid(spec)``: occupancy grid, geodesic fields, shortest paths (``navgrid.py``);
 - ``build_mesh(spec)`` / ``export_glb(spec, path)`` (``mesh.py``);
-- ``PanoramaRenderer(mesh, CameraConfig())`` (``render.py``);
+- ``house_renderer(mesh, CameraConfig())``: the shared renderer (``envs/raycast.py``) with the
+  house's patterns and lighting (``surfaces.py``);
 - ``HouseEnv(spec_provider, HouseEnvConfig())``, the ``NavEnv`` adapter, with
   ``house_spec_provider(dir)`` reading ``<dir>/<house_id>.json`` (``env.py``).
 
@@ -30,7 +31,7 @@ from himemvln.envs.house.spec import (
 _LAZY = {
     "HouseEnv": "env", "HouseEnvConfig": "env", "house_spec_provider": "env",
     "HouseMesh": "mesh", "build_mesh": "mesh", "export_glb": "mesh", "load_glb": "mesh",
-    "CameraConfig": "render", "PanoramaRenderer": "render",
+    "CameraConfig": "surfaces", "house_renderer": "surfaces",
 }  # fmt: skip
 
 
@@ -42,7 +43,7 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "CameraConfig", "DoorSpec", "GeodesicField", "HouseEnv", "HouseEnvConfig", "HouseMesh",
-    "HouseSpec", "Material", "NavGrid", "ObjectSpec", "PanoramaRenderer", "RoomSpec",
-    "build_mesh", "export_glb", "generate_house", "house_spec_provider", "load_glb",
+    "HouseSpec", "Material", "NavGrid", "ObjectSpec", "RoomSpec", "build_mesh",
+    "export_glb", "generate_house", "house_renderer", "house_spec_provider", "load_glb",
     "load_spec", "path_length", "save_spec",
 ]  # fmt: skip

@@ -43,8 +43,9 @@ from himemvln.core import (
 from himemvln.envs.grid import walk
 from himemvln.envs.house.mesh import build_mesh
 from himemvln.envs.house.navgrid import GeodesicField, NavGrid
-from himemvln.envs.house.render import CameraConfig, PanoramaRenderer
 from himemvln.envs.house.spec import HouseSpec
+from himemvln.envs.house.surfaces import house_renderer
+from himemvln.envs.raycast import CameraConfig
 from himemvln.errors import EnvError, HiMemVLNError
 
 SCENE_PREFIX = "house/"
@@ -131,7 +132,7 @@ class HouseScene:
     def __init__(self, spec: HouseSpec, config: HouseEnvConfig) -> None:
         self.spec = spec
         self.mesh = build_mesh(spec)
-        self.renderer = PanoramaRenderer(self.mesh, config.camera())
+        self.renderer = house_renderer(self.mesh, config.camera())
         self.grid = NavGrid(spec, agent_radius=config.agent_radius, cell=config.grid_cell)
 
     def close(self) -> None:

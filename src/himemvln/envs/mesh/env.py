@@ -152,7 +152,7 @@ class MeshScene:
 
     @property
     def labels(self) -> dict[int, ObjectLabel]:
-        return self.renderer.labels
+        return dict(self.renderer.labels)
 
     @property
     def layers(self) -> FloorLayers:
