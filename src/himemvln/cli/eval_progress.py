@@ -43,8 +43,13 @@ class EvalProgress:
         total = len(runner.selected_ids())
         done = total - len(pending)
         if done:
+            retried = sum(1 for e in pending if e.episode_id in runner.errored_before)
             self.console.print(
-                f"resuming {runner.out_dir}: {done} of {total} episodes already finished"
+                f"resuming {runner.out_dir}: {len(finished)} of {total} episodes already "
+                f"finished" + (f"; retrying {retried} errored" if retried else "")
+                + (f"; {done - len(finished)} errored kept (--no-retry-errors)"
+                   if done > len(finished) else ""),
+                soft_wrap=True,
             )
         for line in finished:
             self._account(line)
@@ -85,21 +90,30 @@ class EvalProgress:
             self.console.print(f"episode {line['episode_id']} done: running {self._stats()}")
 
     def print_result(self, outcome: Any) -> None:
+        from himemvln.eval.report import errored_line
         from himemvln.eval.trajectories import score_tables
 
         summary = outcome.summary
-        main, amnesia = score_tables(
-            outcome.report,
-            title=f"{summary['split']}: {summary['episodes']} episodes, "
-            f"protocol {summary['protocol']}",
-        )
-        self.out.print(main)
-        self.out.print(amnesia)
+        if outcome.report is not None:
+            main, amnesia = score_tables(
+                outcome.report,
+                title=f"{summary['split']}: {summary['episodes']} episodes, "
+                f"protocol {summary['protocol']}",
+            )
+            self.out.print(main)
+            self.out.print(amnesia)
+        elif not summary["scored"]:
+            self.out.print(f"{summary['split']}: {summary['episodes']} of "
+                           f"{summary['episodes_selected']} episodes finished (an unscored "
+                           "split: no metrics)")  # fmt: skip
+        if outcome.predictions is not None:
+            self.out.print(f"leaderboard predictions: {outcome.predictions}")
+        errored = errored_line(summary)
+        if errored:
+            self.out.print(f"[bold red]{errored}[/bold red] See {outcome.out_dir}/run.log",
+                           highlight=False, soft_wrap=True)  # fmt: skip
         for warning in summary["warnings"]:  # after the table, where the eye lands
             self.out.print(f"[bold yellow]warning:[/bold yellow] {warning}", highlight=False)
-        errors = summary["errors"]["count"]
-        if errors:
-            self.out.print(f"[red]{errors} episode(s) failed[/red]: see {outcome.out_dir}/run.log")
         self.out.print(
             f"results in {outcome.out_dir}/ (report.md, summary.json, episodes.jsonl, plots/); "
             f"{outcome.new_episodes} new episode(s) in {outcome.wall_s:.1f} s"

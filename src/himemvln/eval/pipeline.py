@@ -100,7 +100,7 @@ def evaluate(
             write_episode_plots(out_dir / "plots", lines, dataset, config, report)
     elif not summary["scored"] and summary["complete"]:
         predictions = write_predictions(out_dir / PREDICTIONS_FILE, lines, dataset.episodes)
-    return EvalOutcome(out_dir, summary, report, len(todo), wall, stopped_by, predictions)
+    return EvalOutcome(out_dir, summary, report, runner.ran, wall, stopped_by, predictions)
 
 
 def _negotiate(config: EvalConfig) -> tuple[EvalConfig, Any]:

@@ -73,53 +73,103 @@ def llm_use_md(llm: Mapping[str, Any]) -> str:
     )
 
 
+def errored_line(summary: Mapping[str, Any]) -> str | None:
+    """'N episodes errored (not scored) ...': the line after the table and atop report.md."""
+    count = summary["episodes_errored"]
+    pending = summary["episodes_pending"]
+    if not count and not summary.get("stopped_by"):
+        return None
+    text = (
+        f"{count} episode{'s' if count != 1 else ''} errored (not scored; rerun the same "
+        "command to retry them)"
+    )
+    if pending:
+        text += f", {pending} pending"
+    if summary.get("stopped_by"):
+        text += f". The circuit breaker stopped the run: {summary['stopped_by']}"
+    return text + "."
+
+
+def _status(summary: Mapping[str, Any]) -> str:
+    if summary["complete"]:
+        return "complete"
+    return "incomplete: resume with the same command"
+
+
 def write_report(
     path: Path,
     summary: dict[str, Any],
-    report: ScoreReport,
+    report: ScoreReport | None,
     lines: Sequence[dict[str, Any]],
     title: str,
+    errored: Mapping[str, dict[str, Any]] | None = None,
 ) -> None:
+    """``report.md``; ``report`` is None when nothing is scored (an unscored split, or no
+    episode finished)."""
     protocol = summary["protocol"]
-    metrics = summary["metrics"][protocol]
+    parts = [f"# {title}", ""]
+    warning = errored_line(summary)
+    if warning:
+        parts += [f"**{warning}**", ""]
+    for llm_warning in summary["warnings"]:  # the fallback share (summary.llm_warnings)
+        parts += [f"**Warning: {llm_warning}.**", ""]
+    parts += [
+        f"Split `{summary['split']}`, {summary['episodes']} of {summary['episodes_selected']} "
+        f"episodes finished ({_status(summary)}), protocol `{protocol}` (SR needs "
+        f"{'STOP and ' if protocol == 'vlnce' else ''}NE {'<' if protocol == 'vlnce' else '≤'} "
+        "3 m).",
+        "",
+    ]
+    if report is not None and summary["metrics"]:
+        parts += _scored_sections(summary, report)
+    elif not summary.get("scored", True):
+        parts += ["An unscored (leaderboard) split: no metrics; the predictions file is what "
+                  "the leaderboard scores.", ""]  # fmt: skip
+    parts += _llm_section(summary)
+    parts += _errored_section(errored or {})
+    path.write_text("\n".join(parts) + "\n", encoding="utf-8")
+
+
+def _scored_sections(summary: Mapping[str, Any], report: ScoreReport) -> list[str]:
+    protocol = summary["protocol"]
     other = "opennav" if protocol == "vlnce" else "vlnce"
-    llm = summary["llm"]
-    errors = {str(line["episode_id"]): line["error"] for line in lines if line.get("error")}
+    metrics = summary["metrics"][protocol]
     parts = [
-        f"# {title}",
-        "",
-        *[f"**Warning: {w}.**\n" for w in summary["warnings"]],
-        f"Split `{summary['split']}`, {summary['episodes']} episodes "
-        f"({'complete' if summary['complete'] else 'incomplete: resume with the same command'}), "
-        f"protocol `{protocol}` (SR needs {'STOP and ' if protocol == 'vlnce' else ''}"
-        f"NE {'<' if protocol == 'vlnce' else '≤'} 3 m).",
-        "",
         metrics_table_md([(protocol, metrics), (other, summary["metrics"][other])]),
         "",
         "## Navigation amnesia",
         "",
         amnesia_table_md([(protocol, metrics)]),
         "",
-        "## LLM use",
-        "",
-        llm_use_md(llm) + " Fallbacks: "
-        + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["fallbacks"].items())
-        + f". Errors: {summary['errors']['count']}.",
-        "",
+    ]
+    parts += [
         "## Episodes",
         "",
-        "| episode | SR | NE (m) | SPL (%) | nDTW (%) | TL (m) | steps | note |",
-        "|---|---:|---:|---:|---:|---:|---:|---|",
+        "| episode | SR | NE (m) | SPL (%) | nDTW (%) | TL (m) | steps |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for eid, m in report.per_episode.items():
-        note = ""
-        if eid in errors:
-            note = f"error: {errors[eid]['type']}: {errors[eid]['message'][:80]}"
         parts.append(
             f"| {eid} | {m.SR:.0f} | {m.NE:.2f} | {_pct(m.SPL)} | {_pct(m.nDTW)} | {m.TL:.2f} | "
-            f"{m.steps} | {note} |"
+            f"{m.steps} |"
         )
-    path.write_text("\n".join(parts) + "\n", encoding="utf-8")
+    return [*parts, ""]
+
+
+def _llm_section(summary: Mapping[str, Any]) -> list[str]:
+    fallbacks = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["fallbacks"].items())
+    return ["## LLM use", "", f"{llm_use_md(summary['llm'])} Fallbacks: {fallbacks}.", ""]
+
+
+def _errored_section(errored: Mapping[str, dict[str, Any]]) -> list[str]:
+    if not errored:
+        return []
+    parts = ["## Errored episodes (not scored)", "", "| episode | error | digest |", "|---|---|---|"]
+    for eid, line in errored.items():
+        error = line["error"]
+        message = " ".join(str(error["message"]).split())[:120].replace("|", "\\|")
+        parts.append(f"| {eid} | {error['type']}: {message} | {error.get('traceback_digest', '')} |")
+    return [*parts, ""]
 
 
 def write_vlnce_stats(out_dir: Path, split: str, report: ScoreReport) -> tuple[Path, Path]:

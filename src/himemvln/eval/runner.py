@@ -182,6 +182,7 @@ class EvalRunner:
         self.provenance = provenance
         self.results_path = out_dir / "episodes.jsonl"
         self.tripped: BreakerTrip | None = None
+        self.ran = 0  # episodes that ended in this invocation (finished or errored)
         self.errored_before: set[str] = set()  # errored episodes the folder held at start
         self._by_id = {e.episode_id: e for e in dataset.episodes}
 
@@ -283,6 +284,7 @@ class EvalRunner:
                         finished[eid] = line
                         errored.pop(eid, None)
                     writer.write(line)
+                    self.ran += 1
                     if on_result is not None:
                         on_result(line)
                     self.tripped = self._breaker(line, in_a_row)
@@ -299,11 +301,11 @@ class EvalRunner:
         error = line["error"]
         cause = f"{error['type']}: {error['message']}"
         if error.get("fatal"):
-            return BreakerTrip(f"stopped at once: {cause} (retrying cannot fix this)", in_a_row)
+            return BreakerTrip(f"{cause} (retrying cannot fix this)", in_a_row)
         limit = self.config.run.max_consecutive_errors
         if limit and in_a_row >= limit:
-            return BreakerTrip(f"stopped after {in_a_row} errored episodes in a row; the last: "
-                               f"{cause}", in_a_row)  # fmt: skip
+            return BreakerTrip(f"{in_a_row} errored episodes in a row (the last: {cause})",
+                               in_a_row)  # fmt: skip
         return None
 
     def line_metrics(self, line: dict[str, Any]) -> dict[str, dict[str, float | None]] | None:

@@ -103,6 +103,19 @@ def step_timings(lines: Sequence[dict[str, Any]]) -> dict[str, float]:
     return {key: value / count for key, value in sorted(sums.items())} if count else {}
 
 
+def error_counts(errored: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
+    """Errored episodes (not scored): how many, which, and by cause (type and traceback
+    digest), so one failing component shows as one cause."""
+    causes: dict[str, dict[str, Any]] = {}
+    for eid, line in sorted(errored.items()):
+        error = line["error"]
+        key = f"{error['type']} {error.get('traceback_digest', '')}".strip()
+        cause = causes.setdefault(key, {"type": error["type"], "message": error["message"],
+                                        "episodes": []})  # fmt: skip
+        cause["episodes"].append(eid)
+    return {"count": len(errored), "episodes": sorted(errored), "causes": list(causes.values())}
+
+
 def build_summary(
     lines: Sequence[dict[str, Any]],
     dataset: EvalDataset,
@@ -110,24 +123,33 @@ def build_summary(
     protocol: Protocol,
     fingerprint: str,
     selected: int,
+    errored: Mapping[str, dict[str, Any]] | None = None,
+    stopped_by: str | None = None,
 ) -> dict[str, Any]:
-    reports = {p: score_lines(lines, dataset, p) for p in PROTOCOLS}
-    main = reports[protocol].to_json()["metrics"]
-    errors = [str(line["episode_id"]) for line in lines if line.get("error")]
+    """The aggregate of the finished (scored) ``lines``; ``errored`` episodes are counted,
+    never scored; the run is ``complete`` when every selected episode finished."""
+    errored = errored or {}
+    scored = bool(lines) and all(e.goals for e in dataset.episodes)
+    reports = {p: score_lines(lines, dataset, p) for p in PROTOCOLS} if scored else {}
+    metrics = {p: r.to_json()["metrics"] for p, r in reports.items()} or None
     wall = sum(float(line.get("wall_s", 0.0)) for line in lines)
     return {
         "split": dataset.name,
         "protocol": protocol,
         "episodes": len(lines),
         "episodes_selected": selected,
+        "episodes_errored": len(errored),
+        "episodes_pending": selected - len(lines) - len(errored),
         "complete": len(lines) >= selected,
+        "stopped_by": stopped_by,
+        "scored": all(e.goals for e in dataset.episodes),
         "config_fingerprint": fingerprint,
-        "metrics": {p: reports[p].to_json()["metrics"] for p in PROTOCOLS},
-        "amnesia": {k: main[k] for k in AMNESIA_KEYS},
+        "metrics": metrics,
+        "amnesia": {k: metrics[protocol][k] for k in AMNESIA_KEYS} if metrics else None,
         "llm": llm_usage(lines),
         "fallbacks": fallback_counts(lines),
         "warnings": llm_warnings(llm_usage(lines)),
-        "errors": {"count": len(errors), "episodes": sorted(errors)},
+        "errors": error_counts(errored),
         "timing": {
             "episode_wall_s_total": wall,
             "episode_wall_s_mean": wall / len(lines) if lines else 0.0,
