@@ -7,7 +7,6 @@ image encoder is loaded and a step takes a fraction of a second.
 from __future__ import annotations
 
 import contextlib
-import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -37,35 +36,16 @@ def panorama() -> Panorama:
 
 
 @pytest.fixture(scope="session")
-def shared_agents(agent_config: EvalConfig) -> Callable[[], Any]:
-    """An agent factory that reuses built agents across servers (building one takes seconds)."""
-    from himemvln.serve.agents import build_served_agent
+def shared_models(agent_config: EvalConfig) -> Any:
+    """One set of models for every server of the run (loading MiniLM takes seconds)."""
+    from himemvln.serve.agents import SharedModels
 
-    built: list[Any] = []
-    lock = threading.Lock()
-    handed = [0]
-
-    def factory() -> Any:
-        with lock:
-            i = handed[0]
-            handed[0] += 1
-            if i < len(built):
-                return built[i]
-        agent = build_served_agent(agent_config)
-        with lock:
-            built.append(agent)
-        return agent
-
-    def reset() -> None:
-        handed[0] = 0
-
-    factory.reset = reset  # type: ignore[attr-defined]
-    return factory
+    return SharedModels.load(agent_config)
 
 
 @pytest.fixture
 def serve(
-    tmp_path: Path, agent_config: EvalConfig, shared_agents: Any
+    tmp_path: Path, agent_config: EvalConfig, shared_models: Any
 ) -> Callable[..., contextlib.AbstractContextManager[str]]:
     """``with serve(**settings) as url:`` runs a server (logs under tmp_path/logs)."""
     from himemvln.serve.app import create_app
@@ -73,11 +53,12 @@ def serve(
     from himemvln.serve.testing import running_server
 
     @contextlib.contextmanager
-    def run(agent_factory: Any = None, **overrides: Any) -> Iterator[str]:
-        shared_agents.reset()
+    def run(agents: Any = None, agent_factory: Any = None, **overrides: Any) -> Iterator[str]:
         options: dict[str, Any] = {"log_dir": tmp_path / "logs", "agent": agent_config}
         options.update(overrides)
-        app = create_app(ServeSettings(**options), agent_factory=agent_factory or shared_agents)
+        if agents is None and agent_factory is None:
+            agents = shared_models
+        app = create_app(ServeSettings(**options), agents=agents, agent_factory=agent_factory)
         with running_server(app) as url:
             yield url
 

@@ -234,14 +234,29 @@ class _SlowNavigator:
         assert self.release.wait(30), "the test never released the navigator"
         return self.inner.decide(step)
 
+    def __deepcopy__(self, memo: dict[int, Any]) -> _SlowNavigator:
+        return self  # checkpoints share the test double (its events are the test's)
 
-def test_concurrent_step_gets_409(serve: Any, panorama: Panorama, agent_config: Any) -> None:
-    from himemvln.serve.agents import build_served_agent
 
-    agent = build_served_agent(agent_config)
+class _OneAgent:
+    """An agent source handing out one prepared agent (checkpoints as the server's)."""
+
+    def __init__(self, models: Any, agent: Any) -> None:
+        self.models, self.agent = models, agent
+
+    def new_agent(self) -> Any:
+        return self.agent
+
+    def checkpoint(self, agent: Any) -> Any:
+        return self.models.checkpoint(agent)
+
+
+def test_concurrent_step_gets_409(serve: Any, panorama: Panorama, shared_models: Any) -> None:
+    agent = shared_models.new_agent()
     slow = _SlowNavigator(agent.navigator)
     agent.navigator = slow
-    with serve(agent_factory=lambda: agent) as url, httpx.Client(base_url=url, timeout=60) as http:
+    agents = _OneAgent(shared_models, agent)
+    with serve(agents=agents) as url, httpx.Client(base_url=url, timeout=60) as http:
         eid = _episode(http)
         step_url = f"/v1/episodes/{eid}/step"
         body = panorama_npz(panorama)

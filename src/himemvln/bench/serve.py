@@ -14,6 +14,15 @@ The target (<= 30 ms) is held against ``http`` + ``reply``: all the server adds 
 The images are smooth gradients with camera-like noise, which compress about as real frames
 do (flat synthetic colours would flatter the compressed forms). Medians of ``--repeats``
 after warm-up, wall-clock; the load average is printed, since a shared machine reads slower.
+
+``--concurrent N`` measures the server under load instead: ``himemvln serve`` (the real agent
+of ``--config``/``--set``, its models shared by all sessions) runs in a subprocess; N episodes
+(demo-scene panoramas, NPZ with float32 depth and semantics as ``drive`` sends) are first
+served one at a time, then all N at once over loopback. It prints p50/p95 of the server's own
+work per step (``timings.server_ms``: everything but receiving the body and the agent) and
+of the agent's time, the errors, whether every concurrent reply equals the same episode's
+reply served alone, and the server process's peak RSS (``VmHWM``). Targets: 0 errors, all
+replies identical, peak RSS <= 1.5 GB, server p95 <= 30 ms.
 """
 
 from __future__ import annotations
@@ -45,6 +54,13 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--repeats", type=int, default=20, help="timed runs per figure")
     parser.add_argument("--no-http", action="store_true", help="skip the uvicorn round trips")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--concurrent", type=int, default=0, metavar="N",
+                        help="drive N episodes at once through a 'himemvln serve' subprocess "
+                        "(the real agent) and print server/agent p50/p95, errors, peak RSS")  # fmt: skip
+    parser.add_argument("--steps", type=int, default=6, help="--concurrent: steps per episode")
+    parser.add_argument("--config", type=Path, help="--concurrent: the served agent's YAML")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="--concurrent: override an agent config key")  # fmt: skip
     parser.set_defaults(func=run)
 
 
@@ -70,19 +86,22 @@ def bench_panorama(rgb_size: int = 224, depth_size: int = 256, seed: int = 0) ->
     return Panorama(rgb=rgb, depth=depth, semantic=semantic, labels=labels)
 
 
-def payload(panorama: Any, form: str) -> tuple[bytes, dict[str, str] | None, Any]:
-    """(body, headers) for an NPZ form, or (b"", None, files) for the multipart one."""
+def payload(panorama: Any, form: str) -> tuple[bytes, str]:
+    """(body, content type) of a step in one wire form."""
     from himemvln.serve.client import panorama_files, panorama_npz
 
     if form == "images":
-        return b"", None, panorama_files(panorama)
+        import httpx
+
+        request = httpx.Request("POST", "http://bench/", files=panorama_files(panorama))
+        return request.read(), request.headers["content-type"]
     body = panorama_npz(
         panorama,
         depth_format="float32" if form == "npz-float32-semantic" else "uint16",
         send_semantics=form == "npz-float32-semantic",
         compress=form == "npz-uint16-zip",
     )
-    return body, {"Content-Type": "application/x-npz"}, None
+    return body, "application/x-npz"
 
 
 class StubAgent:
@@ -145,17 +164,11 @@ def _timed(fn: Any, repeats: int, warmup: int = 2) -> dict[str, float]:
 
 
 def measure_decode(panorama: Any, form: str, repeats: int) -> dict[str, float]:
-    from himemvln.serve.app import _decode, _Payload
-    from himemvln.serve.codec import CodecLimits
+    from himemvln.serve.payload import StepLimits, decode_step_body
 
-    body, _, files = payload(panorama, form)
-    if files is None:
-        item = _Payload(npz=body)
-    else:
-        rgb = [f[1][1] for f in files if f[0] == "rgb"]
-        item = _Payload(rgb=rgb, depth=[f[1][1] for f in files if f[0] == "depth"])
-    limits = CodecLimits()
-    return _timed(lambda: _decode(item, limits, time.perf_counter(), 0.0), repeats)
+    body, content_type = payload(panorama, form)
+    limits = StepLimits()
+    return _timed(lambda: decode_step_body(body, content_type, limits), repeats)
 
 
 def measure_reply(repeats: int) -> dict[str, float]:
@@ -190,17 +203,15 @@ def measure_http(
 
             with httpx.Client(base_url=url, timeout=60.0) as http:
                 for form in forms:
-                    body, headers, files = payload(panorama, form)
+                    body, content_type = payload(panorama, form)
+                    headers = {"Content-Type": content_type}
                     server, read, trip = [], [], []
                     for i in range(repeats + 2):
                         if i % 12 == 0:  # a fresh episode before the step limit (15)
                             eid = http.post("/v1/episodes", json={"instruction": "go"}).json()
                             eid = eid["episode_id"]
                         t0 = time.perf_counter()
-                        if files is None:
-                            r = http.post(f"/v1/episodes/{eid}/step", content=body, headers=headers)
-                        else:
-                            r = http.post(f"/v1/episodes/{eid}/step", files=files)
+                        r = http.post(f"/v1/episodes/{eid}/step", content=body, headers=headers)
                         elapsed = (time.perf_counter() - t0) * 1000.0
                         r.raise_for_status()
                         if i >= 2:
@@ -225,15 +236,18 @@ def run(args: argparse.Namespace) -> int:
 
     if args.repeats < 1:
         raise ConfigError("bench serve: --repeats must be >= 1")
+    if args.concurrent:
+        from himemvln.bench.serve_load import run_load
+
+        return run_load(args)
     console = Console(stderr=True)
     pano = bench_panorama(args.rgb_size, args.depth_size)
     rows = []
     with console.status("decode + validate"):
         reply = measure_reply(args.repeats)
         for form in FORMS:
-            body, _, files = payload(pano, form)
-            size = len(body) if files is None else sum(len(f[1][1]) for f in files)
-            rows.append({"form": form, "bytes": size,
+            body, _ = payload(pano, form)
+            rows.append({"form": form, "bytes": len(body),
                          "decode": measure_decode(pano, form, args.repeats)})  # fmt: skip
     if not args.no_http:
         with console.status("HTTP round trips (uvicorn on loopback)"):

@@ -33,7 +33,21 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-request-mb", type=float, default=32.0,
                    help="largest request body, MiB (default 32)")  # fmt: skip
     p.add_argument("--max-episodes", type=int, default=8,
-                   help="live episodes at once, one agent each (default 8)")  # fmt: skip
+                   help="live episodes at once; they share one set of models (default 8)")  # fmt: skip
+    p.add_argument("--header-timeout", type=float, default=10.0, metavar="S",
+                   help="close a connection whose request line and headers take over S s "
+                   "(default 10)")  # fmt: skip
+    p.add_argument("--body-timeout", type=float, default=15.0, metavar="S",
+                   help="answer 408 when a request body pauses over S s (default 15)")  # fmt: skip
+    p.add_argument("--keep-alive-timeout", type=float, default=5.0, metavar="S",
+                   help="close an idle keep-alive connection after S s (default 5)")  # fmt: skip
+    p.add_argument("--max-connections", type=int, default=64,
+                   help="open connections at once; more get 503 (default 64)")  # fmt: skip
+    p.add_argument("--max-concurrent-steps", type=int, metavar="N",
+                   help="agents deciding at once, other steps queue (default: CPU cores)")  # fmt: skip
+    p.add_argument("--allow-host", dest="allowed_hosts", action="append", metavar="NAME",
+                   help="a Host header value to accept (repeatable; default: loopback names "
+                   "without a token, any with one)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -52,6 +66,12 @@ def settings_from_args(args: argparse.Namespace) -> Any:
             idle_timeout_s=args.idle_timeout,
             max_request_bytes=int(args.max_request_mb * MIB),
             max_episodes=args.max_episodes,
+            header_timeout_s=args.header_timeout,
+            body_timeout_s=args.body_timeout,
+            keep_alive_timeout_s=args.keep_alive_timeout,
+            max_connections=args.max_connections,
+            max_concurrent_steps=args.max_concurrent_steps,
+            allowed_hosts=tuple(args.allowed_hosts) if args.allowed_hosts else None,
             agent=config,
         )
     except ValueError as exc:  # pydantic's ValidationError is a ValueError
@@ -65,11 +85,12 @@ def run(args: argparse.Namespace) -> int:
         import uvicorn
 
         from himemvln.serve.app import create_app
+        from himemvln.serve.server import uvicorn_config
     except ImportError as exc:
         raise MissingExtraError("himemvln serve", "pip install 'himemvln[serve]'") from exc
     settings = settings_from_args(args)
     app = create_app(settings)  # refuses to start without a token off loopback
     log.warning("serving on http://%s:%d (docs at /docs), logs in %s", settings.host,
                 settings.port, settings.log_dir)  # fmt: skip
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+    uvicorn.Server(uvicorn_config(app, settings)).run()
     return 0

@@ -9,10 +9,13 @@ Endpoints (all under ``/v1`` need the bearer token when one is configured)::
     DELETE /v1/episodes/{id}             end it (the log stays unless ?purge=true)
     GET    /health
 
-A step is validated completely — body size, NPZ members, image decoding, view count, sizes,
-dtypes, depth range, metadata — before the agent sees it, so a refused request leaves the
-episode exactly as it was. Decoding and the agent's decision run in worker threads, off the
-event loop.
+The :mod:`~himemvln.serve.guard` middleware checks the Host, the token, the content type and
+the declared length before a byte of a body is read, then reads the body (size cap, read
+timeout). The routes parse and decode in worker threads, off the event loop, and a step
+takes its episode's lock only once its panorama is validated: a refused request leaves the
+episode exactly as it was, and a step either commits everything or nothing (see
+:mod:`~himemvln.serve.sessions`). Every error, including an unexpected one, is the JSON
+``{detail, code}`` body.
 """
 
 from __future__ import annotations
@@ -22,30 +25,21 @@ import contextlib
 import logging
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
-from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, FastAPI, Query, Request
 from fastapi import Path as PathParam
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from himemvln import __version__
-from himemvln.core import ObjectLabel
 from himemvln.serve import auth
-from himemvln.serve.codec import (
-    CodecLimits,
-    PayloadError,
-    RawPanorama,
-    build_panorama,
-    decode_npz,
-    decode_view_images,
-)
+from himemvln.serve.codec import CodecLimits, PayloadError
+from himemvln.serve.guard import BODY_TIMES_KEY, GuardSettings, RequestGuard, allowed_hosts
 from himemvln.serve.models import (
     EPISODE_ID_PATTERN,
     CreateEpisodeRequest,
@@ -56,11 +50,14 @@ from himemvln.serve.models import (
     ExecutedRequest,
     ExecutedResponse,
     Health,
-    StepMeta,
     StepResponse,
 )
+from himemvln.serve.multipart import MultipartLimits
+from himemvln.serve.payload import StepLimits, decode_step_body
 from himemvln.serve.sessions import (
     AgentFactory,
+    AgentSource,
+    FactoryAgents,
     SessionConfig,
     SessionError,
     SessionManager,
@@ -70,9 +67,9 @@ from himemvln.serve.settings import ServeSettings
 
 log = logging.getLogger(__name__)
 
-NPZ_CONTENT_TYPES = frozenset({"application/x-npz", "application/npz", "application/octet-stream"})
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
-    code: {"model": ErrorBody} for code in (400, 401, 404, 409, 413, 415, 422, 500, 502, 503)
+    code: {"model": ErrorBody}
+    for code in (400, 401, 404, 408, 409, 413, 415, 422, 500, 502, 503)
 }
 STEP_BODY = {
     "requestBody": {
@@ -104,7 +101,7 @@ STEP_BODY = {
 }  # fmt: skip
 
 
-# Declared for OpenAPI (the "Authorize" button of /docs); the check itself is auth.bearer_matches.
+# Declared for OpenAPI (the "Authorize" button of /docs); the check itself is the guard's.
 _BEARER = HTTPBearer(auto_error=False, description="the token in $HIMEMVLN_SERVE_TOKEN")
 
 
@@ -114,182 +111,66 @@ class ApiError(Exception):
         self.status, self.code, self.detail = status, code, detail
 
 
-# -- request body size ------------------------------------------------------------------------
-class BodyLimitMiddleware:
-    """413 for a body over ``max_bytes``, announced (Content-Length) or streamed (chunked).
-
-    The body is read and discarded up to ``4 * max_bytes`` before answering, so a client that
-    writes its whole request before reading the reply sees the 413 instead of a reset.
-    """
-
-    def __init__(self, app: Any, max_bytes: int) -> None:
-        self.app = app
-        self.max_bytes = max_bytes
-
-    def _message(self, size: int | None) -> str:
-        got = f"{size:,} bytes" if size is not None else "a larger body"
-        return (
-            f"request body is {got}, over the server's limit of {self.max_bytes:,} bytes; "
-            "send smaller images (JPEG colour, uint16 depth) or raise --max-request-mb"
-        )
-
-    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        length = dict(scope.get("headers") or []).get(b"content-length")
-        announced = int(length) if length is not None and length.isdigit() else None
-        if announced is not None and announced > self.max_bytes:
-            await self._drain(receive, 0)
-            await _send_error(send, 413, "too_large", self._message(announced))
-            return
-        received = 0
-
-        async def limited() -> dict[str, Any]:
-            nonlocal received
-            message: dict[str, Any] = await receive()
-            if message["type"] == "http.request":
-                received += len(message.get("body", b""))
-                if received > self.max_bytes:
-                    if message.get("more_body", False):
-                        await self._drain(receive, received)
-                    raise StarletteHTTPException(413, self._message(None))
-            return message
-
-        await self.app(scope, limited, send)
-
-    async def _drain(self, receive: Any, already: int) -> None:
-        total = already
-        while total <= 4 * self.max_bytes:
-            message = await receive()
-            if message["type"] != "http.request":
-                return
-            total += len(message.get("body", b""))
-            if not message.get("more_body", False):
-                return
+def _json_body(model: type[BaseModel]) -> dict[str, Any]:
+    """OpenAPI of a JSON body the route parses itself (in a worker thread)."""
+    schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+    schema.pop("$defs", None)
+    return {"requestBody": {"required": True,
+                            "content": {"application/json": {"schema": schema}}}}  # fmt: skip
 
 
-async def _send_error(send: Any, status: int, code: str, detail: str) -> None:
-    response = JSONResponse({"detail": detail, "code": code}, status_code=status)
-    await response({"type": "http"}, _no_receive, send)
+Model = TypeVar("Model", bound=BaseModel)
 
 
-async def _no_receive() -> dict[str, Any]:  # pragma: no cover - a JSONResponse never reads
-    return {"type": "http.disconnect"}
-
-
-# -- the step payload ---------------------------------------------------------------------------
-@dataclass
-class _Payload:
-    npz: bytes | None = None
-    rgb: list[bytes] | None = None
-    depth: list[bytes] | None = None
-    meta: str | None = None
-
-
-async def _read_payload(request: Request, max_bytes: int) -> _Payload:
-    """The step's parts (the body has been read: ``request.form`` parses the cached bytes)."""
-    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
-    if content_type in NPZ_CONTENT_TYPES:
-        return _Payload(npz=await request.body())
-    if content_type != "multipart/form-data":
-        raise ApiError(
-            415,
-            "unsupported_media_type",
-            f"content type {content_type or 'none'!r}: send application/x-npz (one NPZ) or "
-            "multipart/form-data (files rgb x12, depth x12, or panorama; field meta)",
-        )
-    async with request.form(max_files=32, max_fields=8, max_part_size=max_bytes) as form:
-        unknown = sorted(set(form.keys()) - {"rgb", "depth", "panorama", "meta"})
-        if unknown:
-            raise PayloadError(
-                f"unknown form fields {unknown}; expected rgb, depth, panorama, meta",
-                field=unknown[0],
-            )
-        meta = form.get("meta")
-        if meta is not None and not isinstance(meta, str):
-            meta = (await meta.read()).decode("utf-8", errors="replace")
-        panorama = form.get("panorama")
-        if panorama is not None:
-            if form.getlist("rgb") or form.getlist("depth"):
-                raise PayloadError(
-                    "send either the NPZ file 'panorama' or rgb/depth images", field="panorama"
-                )
-            return _Payload(npz=await _file_bytes(panorama, "panorama"), meta=meta)
-        rgb = [await _file_bytes(f, f"rgb[{k}]") for k, f in enumerate(form.getlist("rgb"))]
-        depth = [await _file_bytes(f, f"depth[{k}]") for k, f in enumerate(form.getlist("depth"))]
-        return _Payload(rgb=rgb, depth=depth, meta=meta)
-
-
-async def _file_bytes(item: UploadFile | str, field: str) -> bytes:
-    if isinstance(item, str):
-        raise PayloadError(f"{field}: a text field; it must be a file upload", field=field)
-    return await item.read()
-
-
-def _decode(payload: _Payload, limits: CodecLimits, received_at: float, read_s: float) -> StepInput:
-    """Everything about a step request, validated (runs in a worker thread)."""
-    t0 = time.perf_counter()
-    raw: RawPanorama
-    if payload.npz is not None:
-        raw = decode_npz(payload.npz, limits)
-    else:
-        raw = decode_view_images(payload.rgb or [], payload.depth or [], limits)
-    if raw.meta is not None and payload.meta is not None:
-        raise PayloadError("meta came twice (in the NPZ and as a form field)", field="meta")
-    meta = _parse_meta(raw.meta if raw.meta is not None else payload.meta)
-    labels = {k: ObjectLabel(v.category, v.room, v.instance) for k, v in meta.labels.items()}
-    panorama = build_panorama(raw, labels, limits)
-    return StepInput(panorama, meta, received_at, read_s, time.perf_counter() - t0)
-
-
-def _parse_meta(text: str | None) -> StepMeta:
-    if text is None or not text.strip():
-        return StepMeta()
+def _parse_json(model: type[Model], body: bytes) -> Model:
     try:
-        return StepMeta.model_validate_json(text)
+        return model.model_validate_json(body)
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or 'meta'}: {e['msg']}" for e in exc.errors()
-        )
-        raise PayloadError(f"meta: {problems}", field="meta") from None
+        errors = [{**e, "loc": ("body", *e["loc"])} for e in exc.errors(include_url=False)]
+        raise RequestValidationError(errors) from None
 
 
 # -- the app ------------------------------------------------------------------------------------
 def create_app(
     settings: ServeSettings | None = None,
     *,
+    agents: AgentSource | None = None,
     agent_factory: AgentFactory | None = None,
-    prebuild: bool = True,
 ) -> FastAPI:
     """The server. Raises ConfigError when it may not start (no token off loopback).
 
-    ``agent_factory`` builds one agent (default: the agent of ``settings.agent``, see
-    :mod:`himemvln.serve.agents`); tests inject slow or scripted ones. With ``prebuild`` one
-    agent is built here, so a bad configuration fails before the server listens.
+    ``agents`` gives each episode its agent (default: :class:`SharedModels` of
+    ``settings.agent``, loaded here, so a bad configuration fails before the server listens);
+    tests pass one, or a plain ``agent_factory`` (checkpoints are then deep copies).
     """
     settings = settings or ServeSettings()
     token = auth.resolve_token(settings.host, settings.token_env)
-    if agent_factory is None:
-        from himemvln.serve.agents import agent_factory as default_factory
+    if agents is None and agent_factory is not None:
+        agents = FactoryAgents(agent_factory)
+    if agents is None:
+        from himemvln.serve.agents import SharedModels
 
-        agent_factory = default_factory(settings.agent)
+        agents = SharedModels.load(settings.agent)
     manager = SessionManager(
-        agent_factory,
+        agents,
         SessionConfig(
             log_dir=settings.log_dir,
             idle_timeout_s=settings.idle_timeout_s,
             max_episodes=settings.max_episodes,
             max_decision_steps=settings.agent.env.max_decision_steps,
+            max_concurrent_steps=settings.decision_slots,
         ),
     )
-    if prebuild:
-        manager.prebuild(1)
-    limits = CodecLimits(
-        min_side=settings.min_image_side,
-        max_side=settings.max_image_side,
-        max_depth_m=settings.max_depth_m,
-        max_decoded_bytes=settings.max_decoded_bytes,
+    limits = StepLimits(
+        CodecLimits(
+            min_side=settings.min_image_side,
+            max_side=settings.max_image_side,
+            max_depth_m=settings.max_depth_m,
+            max_decoded_bytes=settings.max_decoded_bytes,
+            max_meta_chars=settings.max_meta_bytes,
+        ),
+        MultipartLimits(max_part_bytes=settings.max_part_bytes,
+                        max_meta_bytes=settings.max_meta_bytes),  # fmt: skip
     )
     app = FastAPI(
         title="HiMemVLN navigator server",
@@ -300,7 +181,14 @@ def create_app(
     )
     app.state.manager = manager
     app.state.settings = settings
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_request_bytes)  # type: ignore[arg-type]
+    guard = GuardSettings(
+        token=token,
+        allowed_hosts=allowed_hosts(settings.allowed_hosts, token),
+        max_json_bytes=settings.max_json_bytes,
+        max_step_bytes=settings.max_request_bytes,
+        body_timeout_s=settings.body_timeout_s,
+    )
+    app.add_middleware(RequestGuard, settings=guard)  # type: ignore[arg-type]
     _add_error_handlers(app)
     _add_routes(app, manager, settings, limits, _auth_dependency(token), token is not None)
     return app
@@ -329,6 +217,8 @@ def _lifespan(manager: SessionManager, idle_timeout_s: float) -> Any:
 
 
 def _auth_dependency(token: str | None) -> Callable[..., Awaitable[None]]:
+    """The token check again (the guard made it first); declares the scheme in OpenAPI."""
+
     async def check(
         request: Request,
         credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_BEARER)],
@@ -374,12 +264,18 @@ def _add_error_handlers(app: FastAPI) -> None:
         detail = "; ".join(f"{'.'.join(e['loc'])}: {e['msg']}" for e in errors)
         return _error(422, "invalid_request", detail, errors=errors)
 
+    @app.exception_handler(Exception)
+    async def unexpected(request: Request, exc: Exception) -> JSONResponse:
+        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        return _error(500, "internal_error",
+                      f"the server failed ({type(exc).__name__}); the request was not applied")  # fmt: skip
+
 
 def _add_routes(
     app: FastAPI,
     manager: SessionManager,
     settings: ServeSettings,
-    limits: CodecLimits,
+    limits: StepLimits,
     check_token: Callable[..., Awaitable[None]],
     auth_required: bool,
 ) -> None:
@@ -400,10 +296,17 @@ def _add_routes(
         )
 
     @app.post("/v1/episodes", response_model=CreateEpisodeResponse, status_code=201,
-              tags=["episodes"], **secured)  # fmt: skip
-    async def create_episode(body: CreateEpisodeRequest) -> CreateEpisodeResponse:
+              tags=["episodes"], openapi_extra=_json_body(CreateEpisodeRequest),
+              **secured)  # fmt: skip
+    async def create_episode(request: Request) -> CreateEpisodeResponse:
         """Start an episode from its instruction; the id is the server's."""
-        session = await run_in_threadpool(manager.create, body.instruction, body.settings)
+        body = await request.body()  # read by the guard already: in memory
+
+        def create() -> Any:
+            parsed = _parse_json(CreateEpisodeRequest, body)
+            return manager.create(parsed.instruction, parsed.settings)
+
+        session = await run_in_threadpool(create)
         return CreateEpisodeResponse(
             episode_id=session.episode_id,
             instruction=session.instruction,
@@ -417,28 +320,37 @@ def _add_routes(
               openapi_extra=STEP_BODY, **secured)  # fmt: skip
     async def step(request: Request, episode_id: str = episode_id_param) -> StepResponse:
         """Send the panorama; get the decision: `move_to` {angle, distance} or `stop`."""
-        received_at = time.perf_counter()
+        now = time.perf_counter()
+        received_at, read_done = request.scope.get(BODY_TIMES_KEY, (now, now))
         session = manager.session(episode_id)
-        with manager.locked(session):
-            await request.body()  # receiving it is transfer time, not the server's work
-            read_s = time.perf_counter() - received_at
-            payload = await _read_payload(request, settings.max_request_bytes)
+        body = await request.body()
+        content_type = request.headers.get("content-type", "")
 
-            def decide() -> StepResponse:  # one worker-thread hop for decoding and deciding
-                return manager.step(session, _decode(payload, limits, received_at, read_s))
+        def decide() -> StepResponse:  # one worker-thread hop: parse, decode, lock, decide
+            t0 = time.perf_counter()
+            decoded = decode_step_body(body, content_type, limits)
+            data = StepInput(decoded.panorama, decoded.meta, received_at,
+                             read_done - received_at, time.perf_counter() - t0)  # fmt: skip
+            with manager.locked(session):
+                return manager.step(session, data)
 
-            return await run_in_threadpool(decide)
+        return await run_in_threadpool(decide)
 
     @app.post("/v1/episodes/{episode_id}/executed", response_model=ExecutedResponse,
-              tags=["episodes"], **secured)  # fmt: skip
-    async def executed(
-        body: ExecutedRequest, episode_id: str = episode_id_param
-    ) -> ExecutedResponse:
+              tags=["episodes"], openapi_extra=_json_body(ExecutedRequest),
+              **secured)  # fmt: skip
+    async def executed(request: Request, episode_id: str = episode_id_param) -> ExecutedResponse:
         """Report the last move as executed (the robot may have been cut short). Optional: a
         step with no report before it counts the previous move as executed in full."""
         session = manager.session(episode_id)
-        with manager.locked(session):
-            return await run_in_threadpool(manager.executed, session, body)
+        body = await request.body()
+
+        def report() -> ExecutedResponse:
+            parsed = _parse_json(ExecutedRequest, body)
+            with manager.locked(session):
+                return manager.executed(session, parsed)
+
+        return await run_in_threadpool(report)
 
     @app.get("/v1/episodes/{episode_id}", response_model=EpisodeState, tags=["episodes"],
              **secured)  # fmt: skip

@@ -59,6 +59,7 @@ class CodecLimits:
     max_depth_m: float = 100.0
     max_decoded_bytes: int = 256 * 1024 * 1024
     max_labels: int = 100_000
+    max_meta_chars: int = MAX_META_CHARS
     clip_depth_m: float = MAX_DEPTH  # the agent's depth range; farther readings are clipped
 
 
@@ -137,7 +138,7 @@ def decode_npz(data: bytes, limits: CodecLimits | None = None) -> RawPanorama:
         rgb=arrays["rgb"],
         depth=arrays["depth"],
         semantic=arrays.get("semantic"),
-        meta=_meta_text(arrays["meta"]) if "meta" in arrays else None,
+        meta=_meta_text(arrays["meta"], limits.max_meta_chars) if "meta" in arrays else None,
     )
 
 
@@ -210,7 +211,7 @@ def _parse_npy(buf: bytes | memoryview, name: str) -> np.ndarray:
     return array
 
 
-def _meta_text(array: np.ndarray) -> str:
+def _meta_text(array: np.ndarray, max_chars: int = MAX_META_CHARS) -> str:
     if array.dtype.kind == "U" and array.size == 1:
         text = str(array.reshape(()).item())
     elif array.dtype == np.uint8 and array.ndim == 1:
@@ -224,9 +225,9 @@ def _meta_text(array: np.ndarray) -> str:
             f"dtype {array.dtype} shape {array.shape}",
             field="meta",
         )
-    if len(text) > MAX_META_CHARS:
+    if len(text) > max_chars:
         raise PayloadError(
-            f"meta is {len(text):,} characters, over {MAX_META_CHARS:,}", field="meta"
+            f"meta is {len(text):,} characters, over the server's {max_chars:,}", field="meta"
         )
     return text
 

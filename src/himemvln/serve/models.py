@@ -13,9 +13,10 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 EPISODE_ID_PATTERN = r"^[0-9a-f]{32}$"
+MAX_LABELS = 100_000  # the codec's default limit: semantic ids in one panorama
 
 EpisodeStatus = Literal["active", "stopped", "truncated", "deleted", "expired", "interrupted"]
 EndReason = Literal["stopped", "truncated"]
@@ -74,6 +75,14 @@ class StepMeta(_Request):
         description="the decision step this panorama is for (0 first). When given, a retried "
         "request for the last step gets the same answer again instead of a second decision",
     )
+
+    @field_validator("labels", mode="before")
+    @classmethod
+    def _bounded_labels(cls, value: Any) -> Any:
+        # Counted on the parsed JSON, before a label model is built for each entry.
+        if isinstance(value, dict) and len(value) > MAX_LABELS:
+            raise ValueError(f"{len(value):,} labels, over the limit of {MAX_LABELS:,}")
+        return value
 
 
 class ExecutedRequest(_Request):
@@ -169,12 +178,18 @@ class GlobalerSummary(_Response):
 
 class StepTimings(_Response):
     """Milliseconds of the step, as the server measured them: ``total = read + server +
-    agent``; ``server`` includes ``decode``, the session's bookkeeping and the log write."""
+    queue + agent``; ``server`` includes ``decode``, the checkpoint, the session's bookkeeping
+    and the log write; ``queue`` is the wait for a free decision slot under load."""
 
     read_ms: float = Field(0.0, description="receiving the request body (transfer)")
     decode_ms: float = Field(description="parsing, decoding and validating the panorama")
     agent_ms: float = Field(description="the agent's decision (perception, memory, navigator)")
-    server_ms: float = Field(description="the server's own work: all but transfer and agent")
+    server_ms: float = Field(
+        description="the server's own work: all but transfer, queue and agent"
+    )
+    queue_ms: float = Field(
+        0.0, description="waiting for one of the server's decision slots (--max-concurrent-steps)"
+    )
     total_ms: float
     agent: dict[str, float] = Field(default_factory=dict, description="the agent's parts, s")
 

@@ -1,9 +1,9 @@
 """Episode sessions: one agent per live episode, one step at a time, and a log on disk.
 
-* **Agents.** A live episode holds one agent from a pool; when it ends (STOP, the step limit,
-  DELETE or idle expiry) the agent goes back to the pool and the next episode reuses it
-  (``agent.start`` resets every memory), as the evaluation runner reuses one agent across
-  episodes. At most ``max_episodes`` are live at once: building an agent loads its encoder.
+* **Agents.** A live episode holds its own light agent (its memory and navigator state) around
+  the server's one set of models (:class:`~himemvln.serve.agents.SharedModels`). At most
+  ``max_episodes`` are live at once: a create reserves a slot and turns the reservation into
+  the registered session in one step, so concurrent creates never exceed the limit.
 * **One step at a time.** Each session has a lock taken without waiting: a second step (or a
   report, or a DELETE) while one runs is refused (:class:`Busy`, HTTP 409) instead of queued,
   because a queued step would be decided on a stale panorama.
@@ -15,10 +15,16 @@
 * **Retries.** A step that carries its index (``meta.step``) and repeats the last one is
   answered with the same reply, so a client may retry after a timeout without the agent
   deciding twice.
+* **Transactions.** A step (and a report) commits everything — the agent's memory, the log
+  lines, the reply — or nothing: the agent is checkpointed before it acts and put back when
+  anything fails, and the log is cut back to its length before the failed write, so a retry
+  of the same step index is decided on the unchanged memory.
 """
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import json
 import logging
 import math
@@ -83,6 +89,27 @@ class ServedAgent(Protocol):
 AgentFactory = Callable[[], ServedAgent]
 
 
+class AgentSource(Protocol):
+    """Where sessions get their agents (``SharedModels`` implements it)."""
+
+    def new_agent(self) -> ServedAgent: ...
+
+    def checkpoint(self, agent: ServedAgent) -> ServedAgent: ...
+
+
+@dataclass(frozen=True)
+class FactoryAgents:
+    """An :class:`AgentSource` from a plain factory (tests); checkpoints are deep copies."""
+
+    factory: AgentFactory
+
+    def new_agent(self) -> ServedAgent:
+        return self.factory()
+
+    def checkpoint(self, agent: ServedAgent) -> ServedAgent:
+        return copy.deepcopy(agent)
+
+
 # -- errors (each maps to one HTTP status) ------------------------------------------------------
 class SessionError(HiMemVLNError):
     status = 409
@@ -113,6 +140,12 @@ class TooManyEpisodes(SessionError):
     status, code = 503, "too_many_episodes"
 
 
+class NotRecorded(SessionError):
+    """The step or report could not be written to the log; nothing of it was kept."""
+
+    status, code = 500, "not_recorded"
+
+
 class AgentFailed(SessionError):
     """The agent raised; the step did not count (502 when its LLM failed, else 500)."""
 
@@ -136,12 +169,23 @@ class EpisodeLog:
     def __init__(self, path: Path) -> None:
         self.path = path
 
-    def append(self, record: Mapping[str, Any]) -> None:
-        line = json.dumps(record, default=_json_default, ensure_ascii=False)
-        with self.path.open("a", encoding="utf-8") as handle:
-            handle.write(line + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
+    def append(self, *records: Mapping[str, Any]) -> None:
+        """Write ``records`` in one fsynced write; on failure the file is cut back to its
+        length before, so the log holds all of them or none."""
+        text = "".join(
+            json.dumps(r, default=_json_default, ensure_ascii=False) + "\n" for r in records
+        )
+        size = self.path.stat().st_size if self.path.is_file() else 0
+        try:
+            with self.path.open("a", encoding="utf-8") as handle:
+                handle.write(text)
+                handle.flush()
+                os.fsync(handle.fileno())
+        except BaseException:
+            with contextlib.suppress(OSError):
+                if self.path.is_file() and self.path.stat().st_size > size:
+                    os.truncate(self.path, size)
+            raise
 
     def read(self) -> list[dict[str, Any]]:
         """Every complete record; a torn last line (a crash mid-write) is skipped."""
@@ -165,6 +209,7 @@ class SessionConfig:
     max_episodes: int = 8
     max_decision_steps: int = 15
     keep_ended: int = 256  # ended sessions kept in RAM (for retried final steps)
+    max_concurrent_steps: int = 2  # agents deciding at once; other steps queue
 
 
 @dataclass(eq=False)
@@ -198,28 +243,14 @@ class StepInput:
 class SessionManager:
     """The live episodes of one server process, their agents and their logs."""
 
-    def __init__(self, agent_factory: AgentFactory, config: SessionConfig) -> None:
-        self.factory = agent_factory
+    def __init__(self, agents: AgentSource, config: SessionConfig) -> None:
+        self.agents = agents
         self.config = config
         self.config.log_dir.mkdir(parents=True, exist_ok=True)
         self._sessions: OrderedDict[str, Session] = OrderedDict()
-        self._idle: list[ServedAgent] = []
         self._reserved = 0
         self._mutex = threading.Lock()
-
-    # -- agents -----------------------------------------------------------------------------
-    def prebuild(self, count: int = 1) -> None:
-        """Build agents now (a bad configuration then fails at start-up, not at episode 1)."""
-        for _ in range(count):
-            agent = self.factory()
-            with self._mutex:
-                self._idle.append(agent)
-
-    def _take_agent(self) -> ServedAgent:
-        with self._mutex:
-            if self._idle:
-                return self._idle.pop()
-        return self.factory()
+        self._decision_slots = threading.BoundedSemaphore(config.max_concurrent_steps)
 
     @property
     def active_count(self) -> int:
@@ -259,7 +290,11 @@ class SessionManager:
 
     # -- create ---------------------------------------------------------------------------------
     def create(self, instruction: str, settings: EpisodeSettings) -> Session:
-        """Start an episode (blocking: may build an agent). Raises TooManyEpisodes."""
+        """Start an episode (blocking: the Globaler may ask its LLM). Raises TooManyEpisodes.
+
+        The slot is reserved first and the reservation becomes the registered session under
+        the same lock, so concurrent creates never exceed ``max_episodes``.
+        """
         with self._mutex:
             live = sum(s.status == "active" for s in self._sessions.values()) + self._reserved
             if live >= self.config.max_episodes:
@@ -269,34 +304,36 @@ class SessionManager:
                     f"ones to expire ({self.config.idle_timeout_s:g} s)"
                 )
             self._reserved += 1
+        registered = False
         try:
-            agent = self._take_agent()
+            agent = self.agents.new_agent()
             episode_id = uuid.uuid4().hex
+            agent.start(episode_id, instruction, seed=settings.seed)
+            now = time.time()
+            session = Session(episode_id, instruction, settings, now, EpisodeLog(
+                self.log_path(episode_id)), agent, last_active=now)  # fmt: skip
             try:
-                agent.start(episode_id, instruction, seed=settings.seed)
-            except Exception:
-                with self._mutex:
-                    self._idle.append(agent)
-                raise
-        finally:
+                session.log.append({
+                    "event": "start", "episode_id": episode_id, "instruction": instruction,
+                    "settings": settings.model_dump(mode="json"), "time": now,
+                    "max_decision_steps": self.config.max_decision_steps,
+                })  # fmt: skip
+            except OSError as exc:
+                raise NotRecorded(f"the episode could not be started: its log: {exc}") from exc
             with self._mutex:
                 self._reserved -= 1
-        now = time.time()
-        session = Session(episode_id, instruction, settings, now, EpisodeLog(
-            self.log_path(episode_id)), agent, last_active=now)  # fmt: skip
-        session.log.append({
-            "event": "start", "episode_id": episode_id, "instruction": instruction,
-            "settings": settings.model_dump(mode="json"), "time": now,
-            "max_decision_steps": self.config.max_decision_steps,
-        })  # fmt: skip
-        with self._mutex:
-            self._sessions[episode_id] = session
+                self._sessions[episode_id] = session
+                registered = True
+        finally:
+            if not registered:
+                with self._mutex:
+                    self._reserved -= 1
         log.info("episode %s started (seed %d)", episode_id, settings.seed)
         return session
 
     # -- step -----------------------------------------------------------------------------------
     def step(self, session: Session, data: StepInput) -> StepResponse:
-        """One decision (blocking; the caller holds the session's lock)."""
+        """One decision, all or nothing (blocking; the caller holds the session's lock)."""
         replay = _replay(session, data.meta.step)
         if replay is not None:
             return replay
@@ -306,8 +343,31 @@ class SessionManager:
                 f"episode {session.episode_id}: this is step {session.steps}, the request "
                 f"says step {data.meta.step}"
             )
+        t_checkpoint = time.perf_counter()
+        before = self.agents.checkpoint(agent)
+        checkpoint_s = time.perf_counter() - t_checkpoint
+        try:
+            reply, action, end, episode_log, agent_s = self._decide(session, agent, data)
+        except BaseException:
+            session.agent = before  # the memory as it was: a retry decides on it
+            raise
+        session.steps = reply.step + 1
+        session.pending = action if isinstance(action, MoveTo) else None
+        session.last_reply = reply
+        session.last_active = time.time()
+        if end is not None:
+            self._close(session, end)
+        log.debug("episode %s step %d: checkpoint %.1f ms, agent %.1f ms", session.episode_id,
+                  reply.step, checkpoint_s * 1e3, agent_s * 1e3)  # fmt: skip
+        return reply
+
+    def _decide(
+        self, session: Session, agent: ServedAgent, data: StepInput
+    ) -> tuple[StepResponse, Action, EpisodeStatus | None, dict[str, Any], float]:
+        """The step's decision and its log lines, written; changes only ``agent``."""
+        lines: list[dict[str, Any]] = []
         if session.pending is not None:
-            self._assume_executed(session, agent)
+            lines.append(_assume_executed(session, agent))
         pose = data.meta.pose
         observation = Observation(
             panorama=data.panorama,
@@ -315,17 +375,20 @@ class SessionManager:
             pose=Pose(tuple(pose.position), pose.heading) if pose else Pose((0.0, 0.0, 0.0), 0.0),
             step=session.steps,
         )
-        t0 = time.perf_counter()
-        try:
-            action = agent.act(observation)
-        except Exception as exc:
-            raise _agent_failure(session, exc) from exc
-        agent_s = time.perf_counter() - t0
+        queued = time.perf_counter()
+        with self._decision_slots:
+            t0 = time.perf_counter()
+            try:
+                action = agent.act(observation)
+            except Exception as exc:
+                raise _agent_failure(session, exc) from exc
+            agent_s = time.perf_counter() - t0
+        queue_s = t0 - queued
         episode_log = agent.episode_log()
         steps = episode_log.get("steps") or [{}]
         record = steps[-1]
         index = session.steps
-        end: str | None = None
+        end: EpisodeStatus | None = None
         if isinstance(action, Stop):
             end = "stopped"
         elif index + 1 >= self.config.max_decision_steps:
@@ -337,21 +400,29 @@ class SessionManager:
         total_s = time.perf_counter() - data.received_at
         reply.timings = StepTimings(
             read_ms=_ms(data.read_s), decode_ms=_ms(data.decode_s), agent_ms=_ms(agent_s),
-            server_ms=_ms(total_s - agent_s - data.read_s), total_ms=_ms(total_s),
+            server_ms=_ms(total_s - agent_s - queue_s - data.read_s), queue_ms=_ms(queue_s),
+            total_ms=_ms(total_s),
             agent={k: float(v) for k, v in record.get("timings", {}).items()},
         )  # fmt: skip
-        session.log.append({
+        lines.append({
             "event": "step", "step": index, "time": time.time(),
             "pose": pose.model_dump(mode="json") if pose else None,
             "response": reply.model_dump(mode="json"), "record": record,
         })  # fmt: skip
-        session.steps = index + 1
-        session.pending = action if isinstance(action, MoveTo) else None
-        session.last_reply = reply
-        session.last_active = time.time()
         if end is not None:
-            self._end(session, end, episode_log)
-        return reply
+            lines.append(_end_record(session, end, index + 1, episode_log))
+        self._write(session, lines, f"step {index}")
+        return reply, action, end, episode_log, agent_s
+
+    def _write(self, session: Session, lines: list[dict[str, Any]], what: str) -> None:
+        try:
+            session.log.append(*lines)
+        except (OSError, TypeError, ValueError) as exc:
+            log.error("episode %s: %s not recorded: %s", session.episode_id, what, exc)
+            raise NotRecorded(
+                f"episode {session.episode_id}: {what} could not be written to the server's "
+                f"log ({type(exc).__name__}: {exc}); nothing of it was kept: retry it"
+            ) from exc
 
     def _require_active(self, session: Session) -> ServedAgent:
         if session.status != "active" or session.agent is None:
@@ -360,21 +431,9 @@ class SessionManager:
             )
         return session.agent
 
-    def _assume_executed(self, session: Session, agent: ServedAgent) -> None:
-        """No report came: the move counts as executed in full, as decided."""
-        move = session.pending
-        assert move is not None
-        travelled = move.forward_steps * FORWARD_STEP
-        agent.report_executed(move.angle, travelled)
-        session.log.append({
-            "event": "executed", "step": session.steps - 1, "turned": move.angle,
-            "travelled": travelled, "assumed": True, "time": time.time(),
-        })  # fmt: skip
-        session.pending = None
-
     # -- executed -------------------------------------------------------------------------------
     def executed(self, session: Session, report: ExecutedRequest) -> ExecutedResponse:
-        """What the robot did with the last move (blocking; the caller holds the lock)."""
+        """What the robot did with the last move, all or nothing (the caller holds the lock)."""
         done = session.last_executed
         if done is not None and report.step is not None and report.step == done.step:
             return done  # a retried report
@@ -388,13 +447,19 @@ class SessionManager:
                 f"episode {session.episode_id}: the move awaiting a report is step {index}, "
                 f"the report says step {report.step}"
             )
-        agent.report_executed(report.turned, report.travelled)
+        before = self.agents.checkpoint(agent)
+        now = time.time()
+        try:
+            agent.report_executed(report.turned, report.travelled)
+            self._write(session, [{
+                "event": "executed", "step": index, "turned": report.turned,
+                "travelled": report.travelled, "assumed": False, "time": now,
+            }], f"the report of step {index}")  # fmt: skip
+        except BaseException:
+            session.agent = before
+            raise
         session.pending = None
-        session.last_active = time.time()
-        session.log.append({
-            "event": "executed", "step": index, "turned": report.turned,
-            "travelled": report.travelled, "assumed": False, "time": session.last_active,
-        })  # fmt: skip
+        session.last_active = now
         session.last_executed = ExecutedResponse(
             episode_id=session.episode_id, step=index, turned=report.turned,
             travelled=report.travelled,
@@ -402,24 +467,17 @@ class SessionManager:
         return session.last_executed
 
     # -- end ------------------------------------------------------------------------------------
-    def _end(
-        self, session: Session, reason: EpisodeStatus, data: dict[str, Any] | None = None
-    ) -> None:
-        """Write the end record, return the agent to the pool (caller holds the lock)."""
-        agent = session.agent
-        if agent is not None and data is None:
-            data = agent.episode_log()
-        data = data or {}
-        session.log.append({
-            "event": "end", "reason": reason, "time": time.time(), "steps": session.steps,
-            "summary": {k: data.get(k) for k in ("counters", "localer", "globaler")},
-        })  # fmt: skip
+    def _end(self, session: Session, reason: EpisodeStatus) -> None:
+        """Write the end record and drop the agent (caller holds the lock)."""
+        data = session.agent.episode_log() if session.agent is not None else {}
+        self._write(session, [_end_record(session, reason, session.steps, data)], "the end")
+        self._close(session, reason)
+
+    def _close(self, session: Session, reason: EpisodeStatus) -> None:
         session.status = reason
         session.agent = None
         session.pending = None
         with self._mutex:
-            if agent is not None:
-                self._idle.append(agent)
             self._sessions.move_to_end(session.episode_id)
             ended = [k for k, s in self._sessions.items() if s.status != "active"]
             for key in ended[: max(0, len(ended) - self.config.keep_ended)]:
@@ -499,6 +557,23 @@ class SessionManager:
             history=[history[k] for k in sorted(history)],
             summary=end.get("summary") if end else None,
         )
+
+
+def _assume_executed(session: Session, agent: ServedAgent) -> dict[str, Any]:
+    """No report came: the move counts as executed in full, as decided (its log line)."""
+    move = session.pending
+    assert move is not None
+    travelled = move.forward_steps * FORWARD_STEP
+    agent.report_executed(move.angle, travelled)
+    return {"event": "executed", "step": session.steps - 1, "turned": move.angle,
+            "travelled": travelled, "assumed": True, "time": time.time()}  # fmt: skip
+
+
+def _end_record(
+    session: Session, reason: EpisodeStatus, steps: int, data: Mapping[str, Any]
+) -> dict[str, Any]:
+    return {"event": "end", "reason": reason, "time": time.time(), "steps": steps,
+            "summary": {k: data.get(k) for k in ("counters", "localer", "globaler")}}  # fmt: skip
 
 
 def _agent_failure(session: Session, exc: Exception) -> AgentFailed:

@@ -14,18 +14,23 @@ from typing import Any
 def running_server(
     app: Any, *, host: str = "127.0.0.1", start_timeout_s: float = 30.0
 ) -> Iterator[str]:
-    """Serve ``app`` with uvicorn until the block ends; yields the base URL.
+    """Serve ``app`` as ``himemvln serve`` does (its limits and timeouts) until the block ends;
+    yields the base URL.
 
     The socket is bound here (port 0: the kernel picks a free one) and handed to uvicorn, so
     no other process can take the port between choosing and listening.
     """
     import uvicorn
 
+    from himemvln.serve.server import uvicorn_config
+    from himemvln.serve.settings import ServeSettings
+
+    settings = getattr(app.state, "settings", None) or ServeSettings()
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind((host, 0))
     port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
+    server = uvicorn.Server(uvicorn_config(app, settings, host=host, port=port))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     deadline = time.monotonic() + start_timeout_s

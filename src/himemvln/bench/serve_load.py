@@ -1,0 +1,262 @@
+"""``himemvln bench serve --concurrent N``: the navigator server under N concurrent episodes.
+
+See :mod:`himemvln.bench.serve` for what is printed. The server is a ``himemvln serve``
+subprocess (so its peak RSS is the server's alone: ``VmHWM`` from ``/proc``); the episodes are
+demo-scene panoramas (a pool rendered once, at ``--rgb-size``/``--depth-size``) with distinct
+instructions, sent as ``drive`` sends them (NPZ, float32 depth, semantic ids and labels, the
+step index and pose in ``meta``). Each episode is served alone first, then all at once; a
+concurrent reply must equal its solo reply in everything but timings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SERVER_TARGET_MS = 30.0
+RSS_TARGET_MB = 1536.0
+START_TIMEOUT_S = 300.0  # loading the models on a busy machine
+REQUEST_TIMEOUT_S = 600.0
+POSES = ((0.0, 0.0, 0.0), (0.0, -1.0, 0.3), (0.5, -2.0, 6.0), (0.0, -3.0, 0.0),
+         (-1.0, -4.0, 0.8), (0.0, -5.0, 5.5), (1.0, -4.5, 3.1), (1.0, -1.0, 1.6))  # fmt: skip
+INSTRUCTIONS = (
+    "Walk through the doorway into the living room and stop next to the sofa.",
+    "Leave the kitchen, go past the plant and wait by the tv.",
+    "Turn around, walk to the fridge and stop.",
+    "Go forward through the door, turn left and stop at the sofa.",
+    "Walk past the counter into the living room and stop in front of the tv.",
+    "Exit the kitchen and stop next to the plant on your right.",
+    "Go to the living room, then come back to the fridge.",
+    "Walk straight ahead through the doorway and stop after two metres.",
+)
+# Reply fields that depend on timing, not on the decision.
+VOLATILE = ("timings", "episode_id", "replayed")
+
+
+@dataclass
+class EpisodeRun:
+    replies: list[dict[str, Any]] = field(default_factory=list)
+    server_ms: list[float] = field(default_factory=list)
+    agent_ms: list[float] = field(default_factory=list)
+    decode_ms: list[float] = field(default_factory=list)
+    queue_ms: list[float] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+
+
+def run_load(args: argparse.Namespace) -> int:
+    from himemvln.cli.common import print_json
+    from himemvln.errors import ConfigError
+
+    n, steps = args.concurrent, args.steps
+    if n < 1 or not 1 <= steps <= 15:
+        raise ConfigError("bench serve: --concurrent must be >= 1 and --steps in 1..15")
+    pool = _panoramas(args.rgb_size, args.depth_size)
+    with tempfile.TemporaryDirectory() as tmp, _server(args, Path(tmp), n) as (url, pid):
+        loaded_mb = _rss_mb(pid, "VmRSS")
+        solo = [_episode(url, i, steps, pool) for i in range(n)]
+        threads_out: list[EpisodeRun | None] = [None] * n
+        start = threading.Barrier(n)
+
+        def worker(i: int) -> None:
+            start.wait(timeout=REQUEST_TIMEOUT_S)
+            threads_out[i] = _episode(url, i, steps, pool)
+
+        threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(n)]
+        t0 = time.perf_counter()
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(REQUEST_TIMEOUT_S * steps)
+        wall_s = time.perf_counter() - t0
+        peak_mb = _rss_mb(pid, "VmHWM")
+    together = [r if r is not None else EpisodeRun(errors=["did not finish"]) for r in threads_out]
+    identical = sum(_same(a, b) for a, b in zip(solo, together, strict=True))
+    figures = {
+        "bench": "serve", "concurrent": n, "steps": steps, "rgb_size": args.rgb_size,
+        "depth_size": args.depth_size, "wall_s": round(wall_s, 2),
+        "server_ms": _percentiles([x for r in together for x in r.server_ms]),
+        "agent_ms": _percentiles([x for r in together for x in r.agent_ms]),
+        "decode_ms": _percentiles([x for r in together for x in r.decode_ms]),
+        "queue_ms": _percentiles([x for r in together for x in r.queue_ms]),
+        "solo_server_ms": _percentiles([x for r in solo for x in r.server_ms]),
+        "solo_agent_ms": _percentiles([x for r in solo for x in r.agent_ms]),
+        "errors": sum(len(r.errors) for r in together) + sum(len(r.errors) for r in solo),
+        "error_messages": [e for r in [*solo, *together] for e in r.errors][:10],
+        "identical_to_solo": identical, "episodes": n,
+        "rss_after_load_mb": round(loaded_mb, 1), "peak_rss_mb": round(peak_mb, 1),
+        "targets": {"server_p95_ms": SERVER_TARGET_MS, "peak_rss_mb": RSS_TARGET_MB,
+                    "errors": 0, "identical_to_solo": n},
+        "load_average": list(os.getloadavg()),
+    }  # fmt: skip
+    figures["meets_targets"] = bool(
+        figures["errors"] == 0 and identical == n and peak_mb <= RSS_TARGET_MB
+        and figures["server_ms"]["p95"] <= SERVER_TARGET_MS
+    )  # fmt: skip
+    if args.json:
+        print_json(figures)
+    else:
+        _print(figures)
+    return 0
+
+
+# -- the server subprocess ----------------------------------------------------------------------
+@contextlib.contextmanager
+def _server(args: argparse.Namespace, tmp: Path, n: int) -> Iterator[tuple[str, int]]:
+    import httpx
+
+    with socket.socket() as probe:  # a free port (the server binds it a moment later)
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    command = [sys.executable, "-c", "import sys; from himemvln.cli.main import main; "
+               "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port),
+               "--log-dir", str(tmp / "logs"), "--max-episodes", str(n),
+               "--max-connections", str(max(64, 4 * n))]  # fmt: skip
+    if args.config is not None:
+        command += ["--config", str(args.config)]
+    for item in args.overrides:
+        command += ["--set", item]
+    env = {k: v for k, v in os.environ.items() if k != "HIMEMVLN_SERVE_TOKEN"}
+    log_path = tmp / "server.log"
+    with log_path.open("wb") as log:
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while True:
+            if process.poll() is not None:
+                raise RuntimeError(f"the server exited ({process.returncode}):\n"
+                                   f"{log_path.read_text(errors='replace')[-3000:]}")  # fmt: skip
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"{url}/health", timeout=2.0).status_code == 200:
+                    break
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"the server did not answer within {START_TIMEOUT_S:g} s")
+            time.sleep(0.5)
+        yield url, process.pid
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=30)
+
+
+def _rss_mb(pid: int, key: str) -> float:
+    """``VmRSS`` or ``VmHWM`` (peak) of a process, MiB, from /proc (Linux)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024.0
+    raise RuntimeError(f"/proc/{pid}/status has no {key}")
+
+
+# -- episodes ---------------------------------------------------------------------------------
+def _panoramas(rgb_size: int, depth_size: int) -> list[Any]:
+    from himemvln.perception.synthetic import demo_scene, render_panorama
+
+    scene = demo_scene()
+    return [render_panorama(scene, (x, z), h, rgb_size=rgb_size, depth_size=depth_size)
+            for x, z, h in POSES]  # fmt: skip
+
+
+def _episode(url: str, index: int, steps: int, pool: list[Any]) -> EpisodeRun:
+    """Episode ``index``: its instruction, then panoramas from the pool (offset by index)."""
+    import httpx
+
+    from himemvln.core import Pose
+    from himemvln.serve.client import panorama_npz
+
+    run = EpisodeRun()
+    instruction = INSTRUCTIONS[index % len(INSTRUCTIONS)]
+    try:
+        with httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S) as http:
+            created = http.post("/v1/episodes", json={"instruction": instruction,
+                                                      "settings": {"seed": index}})  # fmt: skip
+            if created.status_code != 201:
+                run.errors.append(f"create: {created.status_code} {created.text[:200]}")
+                return run
+            eid = created.json()["episode_id"]
+            for k in range(steps):
+                x, z, heading = POSES[(index + k) % len(POSES)]
+                body = panorama_npz(pool[(index + k) % len(pool)], step=k,
+                                    pose=Pose((x, 0.0, z), heading))  # fmt: skip
+                r = http.post(f"/v1/episodes/{eid}/step", content=body,
+                              headers={"Content-Type": "application/x-npz"})  # fmt: skip
+                if r.status_code != 200:
+                    run.errors.append(f"step {k}: {r.status_code} {r.text[:200]}")
+                    break
+                reply = r.json()
+                run.server_ms.append(float(reply["timings"]["server_ms"]))
+                run.agent_ms.append(float(reply["timings"]["agent_ms"]))
+                run.decode_ms.append(float(reply["timings"]["decode_ms"]))
+                run.queue_ms.append(float(reply["timings"].get("queue_ms", 0.0)))
+                run.replies.append({k: v for k, v in reply.items() if k not in VOLATILE})
+                if reply["done"]:
+                    break
+            if not run.replies or not run.replies[-1]["done"]:
+                http.delete(f"/v1/episodes/{eid}")
+    except httpx.HTTPError as exc:
+        run.errors.append(f"{type(exc).__name__}: {exc}")
+    return run
+
+
+def _same(solo: EpisodeRun, together: EpisodeRun) -> bool:
+    return not solo.errors and not together.errors and solo.replies == together.replies
+
+
+def _percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"p50": float("nan"), "p95": float("nan"), "n": 0}
+    ordered = sorted(values)
+    p95 = ordered[min(len(ordered) - 1, round(0.95 * (len(ordered) - 1)))]
+    return {"p50": round(statistics.median(ordered), 2), "p95": round(p95, 2), "n": len(ordered)}
+
+
+def _print(f: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"navigator server, {f['concurrent']} concurrent episodes x "
+                  f"{f['steps']} steps ({f['rgb_size']}/{f['depth_size']} px)")  # fmt: skip
+    for col in ("figure", "value", "target", "ok"):
+        table.add_column(col, justify="left" if col == "figure" else "right")
+
+    def row(name: str, value: str, target: str, ok: bool | None) -> None:
+        table.add_row(name, value, target, "" if ok is None else ("yes" if ok else "NO"))
+
+    s, a = f["server_ms"], f["agent_ms"]
+    row("server's own work p50 / p95 ms", f"{s['p50']:.1f} / {s['p95']:.1f}",
+        f"p95 <= {SERVER_TARGET_MS:g}", s["p95"] <= SERVER_TARGET_MS)  # fmt: skip
+    d, q = f["decode_ms"], f["queue_ms"]
+    row("  of which decode p50 / p95 ms", f"{d['p50']:.1f} / {d['p95']:.1f}", "", None)
+    row("agent p50 / p95 ms", f"{a['p50']:.0f} / {a['p95']:.0f}", "", None)
+    row("queue for a decision slot p50 / p95 ms", f"{q['p50']:.0f} / {q['p95']:.0f}", "", None)
+    so, sa = f["solo_server_ms"], f["solo_agent_ms"]
+    row("served alone: server p50 / p95 ms", f"{so['p50']:.1f} / {so['p95']:.1f}", "", None)
+    row("served alone: agent p50 / p95 ms", f"{sa['p50']:.0f} / {sa['p95']:.0f}", "", None)
+    row("errors", str(f["errors"]), "0", f["errors"] == 0)
+    row("replies identical to solo", f"{f['identical_to_solo']}/{f['episodes']}",
+        f"{f['episodes']}/{f['episodes']}", f["identical_to_solo"] == f["episodes"])  # fmt: skip
+    row("RSS after loading MiB", f"{f['rss_after_load_mb']:.0f}", "", None)
+    row("peak RSS MiB", f"{f['peak_rss_mb']:.0f}", f"<= {RSS_TARGET_MB:g}",
+        f["peak_rss_mb"] <= RSS_TARGET_MB)  # fmt: skip
+    console = Console()
+    console.print(table)
+    for message in f["error_messages"]:
+        console.print(f"error: {message}")
+    load = ", ".join(f"{x:.1f}" for x in f["load_average"])
+    console.print(f"wall {f['wall_s']:.1f} s for the concurrent phase; load average {load} "
+                  "(a busy machine reads slower)")  # fmt: skip
