@@ -265,6 +265,7 @@ class LLMClient:
         self.format_mode: FormatMode = start
         self.base_url = config.base_url()
         self._warm = False  # True once the server has answered: timeout_s from then on
+        self._negotiating = False  # a format stepped down while negotiating is expected
         key = os.environ.get(config.api_key_env, "") if config.api_key_env else ""
         self._secrets = (key,) if key else ()
         self._client = openai.OpenAI(
@@ -336,10 +337,14 @@ class LLMClient:
             model_id = models[0] if len(models) == 1 else None
         sent_before = self.usage.attempts
         probe = [{"role": "user", "content": 'Answer with the JSON object {"ok": true}.'}]
-        if self.format_mode == "none":
-            self.chat(probe, max_tokens=PROBE_MAX_TOKENS)
-        else:
-            self.chat(probe, json_schema=PROBE_SCHEMA, max_tokens=PROBE_MAX_TOKENS)
+        self._negotiating = True
+        try:
+            if self.format_mode == "none":
+                self.chat(probe, max_tokens=PROBE_MAX_TOKENS)
+            else:
+                self.chat(probe, json_schema=PROBE_SCHEMA, max_tokens=PROBE_MAX_TOKENS)
+        finally:
+            self._negotiating = False
         if self.config.vision:
             self._probe_images()
         return Negotiation(
@@ -497,7 +502,8 @@ class LLMClient:
         nxt = FORMAT_LADDER[FORMAT_LADDER.index(mode) + 1]
         self.format_mode = nxt
         self.usage.format_fallbacks += 1
-        logger.warning(
+        logger.log(
+            logging.INFO if self._negotiating else logging.WARNING,
             "LLM %s rejected response_format %s (HTTP %s: %s); using %s from now on",
             self.base_url,
             mode,
