@@ -13,6 +13,7 @@ import os
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -162,8 +163,9 @@ def test_the_wire_format_is_json_headers_and_raw_buffers_never_pickle():
         if isinstance(node, ast.Import | ast.ImportFrom)
         for alias in (node.names if isinstance(node, ast.Import) else [ast.alias(node.module)])
     }
-    assert imported == {"argparse", "hmac", "json", "math", "os", "socket", "struct", "sys",
-                        "threading", "numpy", "habitat_sim"}  # fmt: skip
+    assert imported == {"argparse", "hmac", "json", "math", "mmap", "os", "socket", "struct",
+                        "sys", "tempfile", "threading", "time", "numpy",
+                        "habitat_sim"}  # fmt: skip
     with pytest.raises(wire.ProtocolError):
         wire.send_message(a, {}, {"o": np.array([object()])})
     a.sendall(wire._LENGTH.pack(5) + b"[1,2]")
@@ -197,3 +199,27 @@ def test_vermin_proves_the_sidecar_runs_on_python_3_6():
     report = _vermin("--no-tips", "--eval-annotations", str(SIDECAR_PATH)).stdout
     minimum = report.split("Minimum required versions:")[1].split()[0]
     assert (3, 0) < tuple(int(v) for v in minimum.split(".")) <= (3, 6), report
+
+
+def test_panoramas_by_shared_memory_and_by_socket_are_the_same_bytes(small_rig, scenes_dir):
+    shm_dir = Path("/dev/shm")
+    before = set(shm_dir.glob("himemvln-habitat-*")) if shm_dir.is_dir() else set()
+    by_shm = spawn_sidecar(PYTHON, env=sidecar_env("0.3.4"))
+    proc = by_shm._process
+    env_a = HabitatEnv(scenes_dir, backend=by_shm, rig=small_rig)
+    seen_a, traj_a = _walk(env_a, make_episode(heading=1.0), seed=1)
+    assert by_shm._shm is not None  # the panoramas did come through shared memory
+    env_a.close()
+    assert proc.wait(timeout=10) == 0
+    plain = spawn_sidecar(PYTHON, env=sidecar_env("0.3.4"))
+    plain._use_shm = False
+    env_b = HabitatEnv(scenes_dir, backend=plain, rig=small_rig)
+    seen_b, traj_b = _walk(env_b, make_episode(heading=1.0), seed=1)
+    assert plain._shm is None
+    env_b.close()
+    assert traj_a.to_json() == traj_b.to_json()
+    for a, b in zip(seen_a, seen_b, strict=True):
+        for kind in ("rgb", "depth", "semantic"):
+            assert getattr(a.panorama, kind).tobytes() == getattr(b.panorama, kind).tobytes()
+    after = set(shm_dir.glob("himemvln-habitat-*")) if shm_dir.is_dir() else set()
+    assert after <= before  # the client unlinked the file once mapped

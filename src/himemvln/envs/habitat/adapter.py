@@ -24,8 +24,11 @@ import dataclasses
 import logging
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from himemvln.core import (
     FORWARD_STEP,
@@ -210,21 +213,24 @@ class HabitatEnv:
             raise TypeError(f"HabitatEnv.step takes MoveTo or Stop, got {action!r}")
         assert self._episode is not None
         heading = self._heading() + float(action.angle)
-        turned, _ = self.backend.call("set_rotation", rotation=list(quaternion_from_heading(heading)))
-        self._rotation = tuple(turned["rotation"])
-        positions: list[Vec3] = []
-        collided: list[bool] = []
-        distances: list[float] = []
+        goals = self._goals(self._episode)
+        calls: list[dict[str, Any]] = [
+            {"op": "set_rotation", "args": {"rotation": list(quaternion_from_heading(heading))}}
+        ]
         if action.forward_steps:
-            moved, _ = self.backend.call(
-                "forward", steps=action.forward_steps, goals=self._goals(self._episode)
-            )
-            positions = [_vec3(p) for p in moved["positions"]]
-            collided = [bool(c) for c in moved["collided"]]
-            distances = [_distance(d) for d in moved["distances"]]
+            calls.append({"op": "forward", "args": {"steps": action.forward_steps, "goals": goals}})
+        calls.append({"op": "render", "args": {}})
+        # one round trip per decision step: turn, forward steps, render
+        out, views = self.backend.call("batch", calls=calls)
+        results = out["results"]
+        self._rotation = tuple(results[0]["rotation"])
+        moved = results[1] if action.forward_steps else {}
+        positions = [_vec3(p) for p in moved.get("positions", [])]
+        collided = [bool(c) for c in moved.get("collided", [])]
+        distances = [_distance(d) for d in moved.get("distances", [])]
         rec.add_move(positions, distances, sum(collided), heading)
         return StepResult(
-            self._observe(),
+            self._observe(views),
             stopped=False,
             truncated=rec.truncated,
             collided=any(collided),
@@ -260,9 +266,10 @@ class HabitatEnv:
         self._recorder.check_running()
         return self._recorder
 
-    def _observe(self) -> Observation:
+    def _observe(self, views: Mapping[str, np.ndarray] | None = None) -> Observation:
         assert self._recorder is not None and self._episode is not None
-        _, views = self.backend.call("render")
+        if views is None:
+            _, views = self.backend.call("render")
         pano = panorama_from_views(views, self.rig, self._labels)
         return Observation(
             panorama=pano,

@@ -10,7 +10,9 @@ same file in both, so an episode and seed give the same trajectory either way.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import mmap
 import os
 import select
 import shutil
@@ -75,15 +77,21 @@ class SidecarClient:
         timeout_s: float | None = 600.0,
         process: subprocess.Popen[bytes] | None = None,
         log: IO[bytes] | None = None,
+        shared_memory: bool | None = None,
     ) -> None:
         self.address = address
         self.where = f"habitat sidecar {address}"
         self._process = process
         self._log_file = log
+        self.transport_ms = 0.0  # time of the calls beyond the sidecar's own compute
         try:
             kind, target = sidecar.parse_address(address)
         except ValueError as exc:
             raise EnvError(f"env.habitat_server: {exc}") from None
+        # a Unix socket means the same machine and user: panoramas come through shared memory
+        self._use_shm = kind == "unix" if shared_memory is None else shared_memory
+        self._shm: mmap.mmap | None = None
+        self._shm_path: str | None = None
         family = socket.AF_UNIX if kind == "unix" else socket.AF_INET
         if kind == "tcp" and ":" in target[0]:
             family = socket.AF_INET6
@@ -112,6 +120,14 @@ class SidecarClient:
         self._finalizer = weakref.finalize(self, _shutdown, self._sock, process, log)
 
     def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
+        if self._use_shm and op == "render":
+            args = dict(args, shm=True)
+        if self._use_shm and op == "batch":
+            args = dict(args, calls=[
+                dict(c, args=dict(c.get("args") or {}, shm=True)) if c["op"] == "render" else c
+                for c in args["calls"]
+            ])  # fmt: skip
+        t0 = time.perf_counter()
         try:
             sidecar.send_message(self._sock, {"op": op, "args": args})
             header, buffers = sidecar.recv_message(self._sock)
@@ -122,7 +138,46 @@ class SidecarClient:
             raise EnvError(
                 f"{self.where}: {op} failed: {err.get('type')}: {err.get('message')}"
             )
-        return dict(header.get("result") or {}), buffers
+        result = dict(header.get("result") or {})
+        inner = result.get("results") if op == "batch" else None
+        for part in [result, *(inner or [])]:
+            if "shm" not in part:
+                continue
+            try:
+                buffers.update(self._from_shared(part.pop("shm"), part.pop("shm_buffers")))
+            except OSError as exc:  # same machine and user, so not expected: fall back
+                self._use_shm = False
+                if op == "render":  # no side effects: ask again, by socket
+                    return self.call(op, **{k: v for k, v in args.items() if k != "shm"})
+                raise EnvError(
+                    f"{self.where}: {op}: cannot map the sidecar's shared memory ({exc}); the "
+                    "next calls send panoramas through the socket"
+                ) from None
+        round_trip_ms = (time.perf_counter() - t0) * 1000.0
+        self.transport_ms += round_trip_ms - float(header.get("compute_ms") or 0.0)
+        return result, buffers
+
+    def _from_shared(self, info: dict[str, Any], layout: list[dict[str, Any]]) -> Buffers:
+        """Copies of the arrays the sidecar wrote into its shared-memory file (mapped once,
+        then unlinked: the mapping stays, nothing is left behind)."""
+        path, size = str(info["path"]), int(info["size"])
+        if self._shm is None or self._shm_path != path or len(self._shm) < size:
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                self._shm = mmap.mmap(fd, size, access=mmap.ACCESS_READ)
+            finally:
+                os.close(fd)
+            self._shm_path = path
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
+        out: Buffers = {}
+        for spec in layout:
+            dtype = np.dtype(spec["dtype"])
+            shape = tuple(int(d) for d in spec["shape"])
+            count = int(np.prod(shape))
+            view = np.frombuffer(self._shm, dtype=dtype, count=count, offset=int(spec["offset"]))
+            out[str(spec["name"])] = view.reshape(shape).copy()  # the next render overwrites it
+        return out
 
     def _log(self) -> str:
         if self._process is None or self._log_file is None:

@@ -23,26 +23,36 @@ Operations (``op``; arguments and results are JSON, arrays travel as raw buffers
 * ``set_rotation {rotation}`` -> state (position kept: the turn of a MoveTo);
 * ``forward {steps, goals}`` -> one ``position``, ``collided`` and ``distance`` (geodesic
   to the nearest goal, ``null`` when no path) per ``move_forward`` step;
-* ``distance {position, goals}``; ``state``; ``render`` -> buffers ``rgb`` uint8
+* ``batch {calls: [{op, args}, ...]}`` -> ``{results: [...]}`` and every call's buffers:
+  several operations in one round trip (``HabitatEnv`` sends a decision step as one);
+* ``distance {position, goals}``; ``state``; ``render {shm?}`` -> buffers ``rgb`` uint8
   ``[12, H, W, 3]`` (alpha dropped), ``depth`` float32 ``[12, H, W]`` metres as rendered,
-  ``semantic`` uint32 ``[12, H, W]`` when the rig has semantic cameras; ``close``.
+  ``semantic`` uint32 ``[12, H, W]`` when the rig has semantic cameras; with ``shm`` (a
+  client on the same machine) the same arrays are written into a shared-memory file instead
+  and the result gives ``shm {path, size}`` and ``shm_buffers`` (the buffer entries plus
+  each one's byte ``offset``), so 5 MB of panorama does not squeeze through the socket's
+  small kernel buffer; the client maps the file (and unlinks it) once; ``close``.
 
 Wire format (both directions; never pickle): a 4-byte big-endian length, a UTF-8 JSON header
 of that length, then the raw little-endian C-order bytes of each array the header lists under
 ``buffers`` (``[{"name", "dtype", "shape"}]``, in order; sizes follow from dtype and shape).
 A request header is ``{"op": ..., "args": {...}}``; a reply is ``{"ok": true, "result":
-{...}, "buffers": [...]}`` or ``{"ok": false, "error": {"type", "message"}}``.
+{...}, "compute_ms": t, "buffers": [...]}`` (``t``: the operation's own time in the sidecar)
+or ``{"ok": false, "error": {"type", "message"}}``.
 """
 
 import argparse
 import hmac
 import json
 import math
+import mmap
 import os
 import socket
 import struct
 import sys
+import tempfile
 import threading
+import time
 
 import numpy as np
 
@@ -257,6 +267,8 @@ class HabitatSession:
         self.sim = None
         self.scene = None
         self.sensors = []
+        self._shm = None
+        self._shm_path = None
 
     def dispatch(self, op, args):
         """``(result, buffers)`` of one operation."""
@@ -265,6 +277,16 @@ class HabitatSession:
             raise ValueError(f"unknown operation {op!r}")
         out = method(**(args or {}))
         return out if isinstance(out, tuple) else (out, {})
+
+    def op_batch(self, calls):
+        """Several operations in one round trip (a decision step: turn, forward, render):
+        ``{results: [...]}`` in order, and the buffers of all of them."""
+        results, buffers = [], {}
+        for call in calls:
+            result, more = self.dispatch(call["op"], call.get("args") or {})
+            results.append(result)
+            buffers.update(more)
+        return {"results": results}, buffers
 
     def op_hello(self, token=None):
         return {
@@ -360,9 +382,11 @@ class HabitatSession:
                 best = min(best, d)
         return best
 
-    def op_render(self):
+    def op_render(self, shm=False):
+        """The rig's views stacked per kind: as buffers on the socket, or (``shm``) written
+        into a shared-memory file whose path and layout the result gives."""
         obs = self._sim().get_sensor_observations()
-        buffers = {}
+        stacks = []
         for kind in ("rgb", "depth", "semantic"):
             uuids = [s["uuid"] for s in self.sensors if s["kind"] == kind]
             if not uuids:
@@ -376,14 +400,53 @@ class HabitatSession:
             elif views[0].ndim == 3:
                 views = [v[..., 0] for v in views]
             dtype = {"rgb": np.uint8, "depth": np.float32, "semantic": np.uint32}[kind]
-            buffers[kind] = np.stack(views).astype(dtype, copy=False)
-        return {}, buffers
+            stacks.append((kind, np.dtype(dtype), views))
+        if not shm:
+            return {}, {kind: np.stack(views).astype(dtype, copy=False)
+                        for kind, dtype, views in stacks}  # fmt: skip
+        layout, offset = [], 0
+        for kind, dtype, views in stacks:
+            shape = [len(views)] + list(views[0].shape)
+            layout.append({"name": kind, "dtype": dtype.name, "shape": shape, "offset": offset})
+            nbytes = int(np.prod(shape)) * dtype.itemsize
+            offset += (nbytes + 63) // 64 * 64  # each buffer 64-byte aligned
+        region = self._shared(offset)
+        for k, (_, dtype, views) in enumerate(stacks):
+            spec = layout[k]
+            out = np.ndarray(spec["shape"], dtype, buffer=region, offset=spec["offset"])
+            for i, v in enumerate(views):
+                out[i] = v  # one copy, as np.stack would make
+        return {"shm": {"path": self._shm_path, "size": len(region)}, "shm_buffers": layout}, {}
+
+    def _shared(self, size):
+        """A shared-memory file of at least ``size`` bytes, mapped here (made once per size)."""
+        if self._shm is not None and len(self._shm) >= size:
+            return self._shm
+        self._drop_shared()
+        folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
+        fd, path = tempfile.mkstemp(prefix="himemvln-habitat-", suffix=".buf", dir=folder)
+        try:
+            os.ftruncate(fd, size)
+            self._shm = mmap.mmap(fd, size)
+        finally:
+            os.close(fd)
+        self._shm_path = path
+        return self._shm
+
+    def _drop_shared(self):
+        if self._shm is not None:
+            self._shm.close()
+            self._shm = None
+        if self._shm_path is not None and os.path.exists(self._shm_path):
+            os.unlink(self._shm_path)  # the client unlinks it once mapped; else here
+        self._shm_path = None
 
     def op_close(self):
         if self.sim is not None:
             self.sim.close()
         self.sim = None
         self.scene = None
+        self._drop_shared()
         return {}
 
 
@@ -451,12 +514,14 @@ def serve_connection(conn, session, token):
                 send_message(conn, _error("PermissionError", "wrong or missing token"))
                 return
             greeted = True
+        t0 = time.perf_counter()
         try:
             result, buffers = session.dispatch(op, args)
         except Exception as exc:  # noqa: BLE001 - every failure goes back to the client
             send_message(conn, _error(type(exc).__name__, str(exc)))
             continue
-        send_message(conn, {"ok": True, "result": result}, buffers)
+        compute_ms = (time.perf_counter() - t0) * 1000.0  # lets a client tell transport apart
+        send_message(conn, {"ok": True, "result": result, "compute_ms": compute_ms}, buffers)
 
 
 def _error(kind, message):
