@@ -17,6 +17,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "himemvln.bench.render",
     "himemvln.bench.render_mesh",
     "himemvln.bench.serve",
+    "himemvln.bench.habitat",
 )
 
 
