@@ -107,7 +107,7 @@ class EvalProgress:
                            f"{summary['episodes_selected']} episodes finished (an unscored "
                            "split: no metrics)")  # fmt: skip
         if outcome.predictions is not None:
-            self.out.print(f"leaderboard predictions: {outcome.predictions}")
+            self.out.print(f"leaderboard predictions: {outcome.predictions}", soft_wrap=True)
         errored = errored_line(summary)
         if errored:
             self.out.print(f"[bold red]{errored}[/bold red] See {outcome.out_dir}/run.log",

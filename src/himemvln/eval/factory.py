@@ -24,11 +24,16 @@ log = logging.getLogger(__name__)
 
 def resolve_dataset(run: RunSettings, scenes_dir: str | None = None) -> EvalDataset:
     """Episodes and gt of a run: a built-in split, or R2R-CE files given by path."""
-    from himemvln.datasets.r2r import load_episodes, load_ground_truth
+    from himemvln.datasets.r2r import is_scored, load_episodes, load_ground_truth
 
     if run.episodes is not None:
         episodes_path = Path(run.episodes)
         if run.gt is None:
+            episodes = tuple(load_episodes(episodes_path))
+            if episodes and not is_scored(episodes[0]):  # a leaderboard split: no gt exists
+                houses = Path(scenes_dir) if scenes_dir else episodes_path.parent / "houses"
+                name = episodes_path.name.split(".")[0]
+                return EvalDataset(name, episodes, {}, episodes_path, episodes_path, houses)
             raise ConfigError(
                 f"--episodes {episodes_path} needs its ground truth: pass --gt FILE "
                 "(the matching *_gt.json.gz)"

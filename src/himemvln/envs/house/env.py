@@ -220,18 +220,11 @@ class HouseEnv:
                 f"{where}: start position ({x:.3f}, {y:.3f}, {z:.3f}){inside} is off "
                 f"the navigable area{hint}"
             )
-        if not episode.goals:
-            raise EnvError(f"{where}: the episode has no goal")
-        gx, _, gz = episode.goal_position
-        try:
-            field = grid.geodesic_field((gx, gz))
-        except EnvError as exc:
-            raise EnvError(f"{where}: {exc}") from exc
-        d0 = field.distance_at((x, z))
-        if not math.isfinite(d0):
+        field, d0 = self._goal_field(grid, episode, where, x, z)
+        if field is not None and not math.isfinite(d0):
             raise EnvError(
                 f"{where}: no navigable path joins the start ({x:.2f}, {z:.2f}) to "
-                f"the goal ({gx:.2f}, {gz:.2f})"
+                f"the goal ({episode.goal_position[0]:.2f}, {episode.goal_position[2]:.2f})"
             )
         self._episode, self._scene, self._field = episode, scene, field
         self._x, self._z = x, z
@@ -246,6 +239,21 @@ class HouseEnv:
         self._done = False
         self._obs = self._observe()
         return self._obs
+
+    @staticmethod
+    def _goal_field(
+        grid: NavGrid, episode: Episode, where: str, x: float, z: float
+    ) -> tuple[GeodesicField | None, float]:
+        """The goal's geodesic field and the start's distance; an episode without goals (an
+        unscored leaderboard split) walks with no field and NaN distances."""
+        if not episode.goals:
+            return None, math.nan
+        gx, _, gz = episode.goal_position
+        try:
+            field = grid.geodesic_field((gx, gz))
+        except EnvError as exc:
+            raise EnvError(f"{where}: {exc}") from exc
+        return field, field.distance_at((x, z))
 
     def _observe(self) -> Observation:
         assert self._scene is not None and self._episode is not None
@@ -305,14 +313,15 @@ class HouseEnv:
     def _walk(self, n: int) -> tuple[bool, int]:
         """``n`` forward sub-steps on the grid (the shared motion model,
         :func:`himemvln.envs.grid.walk`), recording each with its geodesic distance."""
-        assert self._scene is not None and self._field is not None
+        assert self._scene is not None
+        field = self._field
         moved = walk(self._scene.grid, (self._x, self._z), self._heading, n,
                      forward_step=self.config.forward_step,
                      allow_sliding=self.config.allow_sliding)  # fmt: skip
         self._collisions += moved.collisions
         for x, z in moved.points:
             self._positions.append((x, 0.0, z))
-            self._geodesic.append(self._field.distance_at((x, z)))
+            self._geodesic.append(field.distance_at((x, z)) if field is not None else math.nan)
         if moved.points:
             self._x, self._z = moved.points[-1]
         return moved.collided, len(moved.points)
@@ -339,8 +348,10 @@ class HouseEnv:
 
     def geodesic_distance(self, position: tuple[float, ...]) -> float:
         """Geodesic distance from a position to the current episode's goal."""
-        if self._field is None:
+        if self._episode is None:
             raise EnvError("HouseEnv.geodesic_distance before reset")
+        if self._field is None:
+            raise EnvError(f"episode {self._episode.episode_id} has no goal (an unscored split)")
         return self._field.distance_at(position)
 
     def close(self) -> None:
