@@ -35,6 +35,7 @@ the bearer token. Every error text is passed through :func:`redact` (the key's v
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import email.utils
 import logging
@@ -284,6 +285,13 @@ class LLMClient:
     @property
     def model_name(self) -> str:
         return self.config.model
+
+    def fork(self) -> LLMClient:
+        """A client for one more concurrent episode (a robot server's session): the same
+        connection pool, negotiated format and warm state, counters of its own."""
+        other = copy.copy(self)
+        other.usage = LLMUsage()
+        return other
 
     def close(self) -> None:
         self._client.close()

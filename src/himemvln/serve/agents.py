@@ -132,11 +132,13 @@ class SharedModels:
         """An agent for one episode: the shared models, its own memory and navigator."""
         t = self.template
         localer = Localer(t.localer.config) if t.localer is not None else None
+        navigator = self._session_navigator()
         globaler = None
-        if t.globaler is not None:
-            globaler = Globaler(t.globaler.config, extractor=t.globaler.extractor)
+        if t.globaler is not None:  # the schema call counts in this session's LLM counters
+            extractor = navigator.llm if t.globaler.extractor is not None else None
+            globaler = Globaler(t.globaler.config, extractor=extractor)
         return HiMemVLNAgent(self.waypoints, self.encoder, self._session_tagger(), localer,
-                             globaler, self._session_navigator(), t.config)  # fmt: skip
+                             globaler, navigator, t.config)  # fmt: skip
 
     def _session_tagger(self) -> Any:
         tagger = self.tagger
@@ -152,9 +154,10 @@ class SharedModels:
                 similarity = MiniLMSimilarity(self.text_encoder)  # type: ignore[arg-type]
             return HeuristicNavigator(similarity, nav.config)
         if isinstance(nav, LLMNavigator):
-            # One chat client for all sessions (its connection pool); no server check each time.
+            # One connection pool for all sessions, per-session counters; no server check each
+            # time (the template negotiated when the server started).
             config = dataclasses.replace(nav.config, check_on_start=False)
-            return LLMNavigator(config, client=nav.client, repair=nav.repair,
+            return LLMNavigator(config, client=nav.client.fork(), repair=nav.repair,
                                 max_consecutive_failures=nav.max_consecutive_failures)  # fmt: skip
         return copy.deepcopy(nav)
 
