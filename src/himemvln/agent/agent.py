@@ -17,6 +17,7 @@ import numpy as np
 
 from himemvln.core import (
     FORWARD_STEP,
+    MAX_DECISION_STEPS,
     NUM_VIEWS,
     Action,
     Episode,
@@ -59,7 +60,7 @@ class AgentConfig:
 
     stop_protocol: StopProtocol = "navigator"
     fixed_steps: int = 6
-    max_decision_steps: int = 15
+    max_decision_steps: int = MAX_DECISION_STEPS
     max_objects_per_candidate: int = 4
     # With no candidate at all (a dead end) the agent turns around instead of stopping.
     dead_end_turn: float = math.pi

@@ -20,6 +20,7 @@ from himemvln.core.types import (
     DEPTH_SIZE,
     FORWARD_STEP,
     HFOV_DEG,
+    MAX_DECISION_STEPS,
     MAX_DEPTH,
     RGB_SIZE,
     Action,
@@ -40,7 +41,8 @@ from himemvln.core.types import (
 )
 
 __all__ = [
-    "CAMERA_HEIGHT", "DEPTH_SIZE", "DIRECTION_WORDS", "FORWARD_STEP", "HFOV_DEG", "MAX_DEPTH",
+    "CAMERA_HEIGHT", "DEPTH_SIZE", "DIRECTION_WORDS", "FORWARD_STEP", "HFOV_DEG",
+    "MAX_DECISION_STEPS", "MAX_DEPTH",
     "NUM_VIEWS", "RGB_SIZE", "VIEW_SPACING", "Action", "Episode", "Goal", "GroundTruthPath",
     "Instruction", "MoveTo", "ObjectLabel", "Observation", "Panorama", "Pose", "StepResult",
     "Stop", "TrajectoryRecord", "Vec3", "Waypoint", "angle_difference", "direction_sector",

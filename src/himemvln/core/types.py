@@ -23,6 +23,9 @@ HFOV_DEG = 90.0
 CAMERA_HEIGHT = 1.25
 MAX_DEPTH = 10.0
 FORWARD_STEP = 0.25  # metres per low-level forward step
+# Decision steps (moves and STOP) before an episode is truncated: a cap of the order Open-Nav
+# and HiMemVLN evaluate their zero-shot LLM navigators with (a few tens of calls per episode).
+MAX_DECISION_STEPS = 15
 MIN_WAYPOINT_DISTANCE = 0.25
 MAX_WAYPOINT_DISTANCE = 3.0
 

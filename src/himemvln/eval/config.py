@@ -15,6 +15,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from himemvln.core import DEPTH_SIZE, MAX_DECISION_STEPS, RGB_SIZE
 from himemvln.errors import ConfigError
 from himemvln.navigator.llm_client import API_KEY_ENV, LLMConfig
 
@@ -25,10 +26,10 @@ class _Section(BaseModel):
 
 class EnvSettings(_Section):
     kind: Literal["house", "habitat", "mesh"] = "house"
-    rgb_size: int = Field(224, ge=16, le=1024)
-    depth_size: int = Field(256, ge=16, le=1024)
+    rgb_size: int = Field(RGB_SIZE, ge=16, le=1024)
+    depth_size: int = Field(DEPTH_SIZE, ge=16, le=1024)
     semantic: bool = True
-    max_decision_steps: int = Field(15, ge=1, le=500)
+    max_decision_steps: int = Field(MAX_DECISION_STEPS, ge=1, le=500)
     allow_sliding: bool = True
     scenes_dir: str | None = None  # habitat / mesh scenes
     up_axis: Literal["auto", "y", "z"] = "auto"  # mesh scenes: Matterport's raw meshes are z-up

@@ -29,6 +29,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from himemvln.core import (
+    CAMERA_HEIGHT,
+    DEPTH_SIZE,
+    FORWARD_STEP,
+    HFOV_DEG,
+    MAX_DECISION_STEPS,
+    MAX_DEPTH,
+    RGB_SIZE,
     Action,
     Episode,
     MoveTo,
@@ -56,16 +63,16 @@ SpecProvider = Callable[[str], HouseSpec] | Mapping[str, HouseSpec]
 class HouseEnvConfig:
     """Settings of a :class:`HouseEnv` (the camera defaults are the Open-Nav rig)."""
 
-    rgb_size: int = 224
-    depth_size: int = 256
+    rgb_size: int = RGB_SIZE
+    depth_size: int = DEPTH_SIZE
     semantic: bool = True
-    hfov_deg: float = 90.0
-    camera_height: float = 1.25
-    max_depth: float = 10.0
-    max_decision_steps: int = 15
+    hfov_deg: float = HFOV_DEG
+    camera_height: float = CAMERA_HEIGHT
+    max_depth: float = MAX_DEPTH
+    max_decision_steps: int = MAX_DECISION_STEPS
     allow_sliding: bool = True
     agent_radius: float = 0.18
-    forward_step: float = 0.25
+    forward_step: float = FORWARD_STEP
     grid_cell: float = 0.05
     render_threads: int = 0  # 0: min(2, cpu count)
     scene_cache: int = 4  # scenes (mesh + renderer + grid) kept in memory

@@ -35,6 +35,13 @@ from typing import Literal
 import numpy as np
 
 from himemvln.core import (
+    CAMERA_HEIGHT,
+    DEPTH_SIZE,
+    FORWARD_STEP,
+    HFOV_DEG,
+    MAX_DECISION_STEPS,
+    MAX_DEPTH,
+    RGB_SIZE,
     Action,
     Episode,
     MoveTo,
@@ -70,15 +77,15 @@ class MeshEnvConfig:
     """Settings of a :class:`MeshEnv`. The agent follows Habitat's (radius 0.1 m, height
     1.5 m, climbs 0.2 m); the camera is the Open-Nav rig."""
 
-    rgb_size: int = 224
-    depth_size: int = 256
+    rgb_size: int = RGB_SIZE
+    depth_size: int = DEPTH_SIZE
     semantic: bool = True
-    hfov_deg: float = 90.0
-    camera_height: float = 1.25
-    max_depth: float = 10.0
-    max_decision_steps: int = 15
+    hfov_deg: float = HFOV_DEG
+    camera_height: float = CAMERA_HEIGHT
+    max_depth: float = MAX_DEPTH
+    max_decision_steps: int = MAX_DECISION_STEPS
     allow_sliding: bool = True
-    forward_step: float = 0.25
+    forward_step: float = FORWARD_STEP
     agent_radius: float = 0.1
     agent_height: float = 1.5
     max_step: float = 0.2
@@ -357,10 +364,10 @@ class MeshEnv:
 def make_mesh_env(
     scene_path_or_dir: str | Path,
     *,
-    rgb_size: int = 224,
-    depth_size: int = 256,
+    rgb_size: int = RGB_SIZE,
+    depth_size: int = DEPTH_SIZE,
     semantic: bool = True,
-    max_decision_steps: int = 15,
+    max_decision_steps: int = MAX_DECISION_STEPS,
     allow_sliding: bool = True,
     up_axis: UpAxis | Literal["auto"] = "auto",
     agent_radius: float = 0.1,
