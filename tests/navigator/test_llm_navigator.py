@@ -139,6 +139,7 @@ def test_server_failing_falls_back_then_gives_up(server_factory, api_key):
     d = nav.decide(step_context())
     assert d.record.parse_status == "fallback" and d.choice == 1
     assert "HTTP 503" in (d.record.fallback_reason or "")
+    assert d.record.attempts == 2 and d.record.llm_calls == 0  # the failed tries are recorded
     assert srv.url in (d.record.fallback_reason or "")
     with pytest.raises(LLMError, match="in a row"):
         nav.decide(step_context(step=1))

@@ -75,6 +75,11 @@ class _Calls:
         self.llm_calls += 1
         self.attempts += c.attempts
 
+    def add_failed(self, usage: LLMUsage, before: tuple[int, float]) -> None:
+        """A call that raised: its attempts and their time, read off the client's counters."""
+        self.attempts += usage.attempts - before[0]
+        self.latency_s += usage.latency_s - before[1]
+
 
 class LLMNavigator:
     """The MLLM navigator of the paper, over any OpenAI-compatible chat endpoint."""
@@ -145,11 +150,13 @@ class LLMNavigator:
             return self._fallback(step, messages, "", None, "no candidates", _Calls(), t0)
         calls = _Calls()
         schema = decision_schema(step.candidate_ids)
+        before = (self.usage.attempts, self.usage.latency_s)
         try:
             first = self.client.chat(messages, json_schema=schema)
         except LLMFatalError:
             raise
         except LLMError as exc:
+            calls.add_failed(self.usage, before)
             return self._llm_failed(step, messages, exc, calls, t0)
         calls.add(first)
         self._consecutive_failures = 0
@@ -167,11 +174,13 @@ class LLMNavigator:
         )
         self.stats.repairs += 1
         self.usage.repair_attempts += 1
+        before = (self.usage.attempts, self.usage.latency_s)
         try:
             second = self.client.chat(repair_msgs, json_schema=schema)
         except LLMFatalError:
             raise
         except LLMError as exc:
+            calls.add_failed(self.usage, before)
             return self._fallback(
                 step,
                 repair_msgs,
