@@ -1,4 +1,5 @@
-"""Image encoders: shapes, unit norms, determinism, and the optional-extra error paths."""
+"""Image encoders: shapes, unit norms, determinism (on every backend), and the optional-extra
+error paths."""
 
 from __future__ import annotations
 
@@ -13,11 +14,17 @@ from himemvln.perception.encoders.openclip import OpenClipEncoder, architecture_
 from himemvln.perception.synthetic import demo_scene, render_panorama
 
 
-@pytest.fixture(scope="module")
-def encoder():
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param(b, marks=pytest.mark.skipif(
+        b != "torch" and importlib.util.find_spec(b) is None, reason=f"{b} not installed"))
+        for b in ("torch", "onnxruntime", "openvino")],
+)  # fmt: skip
+def encoder(request):
+    """The contract below runs on every encoder backend."""
     from himemvln.perception.encoders.efficientnet import EfficientNetLiteEncoder
 
-    return EfficientNetLiteEncoder(project_to=512)
+    return EfficientNetLiteEncoder(project_to=512, backend=request.param)
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +69,7 @@ def test_bad_images_are_refused(encoder) -> None:
 def test_fused_batchnorm_gives_the_same_features(encoder, views) -> None:
     from himemvln.perception.encoders.efficientnet import EfficientNetLiteEncoder
 
-    plain = EfficientNetLiteEncoder(fuse=False)
+    plain = EfficientNetLiteEncoder(fuse=False, backend="torch")
     np.testing.assert_allclose(plain.features(views[:3]), encoder.features(views[:3]), atol=1e-3)
 
 

@@ -63,6 +63,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--checkpoint", default=None,
                         help="openclip: local checkpoint file or directory")  # fmt: skip
     parser.add_argument("--model", default=None, help="openclip: architecture, e.g. ViT-B-16")
+    parser.add_argument("--encoder-backend", choices=("torch", "onnxruntime", "openvino"),
+                        default=None, help="efficientnet-lite0: where it runs (default: "
+                        "onnxruntime)")  # fmt: skip
     parser.add_argument("--wander-steps", type=int, default=30, help="moves of a wandering path")
     parser.add_argument("--gt-spacing", type=float, default=1.0, help="metres between gt poses")
     parser.add_argument("--back-prob", type=float, default=0.3, help="chance a move heads back")
@@ -210,8 +213,8 @@ class WalkEncoder:
     def _key(self, scene_id: str, poses: Sequence[Pose2]) -> str:
         spec = self.houses_dir / f"{scene_id.rsplit('/', 1)[-1]}.json"
         house = hashlib.sha1(spec.read_bytes()).hexdigest() if spec.is_file() else scene_id
-        # options (an open_clip checkpoint) join the key only when given, so the default
-        # encoder's cached walks stay valid
+        # options (an open_clip checkpoint, a compiled backend) join the key only when given,
+        # so walks cached before an option existed stay valid
         encoder = [self.encoder_name, *sorted(map(str, self.encoder_options.items()))]
         raw = json.dumps([house, *encoder, scene_id,
                           [[round(v, 4) for v in p] for p in poses]])  # fmt: skip
@@ -250,6 +253,20 @@ class WalkEncoder:
         return out
 
 
+def _backend_option(encoder_name: str, backend: str | None) -> dict[str, str]:
+    """The encoder's ``backend`` option; torch's is left out, so that walks cached before
+    there were backends (all torch) keep their key and the runtimes' get their own."""
+    from himemvln.errors import ConfigError
+    from himemvln.perception.encoders.efficientnet import DEFAULT_BACKEND
+
+    if encoder_name != "efficientnet-lite0":
+        if backend not in (None, "torch"):
+            raise ConfigError(f"--encoder-backend {backend}: {encoder_name} runs on torch only")
+        return {}
+    backend = backend or DEFAULT_BACKEND
+    return {} if backend == "torch" else {"backend": backend}
+
+
 def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
@@ -267,6 +284,7 @@ def _walks(args: argparse.Namespace, encoder_name: str) -> list[Any]:
     cache = None if args.no_cache else cache_root() / "calibration" / args.split / encoder_name
     env = HouseEnv(house_spec_provider(files.houses_dir))
     options = {k: v for k, v in (("checkpoint", args.checkpoint), ("model", args.model)) if v}
+    options.update(_backend_option(encoder_name, args.encoder_backend))
     enc = WalkEncoder(env, encoder_name, cache, files.houses_dir, options)
     plans: list[tuple[str, str, list[Pose2]]] = []
     for k, ep in enumerate(episodes):

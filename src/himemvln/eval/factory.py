@@ -162,11 +162,19 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
         # The runner sets one torch thread per worker process before building the agent.
         enc_cfg: dict[str, object] = {"threads": torch.get_num_threads()}
         if enc.name == "openclip":
+            if enc.backend not in (None, "torch"):
+                raise ConfigError(
+                    f"encoder.backend={enc.backend}: open_clip encoders run on torch only; "
+                    "drop encoder.backend or set it to torch"
+                )
             if enc.model is not None:
                 enc_cfg["model"] = enc.model
             enc_cfg["checkpoint"] = enc.checkpoint
-        elif enc.projection_dim is not None:
-            enc_cfg["project_to"] = enc.projection_dim
+        else:
+            if enc.projection_dim is not None:
+                enc_cfg["project_to"] = enc.projection_dim
+            if enc.backend is not None:
+                enc_cfg["backend"] = enc.backend
         encoder = make_encoder(enc.name, **enc_cfg)
 
     navigator = build_navigator(config)

@@ -56,7 +56,8 @@ def make_waypoint_predictor(
 
 
 def make_encoder(name: str = DEFAULT_ENCODER, **cfg: Any) -> ImageEncoder:
-    """``efficientnet-lite0`` (default) or ``openclip`` (extra ``[clip]``, local checkpoint)."""
+    """``efficientnet-lite0`` (default; ``backend=`` onnxruntime, openvino or torch) or
+    ``openclip`` (extra ``[clip]``, local checkpoint, torch only)."""
     return _build("encoder", ENCODERS, name, cfg)  # type: ignore[no-any-return]
 
 

@@ -57,6 +57,14 @@ def orthogonal_projection(dim_in: int, dim_out: int, seed: int) -> np.ndarray:
     return out
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (a container's limit, not the machine's cores)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def configure_threads(threads: int | None) -> int:
     """Set torch's intra-op threads: ``threads``, else at most the CPUs this process may use,
     and flush denormals to zero (both process-wide torch settings, fit for inference).
@@ -66,11 +74,7 @@ def configure_threads(threads: int | None) -> int:
     """
     import torch
 
-    try:
-        available = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        available = os.cpu_count() or 1
-    n = threads if threads is not None else max(1, min(torch.get_num_threads(), available))
+    n = threads if threads is not None else max(1, min(torch.get_num_threads(), usable_cpus()))
     if n != torch.get_num_threads():
         torch.set_num_threads(n)
     # Rendered and real views have flat regions whose activations decay into denormal floats,
