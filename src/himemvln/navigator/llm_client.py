@@ -482,13 +482,13 @@ class LLMClient:
         status = _status(exc)
         if isinstance(exc, self._openai.APIConnectionError) or status is None:
             return backoff, False
+        if status in (401, 403):  # whatever the body says: the key, not the format
+            raise LLMFatalError(self._status_message(exc)) from None
         message = self._server_message(exc)
         # llama-cpp-python answers a response_format it cannot compile with a 500 naming it.
         if mode != "none" and (400 <= status < 500 or status == 500) and status != 429:
             if _FORMAT_WORDS.search(message):
                 raise _FormatRejected
-        if status in (401, 403):
-            raise LLMFatalError(self._status_message(exc)) from None
         if 400 <= status < 500 and status != 429:
             raise LLMError(self._status_message(exc)) from None
         if status == 429:
