@@ -90,7 +90,7 @@ _LLM = LLMConfig()  # one set of LLM defaults: the client's
 class NavigatorSettings(_Section):
     kind: Literal["heuristic", "llm"] = "heuristic"
     llm_url: str = _LLM.url
-    model: str = "Qwen/Qwen2.5-VL-7B-Instruct"
+    model: str = _LLM.model
     api_key_env: str = API_KEY_ENV
     vision: bool = _LLM.vision
     timeout_s: float = Field(_LLM.timeout_s, gt=0)  # each attempt once the server answered

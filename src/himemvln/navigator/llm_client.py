@@ -97,7 +97,7 @@ class LLMConfig:
     """
 
     url: str = "http://127.0.0.1:8000/v1"
-    model: str = "default"
+    model: str = "Qwen/Qwen2.5-VL-7B-Instruct"  # the README's vLLM example
     api_key_env: str | None = API_KEY_ENV
     vision: bool = False
     image_size: int = 224
