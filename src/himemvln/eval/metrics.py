@@ -42,11 +42,13 @@ import numpy as np
 from himemvln.core.geometry import angle_difference, heading_towards
 from himemvln.core.types import Episode, TrajectoryRecord
 
-Protocol = Literal["vlnce", "opennav"]
-PROTOCOLS: tuple[str, ...] = get_args(Protocol)
+SuccessProtocol = Literal["vlnce", "opennav"]
+PROTOCOLS: tuple[str, ...] = get_args(SuccessProtocol)
 
 SUCCESS_DISTANCE = 3.0  # metres; R2R-CE's goal radius, also the nDTW normaliser
-REVISIT_RADIUS = 1.0  # metres: "the same place" for the amnesia metrics
+# metres: "the same place" for the amnesia metrics over decision ends (moves are 0.25-3 m);
+# wider than calibration's TRUE_REVISIT_RADIUS (0.5 m, two panoramas showing the same place)
+AMNESIA_RADIUS = 1.0
 REVERSAL_ANGLE_DEG = 150.0  # a move turning back by at least this much is a reversal
 _ANGLE_EPS = 1e-9  # so a move of exactly 150 degrees counts despite float rounding
 _ZERO_MOVE = 1e-6  # metres: a move shorter than this has no heading
@@ -128,7 +130,7 @@ def ndtw(
     return float(math.exp(-dtw_distance(path, gt) / (len(gt) * success_distance)))
 
 
-def is_success(record: TrajectoryRecord, protocol: Protocol) -> bool:
+def is_success(record: TrajectoryRecord, protocol: SuccessProtocol) -> bool:
     """SR of one episode: ``vlnce`` STOP and NE < 3 m; ``opennav`` NE <= 3 m."""
     _check_protocol(protocol)
     ne = float(record.geodesic_distances[-1])
@@ -137,7 +139,7 @@ def is_success(record: TrajectoryRecord, protocol: Protocol) -> bool:
     return ne <= SUCCESS_DISTANCE
 
 
-def is_oracle_success(record: TrajectoryRecord, protocol: Protocol) -> bool:
+def is_oracle_success(record: TrajectoryRecord, protocol: SuccessProtocol) -> bool:
     """OSR of one episode: some recorded position < 3 m from the goal (``<=`` under opennav)."""
     _check_protocol(protocol)
     best = float(min(record.geodesic_distances))
@@ -176,7 +178,7 @@ def _pairwise(p: np.ndarray) -> np.ndarray:
 
 
 def revisit_rate(
-    ends: Sequence[Sequence[float]] | np.ndarray, radius: float = REVISIT_RADIUS
+    ends: Sequence[Sequence[float]] | np.ndarray, radius: float = AMNESIA_RADIUS
 ) -> float:
     """Share of decision steps that end within ``radius`` of an earlier, non-adjacent end.
 
@@ -205,7 +207,7 @@ def _returns(p: np.ndarray, radius: float) -> np.ndarray:
 
 
 def returning_steps(
-    ends: Sequence[Sequence[float]] | np.ndarray, radius: float = REVISIT_RADIUS
+    ends: Sequence[Sequence[float]] | np.ndarray, radius: float = AMNESIA_RADIUS
 ) -> np.ndarray:
     """Boolean ``[K + 1]``: does decision end ``p_k`` return to an earlier place?
 
@@ -216,7 +218,7 @@ def returning_steps(
     return np.asarray(_returns(_points(ends, "ends"), radius).any(axis=1), dtype=bool)
 
 
-def loop_count(ends: Sequence[Sequence[float]] | np.ndarray, radius: float = REVISIT_RADIUS) -> int:
+def loop_count(ends: Sequence[Sequence[float]] | np.ndarray, radius: float = AMNESIA_RADIUS) -> int:
     """Number of loops closed: returns to an earlier place, each counted once.
 
     Over decision ends ``p_0 .. p_K``, a loop closes at ``p_k`` when ``p_k`` returns to an
@@ -295,7 +297,7 @@ def episode_metrics(
     record: TrajectoryRecord,
     episode: Episode,
     gt_locations: Sequence[Sequence[float]] | np.ndarray,
-    protocol: Protocol,
+    protocol: SuccessProtocol,
 ) -> EpisodeMetrics:
     """Every metric of one executed episode under ``protocol`` ("vlnce" or "opennav")."""
     _check_protocol(protocol)

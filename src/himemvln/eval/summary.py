@@ -11,15 +11,15 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from himemvln.eval.dataset import EvalDataset
-from himemvln.eval.metrics import Protocol
+from himemvln.eval.metrics import SuccessProtocol
 from himemvln.eval.trajectories import ScoreReport, record_from_json, score_run
 
-PROTOCOLS: tuple[Protocol, ...] = ("vlnce", "opennav")
+PROTOCOLS: tuple[SuccessProtocol, ...] = ("vlnce", "opennav")
 AMNESIA_KEYS = ("revisit_rate", "loop_count", "reversal_rate")
 
 
 def score_lines(
-    lines: Sequence[dict[str, Any]], dataset: EvalDataset, protocol: Protocol
+    lines: Sequence[dict[str, Any]], dataset: EvalDataset, protocol: SuccessProtocol
 ) -> ScoreReport:
     by_id = {e.episode_id: e for e in dataset.episodes}
     records = [record_from_json(line, episodes_by_id=by_id) for line in lines]
@@ -120,7 +120,7 @@ def build_summary(
     lines: Sequence[dict[str, Any]],
     dataset: EvalDataset,
     *,
-    protocol: Protocol,
+    protocol: SuccessProtocol,
     fingerprint: str,
     selected: int,
     errored: Mapping[str, dict[str, Any]] | None = None,

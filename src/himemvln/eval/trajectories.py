@@ -26,7 +26,7 @@ from himemvln.errors import DatasetError, TrajectoryError, where
 from himemvln.eval.metrics import (
     METRIC_KEYS,
     EpisodeMetrics,
-    Protocol,
+    SuccessProtocol,
     aggregate,
     episode_metrics,
 )
@@ -280,7 +280,7 @@ def _json_number(v: float) -> float | None:
 class ScoreReport:
     """Scores of a run: episode means (``metrics``) and every episode's metrics."""
 
-    protocol: Protocol
+    protocol: SuccessProtocol
     episodes: int
     metrics: Mapping[str, float]
     per_episode: Mapping[str, EpisodeMetrics]
@@ -304,7 +304,7 @@ def score_run(
     records: Iterable[TrajectoryRecord],
     episodes: Sequence[Episode] | Mapping[str, Episode],
     gt: Mapping[str, GroundTruthPath],
-    protocol: Protocol,
+    protocol: SuccessProtocol,
 ) -> ScoreReport:
     """Score every record against its episode and gt path; per-episode results follow the
     episodes' order. Episodes without a record are listed in ``unscored``, not counted."""

@@ -18,7 +18,9 @@ import numpy as np
 from himemvln.memory.embedding import ViewWeights, fan_embeddings
 from himemvln.memory.localer import Localer, LocalerConfig, ThresholdSchedule
 
-REVISIT_RADIUS = 0.5  # metres
+# metres: a step this close to an earlier one sees the same place (the Localer's ground truth);
+# narrower than eval.metrics.AMNESIA_RADIUS (1.0 m, "came back" for the amnesia metrics)
+TRUE_REVISIT_RADIUS = 0.5
 _EPS = 1e-6  # "within 0.5 m" includes 0.5 m: walks of 1.0 and 1.5 m moves land exactly there
 
 
@@ -99,14 +101,16 @@ def _distances(positions: np.ndarray) -> np.ndarray:
     return np.sqrt((diff**2).sum(-1))
 
 
-def true_revisits(positions: np.ndarray, radius: float = REVISIT_RADIUS) -> np.ndarray:
+def true_revisits(positions: np.ndarray, radius: float = TRUE_REVISIT_RADIUS) -> np.ndarray:
     """[T] bool: step t stands within ``radius`` of some earlier step."""
     d = _distances(np.asarray(positions, dtype=np.float64))
     earlier = np.tril(np.ones_like(d, dtype=bool), k=-1)
     return np.any((d <= radius + _EPS) & earlier, axis=1)
 
 
-def score_walk(walk: Walk, config: LocalerConfig, radius: float = REVISIT_RADIUS) -> RevisitScores:
+def score_walk(
+    walk: Walk, config: LocalerConfig, radius: float = TRUE_REVISIT_RADIUS
+) -> RevisitScores:
     """Run a fresh Localer along one walk and count its revisit decisions."""
     truth = true_revisits(walk.positions, radius)
     dist = _distances(walk.positions)
@@ -131,7 +135,7 @@ def score_walk(walk: Walk, config: LocalerConfig, radius: float = REVISIT_RADIUS
 
 
 def score_walks(
-    walks: Iterable[Walk], config: LocalerConfig, radius: float = REVISIT_RADIUS
+    walks: Iterable[Walk], config: LocalerConfig, radius: float = TRUE_REVISIT_RADIUS
 ) -> RevisitScores:
     total = EMPTY_SCORES
     for walk in walks:
@@ -147,7 +151,7 @@ def location_embeddings(walk: Walk, weights: ViewWeights) -> np.ndarray:
 def pair_similarities(
     walks: Iterable[Walk],
     weights: ViewWeights,
-    radius: float = REVISIT_RADIUS,
+    radius: float = TRUE_REVISIT_RADIUS,
     far: float = 2.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """cos(e_i, e_j) of every pair of steps of a walk: same place (<= radius), near
@@ -189,7 +193,7 @@ def sweep_constant_threshold(
     walks: Sequence[Walk],
     config: LocalerConfig,
     thresholds: Iterable[float],
-    radius: float = REVISIT_RADIUS,
+    radius: float = TRUE_REVISIT_RADIUS,
 ) -> list[tuple[float, RevisitScores]]:
     """Localer scores with a constant threshold, for each threshold."""
     return [
