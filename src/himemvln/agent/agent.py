@@ -347,10 +347,6 @@ class HiMemVLNAgent:
             "globaler": self.globaler.to_json() if self.globaler is not None else None,
         }
 
-    @property
-    def step_count(self) -> int:
-        return self._state.step
-
 
 def _action_json(action: Action) -> dict[str, Any]:
     if isinstance(action, MoveTo):

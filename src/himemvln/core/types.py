@@ -26,8 +26,6 @@ FORWARD_STEP = 0.25  # metres per low-level forward step
 # Decision steps (moves and STOP) before an episode is truncated: a cap of the order Open-Nav
 # and HiMemVLN evaluate their zero-shot LLM navigators with (a few tens of calls per episode).
 MAX_DECISION_STEPS = 15
-MIN_WAYPOINT_DISTANCE = 0.25
-MAX_WAYPOINT_DISTANCE = 3.0
 
 
 @dataclass(frozen=True)
@@ -36,9 +34,6 @@ class Pose:
 
     position: Vec3
     heading: float
-
-    def floor_xz(self) -> tuple[float, float]:
-        return (self.position[0], self.position[2])
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,6 @@ if TYPE_CHECKING:
     from himemvln.navigator.llm_client import LLMUsage
 
 ParseStatus = Literal["ok", "repaired", "fallback", "no_llm"]
-PARSE_STATUSES: tuple[str, ...] = ("ok", "repaired", "fallback", "no_llm")
 
 
 @dataclass(frozen=True)

@@ -200,8 +200,3 @@ ROOM_PROGRAMMES: dict[str, tuple[Furnishing, ...]] = {
         Furnishing("trash can", 0.5),
     ),
 }
-
-
-def object_classes() -> tuple[str, ...]:
-    """Every catalogue class name, sorted."""
-    return tuple(sorted(CATALOGUE))

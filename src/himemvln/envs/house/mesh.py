@@ -58,25 +58,6 @@ class HouseMesh:
     def num_faces(self) -> int:
         return int(self.triangles.shape[0])
 
-    def to_trimesh(self) -> Any:
-        """One ``trimesh.Trimesh`` (unmerged vertices, per-face colours)."""
-        import trimesh
-
-        f = self.num_faces
-        rgba = np.concatenate(
-            [
-                np.clip(self.colours * 255 + 0.5, 0, 255).astype(np.uint8),
-                np.full((f, 1), 255, np.uint8),
-            ],
-            axis=1,
-        )
-        return trimesh.Trimesh(
-            vertices=self.triangles.reshape(-1, 3).astype(np.float64),
-            faces=np.arange(3 * f, dtype=np.int64).reshape(f, 3),
-            face_colors=rgba,
-            process=False,
-        )
-
 
 # -- unit templates --------------------------------------------------------------------------
 

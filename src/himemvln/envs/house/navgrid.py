@@ -105,16 +105,6 @@ class NavGrid(NavigableGrid):
         self._nearest: np.ndarray | None = None  # type: ignore[assignment]
         self._clearance: np.ndarray | None = None
 
-    @classmethod
-    def from_spec(
-        cls,
-        spec: HouseSpec,
-        *,
-        agent_radius: float = DEFAULT_AGENT_RADIUS,
-        cell: float = DEFAULT_CELL,
-    ) -> NavGrid:
-        return cls(spec, agent_radius=agent_radius, cell=cell)
-
     def _rasterise_rooms(self) -> np.ndarray:
         room_map = np.full(self.frame.shape, -1, dtype=np.int32)
         for room in self.spec.rooms:
