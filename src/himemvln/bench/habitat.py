@@ -6,7 +6,8 @@ other a sidecar subprocess over a Unix socket. Both drive the same habitat-sim d
 strict test double of ``tests/envs/habitat/double``: a ray-cast room, cheap next to a GPU
 render but with real image sizes), so the difference per step is the sidecar's own cost:
 three round trips (turn, forward steps, render), JSON headers, and the panorama's raw bytes
-(about 5 MB at 224/256 px) through the socket. Target: <= 5 ms per step.
+(about 5 MB at 224/256 px) through shared memory (``--socket-only``: through the socket).
+Target: <= 5 ms per step.
 
 Medians over ``--steps`` after warm-up, wall-clock, and the median of the per-step
 differences; in-process and sidecar steps alternate, so load from other processes hits both
@@ -48,6 +49,8 @@ def register(subparsers: Any) -> None:
                         help="habitat-sim API the double follows (0.1.7, 0.2.5, 0.3.3, 0.3.4)")
     parser.add_argument("--habitat-python", metavar="PYTHON",
                         help="the sidecar's interpreter (default: this one)")  # fmt: skip
+    parser.add_argument("--socket-only", action="store_true",
+                        help="send panoramas through the socket, not shared memory")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)
 
@@ -56,7 +59,7 @@ def _double_dir(option: Path | None) -> Path:
     from himemvln.errors import ConfigError
 
     folder = option or Path(__file__).resolve().parents[3] / "tests" / "envs" / "habitat" / "double"
-    if not (folder / "habitat_sim" / "__init__.py").is_file():
+    if not (folder / "habitat_sim.py").is_file():
         raise ConfigError(
             f"bench habitat: no habitat_sim double in {folder}; pass --double DIR, {DOUBLE_HELP} "
             "of a source checkout"
@@ -66,7 +69,7 @@ def _double_dir(option: Path | None) -> Path:
 
 def _load_double(folder: Path, version: str) -> Any:
     spec = importlib.util.spec_from_file_location(
-        "habitat_sim_double", folder / "habitat_sim" / "__init__.py"
+        "habitat_sim_double", folder / "habitat_sim.py"
     )
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -114,6 +117,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
                    for _ in range(args.steps + WARMUP)]  # fmt: skip
         times: dict[str, list[float]] = {"local": [], "sidecar": [], "render": [], "wire": []}
         client = remote.backend
+        if args.socket_only:
+            client._use_shm = False  # type: ignore[attr-defined]
         try:
             local.reset(episode, seed=0)
             remote.reset(episode, seed=0)
@@ -141,6 +146,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     return {
         "bench": "habitat", "steps": args.steps, "rgb_size": rig.rgb_size,
         "depth_size": rig.depth_size, "semantic": rig.semantic, "panorama_bytes": bytes_per_step,
+        "transport": "socket" if args.socket_only else "shared memory",
         "double": info.get("habitat_sim"), "sidecar_python": info.get("python"),
         "render_ms": statistics.median(times["render"]),
         "in_process_step_ms": statistics.median(times["local"]),
@@ -156,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from himemvln.cli.common import print_json
+    from himemvln.bench.output import print_json
     from himemvln.errors import ConfigError
 
     if args.steps < 1:
@@ -181,7 +187,8 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     Console().print(table)
     load = ", ".join(f"{x:.1f}" for x in figures["load_average"])
-    Console().print(f"double habitat-sim {figures['double']}, sidecar Python "
+    Console().print(f"panoramas by {figures['transport']}; double habitat-sim "
+                    f"{figures['double']}, sidecar Python "
                     f"{figures['sidecar_python']}; {figures['steps']} steps; load average "
                     f"{load} (a busy machine reads slower)")  # fmt: skip
     return 0

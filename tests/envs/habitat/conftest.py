@@ -1,4 +1,4 @@
-"""Fixtures of the Habitat tests (the simulator double is in double/habitat_sim)."""
+"""Fixtures of the Habitat tests (the simulator double is double/habitat_sim.py)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Helpers of the Habitat tests: the strict habitat-sim double (double/habitat_sim) per
+"""Helpers of the Habitat tests: the strict habitat-sim double (double/habitat_sim.py) per
 version, in this process or as the PYTHONPATH of a sidecar subprocess, and episodes in its
 world (the room x in [-2, 4], z in [-2, 2]; an unreachable island at x in [8, 10])."""
 
@@ -20,7 +20,7 @@ X0, X1, Z0, Z1 = -2.0, 4.0, -2.0, 2.0  # the room's navigable area (already erod
 
 def _double_source() -> ModuleType:
     spec = importlib.util.spec_from_file_location(
-        "habitat_sim_double", DOUBLE_DIR / "habitat_sim" / "__init__.py"
+        "habitat_sim_double", DOUBLE_DIR / "habitat_sim.py"
     )
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
