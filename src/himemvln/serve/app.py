@@ -130,6 +130,28 @@ def _parse_json(model: type[Model], body: bytes) -> Model:
         raise RequestValidationError(errors) from None
 
 
+_EXPECTED = (ApiError, SessionError, PayloadError, RequestValidationError,
+             StarletteHTTPException)  # fmt: skip
+Result = TypeVar("Result")
+
+
+async def _in_worker(work: Callable[[], Result]) -> Result:
+    """``work`` in a worker thread; an unexpected exception becomes a JSON 500 (logged with
+    its traceback) instead of a dropped connection."""
+
+    def guarded() -> Result:
+        try:
+            return work()
+        except _EXPECTED:
+            raise
+        except Exception as exc:
+            log.error("request failed", exc_info=exc)
+            raise ApiError(500, "internal_error", f"the server failed ({type(exc).__name__}: "
+                           f"{exc}); the request was not applied") from exc  # fmt: skip
+
+    return await run_in_threadpool(guarded)
+
+
 # -- the app ------------------------------------------------------------------------------------
 def create_app(
     settings: ServeSettings | None = None,
@@ -306,7 +328,7 @@ def _add_routes(
             parsed = _parse_json(CreateEpisodeRequest, body)
             return manager.create(parsed.instruction, parsed.settings)
 
-        session = await run_in_threadpool(create)
+        session = await _in_worker(create)
         return CreateEpisodeResponse(
             episode_id=session.episode_id,
             instruction=session.instruction,
@@ -334,7 +356,7 @@ def _add_routes(
             with manager.locked(session):
                 return manager.step(session, data)
 
-        return await run_in_threadpool(decide)
+        return await _in_worker(decide)
 
     @app.post("/v1/episodes/{episode_id}/executed", response_model=ExecutedResponse,
               tags=["episodes"], openapi_extra=_json_body(ExecutedRequest),
@@ -350,7 +372,7 @@ def _add_routes(
             with manager.locked(session):
                 return manager.executed(session, parsed)
 
-        return await run_in_threadpool(report)
+        return await _in_worker(report)
 
     @app.get("/v1/episodes/{episode_id}", response_model=EpisodeState, tags=["episodes"],
              **secured)  # fmt: skip
@@ -358,7 +380,7 @@ def _add_routes(
         episode_id: str = episode_id_param,
         records: bool = Query(False, description="include the agent's full records (prompts)"),
     ) -> EpisodeState:
-        return await run_in_threadpool(lambda: manager.state(episode_id, records=records))
+        return await _in_worker(lambda: manager.state(episode_id, records=records))
 
     @app.delete("/v1/episodes/{episode_id}", response_model=DeleteResponse, tags=["episodes"],
                 **secured)  # fmt: skip
@@ -366,4 +388,4 @@ def _add_routes(
         episode_id: str = episode_id_param,
         purge: bool = Query(False, description="also remove the episode's log"),
     ) -> DeleteResponse:
-        return await run_in_threadpool(lambda: manager.delete(episode_id, purge=purge))
+        return await _in_worker(lambda: manager.delete(episode_id, purge=purge))
