@@ -60,16 +60,15 @@ def amnesia_table_md(rows: Sequence[tuple[str, Mapping[str, float | None]]]) -> 
 
 def llm_use_md(llm: Mapping[str, Any]) -> str:
     """The LLM counters of a run in one paragraph (all zero for a navigator without one)."""
-    get = llm.get
     return (
-        f"{get('calls', 0)} calls ({get('calls_per_step', 0.0):.2f} per decision step, plus "
-        f"{get('schema_calls', 0)} schema calls; {get('failed_calls', 0)} failed), "
-        f"{get('attempts', 0)} HTTP attempts ({get('failed_attempts', 0)} failed), "
-        f"{get('repair_attempts', 0)} repair calls ({get('repair_successes', 0)} repaired), "
-        f"{get('format_fallbacks', 0)} response-format fallbacks; "
-        f"{get('prompt_tokens_per_step', 0.0):.0f} prompt and "
-        f"{get('completion_tokens_per_step', 0.0):.0f} completion tokens per step, "
-        f"{1000 * get('latency_per_step_s', 0.0):.0f} ms latency per step."
+        f"{llm['calls']} calls ({llm['calls_per_step']:.2f} per decision step, plus "
+        f"{llm['schema_calls']} schema calls; {llm['failed_calls']} failed), "
+        f"{llm['attempts']} HTTP attempts ({llm['failed_attempts']} failed), "
+        f"{llm['repair_attempts']} repair calls ({llm['repair_successes']} repaired), "
+        f"{llm['format_fallbacks']} response-format fallbacks; "
+        f"{llm['prompt_tokens_per_step']:.0f} prompt and "
+        f"{llm['completion_tokens_per_step']:.0f} completion tokens per step, "
+        f"{1000 * llm['latency_per_step_s']:.0f} ms latency per step."
     )
 
 

@@ -13,6 +13,7 @@ from typing import Any
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.metrics import SuccessProtocol
 from himemvln.eval.trajectories import ScoreReport, record_from_json, score_run
+from himemvln.navigator.llm_client import LLMUsage
 
 PROTOCOLS: tuple[SuccessProtocol, ...] = ("vlnce", "opennav")
 AMNESIA_KEYS = ("revisit_rate", "loop_count", "reversal_rate")
@@ -43,7 +44,7 @@ USAGE_FLOATS = ("latency_s",)
 def llm_usage(lines: Sequence[dict[str, Any]]) -> dict[str, float | int]:
     """Sums of the episodes' ``llm_usage`` counters (schema calls and failed attempts
     included), and per decision step."""
-    totals: dict[str, float | int] = {}
+    totals: dict[str, float | int] = LLMUsage().to_json()  # every key, zero without an LLM
     steps = 0
     for line in lines:
         log = line.get("log") or {}
@@ -64,12 +65,12 @@ def llm_usage(lines: Sequence[dict[str, Any]]) -> dict[str, float | int]:
 
 def llm_warnings(llm: Mapping[str, Any]) -> list[str]:
     """What a reader must see before trusting the table (one line each)."""
-    share = float(llm.get("fallback_share", 0.0))
+    share = float(llm["fallback_share"])
     if share <= FALLBACK_WARNING_SHARE:
         return []
     return [
-        f"{100 * share:.0f} % of the decisions ({llm.get('fallbacks', 0)} of "
-        f"{llm.get('decision_steps', 0)}) were fallbacks, not the model's: the table measures "
+        f"{100 * share:.0f} % of the decisions ({llm['fallbacks']} of "
+        f"{llm['decision_steps']}) were fallbacks, not the model's: the table measures "
         "the fallback policy; see run.log and the episodes' fallback_reason"
     ]
 
