@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import pytest
 from eval_helpers import eval_argv
 
 from himemvln.cli.main import main
@@ -100,3 +101,22 @@ def test_a_refused_key_mid_run_stops_the_run_at_once(
     summary = _summary(out)
     assert summary["episodes_pending"] == 2  # stopped at the first, not after three
     assert "retrying cannot fix this" in summary["stopped_by"]
+
+
+def test_another_model_behind_a_new_url_is_refused_on_resume(
+    mini_split: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    # llama.cpp-style servers list one model under its file name, whatever --model says
+    with ScriptedServer(models=("small-model.gguf",)) as server:
+        assert main(_argv(mini_split, out, server.url, "--limit", "1")) == 0
+    provenance = json.loads((out / "provenance.json").read_text())
+    assert provenance["llm_model_id"] == "small-model.gguf"
+    with ScriptedServer(models=("small-model.gguf",)) as moved:  # the same model elsewhere
+        assert main(_argv(mini_split, out, moved.url, "--limit", "1")) == 0
+    capsys.readouterr()
+    with ScriptedServer(models=("other-model.gguf",)) as other:
+        assert main(_argv(mini_split, out, other.url, "--limit", "1")) == 2
+        assert not other.chat_requests()[1:]  # at most the start-up probe; no episode ran
+    err = capsys.readouterr().err
+    assert "provenance.llm_model_id: 'small-model.gguf' -> 'other-model.gguf'" in err
