@@ -87,3 +87,20 @@ def test_habitat_keys_and_their_checks(habitat_split, tmp_path):
                               "env.habitat_python=/usr/bin/python3"])  # fmt: skip
     with pytest.raises(ConfigError, match="set one of them"):
         build_env(both, dataset)
+
+
+@pytest.mark.parametrize(("tagger", "cameras"), [("sim", 36), ("none", 24), ("ram", 24)])
+def test_semantic_cameras_only_for_the_tagger_that_reads_them(
+    habitat_split, monkeypatch, tagger, cameras
+):
+    from himemvln.eval.factory import build_env, resolve_dataset
+
+    monkeypatch.setitem(sys.modules, "habitat_sim", habitat_sim_double("0.3.4"))
+    cfg = load_config(None, ["env.kind=habitat", f"describer.tagger={tagger}",
+                             f"run.episodes={habitat_split / 'ep.json.gz'}",
+                             f"run.gt={habitat_split / 'ep_gt.json.gz'}",
+                             f"env.scenes_dir={habitat_split}"])  # fmt: skip
+    env = build_env(cfg, resolve_dataset(cfg.run))
+    env.reset(resolve_dataset(cfg.run).episodes[0])
+    assert len(env.backend.session.sim.config.agents[0].sensor_specifications) == cameras
+    env.close()
