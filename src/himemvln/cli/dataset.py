@@ -81,6 +81,8 @@ def _inspect(args: argparse.Namespace) -> int:
     table.add_row("episodes", str(stats.episodes))
     table.add_row("scenes", str(stats.scenes))
     table.add_row("trajectories", str(stats.trajectories))
+    if not stats.scored:
+        table.add_row("split", "unscored (no info, goals, reference_path: a leaderboard split)")
     table.add_row("geodesic distance", _range(geo, " m"))
     table.add_row("instruction length", _range(stats.instruction_words, " words", 1, whole=True))
     table.add_row("instruction tokens", stats.token_form())
