@@ -27,3 +27,23 @@ def test_bench_serve_json(capsys: pytest.CaptureFixture[str]) -> None:
             row["http"]["server_ms"] + figures["reply"]["median_ms"]
         )
         assert row["meets_target"] == (row["overhead_ms"] <= figures["target_ms"])
+
+
+def test_bench_serve_concurrent_json(capsys: pytest.CaptureFixture[str]) -> None:
+    """A ``himemvln serve`` subprocess, 2 episodes alone then at once, and the attacks."""
+    argv = ["bench", "serve", "--concurrent", "2", "--steps", "2", "--rgb-size", "32",
+            "--depth-size", "32", "--set", "localer.enabled=false", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["errors"] == 0, figures["error_messages"]
+    assert figures["identical_to_solo"] == figures["episodes"] == 2
+    assert figures["server_ms"]["n"] == figures["agent_ms"]["n"] > 0
+    assert figures["peak_rss_mb"] >= figures["rss_after_load_mb"] > 0
+    attack = figures["attack"]
+    assert attack["statuses"] == [401] and attack["statuses_at_once"] == [401] * 4
+    assert attack["idle_closed_after_s"] is not None
+    assert attack["half_line_closed_after_s"] is not None
+    assert figures["meets_targets"] == (
+        figures["server_ms"]["p95"] <= figures["targets"]["server_p95_ms"]
+        and figures["peak_rss_mb"] <= figures["targets"]["peak_rss_mb"]
+    )

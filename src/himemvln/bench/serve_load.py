@@ -11,8 +11,10 @@ concurrent reply must equal its solo reply in everything but timings.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import contextlib
 import os
+import secrets
 import signal
 import socket
 import statistics
@@ -64,15 +66,17 @@ def run_load(args: argparse.Namespace) -> int:
     if n < 1 or not 1 <= steps <= 15:
         raise ConfigError("bench serve: --concurrent must be >= 1 and --steps in 1..15")
     pool = _panoramas(args.rgb_size, args.depth_size)
-    with tempfile.TemporaryDirectory() as tmp, _server(args, Path(tmp), n) as (url, pid):
+    token = secrets.token_hex(24)
+    with tempfile.TemporaryDirectory() as tmp, _server(args, Path(tmp), n, token) as (url, pid):
         loaded_mb = _rss_mb(pid, "VmRSS")
-        solo = [_episode(url, i, steps, pool) for i in range(n)]
+        attack = _attack(url, pid)
+        solo = [_episode(url, i, steps, pool, token) for i in range(n)]
         threads_out: list[EpisodeRun | None] = [None] * n
         start = threading.Barrier(n)
 
         def worker(i: int) -> None:
             start.wait(timeout=REQUEST_TIMEOUT_S)
-            threads_out[i] = _episode(url, i, steps, pool)
+            threads_out[i] = _episode(url, i, steps, pool, token)
 
         threads = [threading.Thread(target=worker, args=(i,), daemon=True) for i in range(n)]
         t0 = time.perf_counter()
@@ -99,6 +103,7 @@ def run_load(args: argparse.Namespace) -> int:
         "rss_after_load_mb": round(loaded_mb, 1), "peak_rss_mb": round(peak_mb, 1),
         "targets": {"server_p95_ms": SERVER_TARGET_MS, "peak_rss_mb": RSS_TARGET_MB,
                     "errors": 0, "identical_to_solo": n},
+        "attack": attack,
         "load_average": list(os.getloadavg()),
     }  # fmt: skip
     figures["meets_targets"] = bool(
@@ -114,7 +119,9 @@ def run_load(args: argparse.Namespace) -> int:
 
 # -- the server subprocess ----------------------------------------------------------------------
 @contextlib.contextmanager
-def _server(args: argparse.Namespace, tmp: Path, n: int) -> Iterator[tuple[str, int]]:
+def _server(
+    args: argparse.Namespace, tmp: Path, n: int, token: str
+) -> Iterator[tuple[str, int]]:
     import httpx
 
     with socket.socket() as probe:  # a free port (the server binds it a moment later)
@@ -128,7 +135,7 @@ def _server(args: argparse.Namespace, tmp: Path, n: int) -> Iterator[tuple[str, 
         command += ["--config", str(args.config)]
     for item in args.overrides:
         command += ["--set", item]
-    env = {k: v for k, v in os.environ.items() if k != "HIMEMVLN_SERVE_TOKEN"}
+    env = {**os.environ, "HIMEMVLN_SERVE_TOKEN": token}
     log_path = tmp / "server.log"
     with log_path.open("wb") as log:
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
@@ -163,6 +170,90 @@ def _rss_mb(pid: int, key: str) -> float:
     raise RuntimeError(f"/proc/{pid}/status has no {key}")
 
 
+# -- attacks ----------------------------------------------------------------------------------
+ATTACK_BODY = 32 * 1024 * 1024
+ATTACKERS = 4
+
+
+def _attack(url: str, pid: int) -> dict[str, Any]:
+    """32 MiB bodies with a wrong token (one, then 4 at once): time to the 401, the server's
+    RSS growth and /health meanwhile; then how long an idle and a half-sent connection stay
+    open."""
+    host, port = url.removeprefix("http://").split(":")
+    head = (f"POST /v1/episodes HTTP/1.1\r\nHost: {host}:{port}\r\nContent-Type: "
+            f"application/json\r\nContent-Length: {ATTACK_BODY}\r\nAuthorization: Bearer "
+            "wrong\r\n\r\n").encode()  # fmt: skip
+    request = head + b"[" * ATTACK_BODY
+    rss_before = _rss_mb(pid, "VmRSS")
+    alone = _wrong_token_requests(url, host, int(port), request, 1)
+    together = _wrong_token_requests(url, host, int(port), request, ATTACKERS)
+    rss_after = _rss_mb(pid, "VmRSS")
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        idle = pool.submit(_closed_after, host, int(port), b"")
+        half = pool.submit(_closed_after, host, int(port), b"POST /v1/epi")
+        idle_s, half_s = idle.result(), half.result()
+    return {
+        "wrong_token_401_ms": alone["slowest_ms"], "statuses": alone["statuses"],
+        f"wrong_token_401_ms_{ATTACKERS}_at_once": together["slowest_ms"],
+        "statuses_at_once": together["statuses"],
+        "health_ms_max": max(alone["health_ms_max"], together["health_ms_max"]),
+        "rss_growth_mb": round(rss_after - rss_before, 1),
+        "idle_closed_after_s": idle_s, "half_line_closed_after_s": half_s,
+    }  # fmt: skip
+
+
+def _wrong_token_requests(
+    url: str, host: str, port: int, request: bytes, count: int
+) -> dict[str, Any]:
+    import httpx
+
+    answers: list[tuple[int, float]] = []
+
+    def attacker() -> None:
+        with socket.create_connection((host, port), timeout=60) as sock:
+            t0 = time.perf_counter()
+            sender = threading.Thread(target=_send_quietly, args=(sock, request))
+            sender.start()
+            first = sock.recv(64)
+            answers.append((int(first.split()[1]) if first else 0, time.perf_counter() - t0))
+            sender.join(60)
+
+    threads = [threading.Thread(target=attacker) for _ in range(count)]
+    health_ms = [0.0]
+    with httpx.Client(base_url=url, timeout=60) as http:
+        for t in threads:
+            t.start()
+        while any(t.is_alive() for t in threads):
+            t0 = time.perf_counter()
+            http.get("/health").raise_for_status()
+            health_ms.append((time.perf_counter() - t0) * 1000.0)
+        for t in threads:
+            t.join(60)
+    slowest = max((dt for _, dt in answers), default=float("nan"))
+    return {"slowest_ms": round(slowest * 1000.0, 1), "statuses": sorted(c for c, _ in answers),
+            "health_ms_max": round(max(health_ms), 1)}  # fmt: skip
+
+
+def _send_quietly(sock: socket.socket, data: bytes) -> None:
+    with contextlib.suppress(OSError):
+        sock.sendall(data)
+
+
+def _closed_after(host: str, port: int, sent: bytes) -> float | None:
+    """Seconds until the server closes a connection that sent ``sent`` (None: not in 60 s)."""
+    with socket.create_connection((host, port), timeout=60) as sock:
+        t0 = time.perf_counter()
+        sock.sendall(sent)
+        try:
+            while sock.recv(4096):
+                pass
+        except TimeoutError:
+            return None
+        except OSError:
+            pass
+        return round(time.perf_counter() - t0, 2)
+
+
 # -- episodes ---------------------------------------------------------------------------------
 def _panoramas(rgb_size: int, depth_size: int) -> list[Any]:
     from himemvln.perception.synthetic import demo_scene, render_panorama
@@ -172,7 +263,7 @@ def _panoramas(rgb_size: int, depth_size: int) -> list[Any]:
             for x, z, h in POSES]  # fmt: skip
 
 
-def _episode(url: str, index: int, steps: int, pool: list[Any]) -> EpisodeRun:
+def _episode(url: str, index: int, steps: int, pool: list[Any], token: str) -> EpisodeRun:
     """Episode ``index``: its instruction, then panoramas from the pool (offset by index)."""
     import httpx
 
@@ -182,7 +273,8 @@ def _episode(url: str, index: int, steps: int, pool: list[Any]) -> EpisodeRun:
     run = EpisodeRun()
     instruction = INSTRUCTIONS[index % len(INSTRUCTIONS)]
     try:
-        with httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S) as http:
+        auth = {"Authorization": f"Bearer {token}"}
+        with httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S, headers=auth) as http:
             created = http.post("/v1/episodes", json={"instruction": instruction,
                                                       "settings": {"seed": index}})  # fmt: skip
             if created.status_code != 201:
@@ -255,6 +347,21 @@ def _print(f: dict[str, Any]) -> None:
         f["peak_rss_mb"] <= RSS_TARGET_MB)  # fmt: skip
     console = Console()
     console.print(table)
+    k = f["attack"]
+    attack = Table(title="under attack (default timeouts)")
+    for col in ("figure", "value", "target"):
+        attack.add_column(col, justify="left" if col == "figure" else "right")
+    attack.add_row("32 MiB body, wrong token: 401 after ms",
+                   f"{k['wrong_token_401_ms']} ({k['statuses']})", "<= 50")  # fmt: skip
+    attack.add_row(f"  {ATTACKERS} at once: slowest 401 ms",
+                   f"{k[f'wrong_token_401_ms_{ATTACKERS}_at_once']} ({k['statuses_at_once']})",
+                   "")  # fmt: skip
+    attack.add_row("  server RSS growth MiB", f"{k['rss_growth_mb']}", "~0")
+    attack.add_row("  slowest /health meanwhile ms", f"{k['health_ms_max']}", "")
+    attack.add_row("idle connection closed after s", f"{k['idle_closed_after_s']}", "<= 15")
+    attack.add_row("half request line closed after s", f"{k['half_line_closed_after_s']}",
+                   "<= 15")  # fmt: skip
+    console.print(attack)
     for message in f["error_messages"]:
         console.print(f"error: {message}")
     load = ", ".join(f"{x:.1f}" for x in f["load_average"])
