@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from himemvln.cli.calibrate import gt_poses, round_robin, wander_poses
 from himemvln.cli.main import main
 from himemvln.memory import LocalerConfig, ThresholdSchedule, ViewWeights
 from himemvln.memory.calibration import (
@@ -19,6 +18,7 @@ from himemvln.memory.calibration import (
     sweep_constant_threshold,
     true_revisits,
 )
+from himemvln.memory.calibration_walks import gt_poses, round_robin, wander_poses
 
 D = 12
 FRONT = LocalerConfig(view_weights=ViewWeights((0,), (1.0,)))
@@ -131,6 +131,8 @@ def test_round_robin_interleaves_houses() -> None:
 def test_calibrate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["calibrate-localer", "--limit", "0"]) == 2
     assert "--limit" in capsys.readouterr().err
+    assert main(["calibrate-localer", "--weights", "sideways"]) == 2
+    assert "Available: forward5, front, front3, uniform, wide" in capsys.readouterr().err
 
 
 class _ColourEncoder:
@@ -151,10 +153,10 @@ def test_calibrate_runs_end_to_end_on_the_house_split(
     """Renders a short gt and wander walk in a real house (encoder faked for speed)."""
     import json
 
-    from himemvln.cli import calibrate
+    from himemvln.eval import localer_walks
     from himemvln.memory.feature_space import FeatureSpace
 
-    monkeypatch.setattr(calibrate.WalkEncoder, "encoder", lambda self: _ColourEncoder())
+    monkeypatch.setattr(localer_walks.WalkEncoder, "encoder", lambda self: _ColourEncoder())
     plot, space = tmp_path / "hist.png", tmp_path / "colour.features.npz"
     argv = ["calibrate-localer", "--limit", "1", "--wander-steps", "3", "--gt-spacing", "3",
             "--json", "--plot", str(plot)]  # fmt: skip

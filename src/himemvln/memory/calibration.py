@@ -10,8 +10,10 @@ feed hand-made ones.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -203,3 +205,64 @@ def sweep_constant_threshold(
         )
         for t in thresholds
     ]
+
+
+# -- the figures of calibrate-localer ---------------------------------------------------------
+WEIGHT_PRESETS: dict[str, tuple[tuple[int, ...], tuple[float, ...]]] = {
+    "front": ((0,), (1.0,)),
+    "front3": ((0, 1, -1), (1.0, 0.5, 0.5)),
+    "forward5": ((0, 1, -1, 2, -2), (1.0, 0.7, 0.7, 0.35, 0.35)),
+    "wide": (
+        tuple(range(-5, 7)),
+        tuple(
+            round(0.25 + 0.75 * (1 + math.cos(math.radians(30 * k))) / 2, 3) for k in range(-5, 7)
+        ),
+    ),
+    "uniform": (tuple(range(12)), (1.0,) * 12),
+}
+
+
+def hist_edges(same: np.ndarray, different: np.ndarray, bins: int = 20) -> np.ndarray:
+    """Bins from just below the 2nd percentile of all pairs up to 1: raw pooled features live
+    in 0.7-1, centred ones spread down to ~0."""
+    both = np.concatenate([same, different, [1.0]])
+    lo = math.floor(float(np.percentile(both, 2)) * 20) / 20
+    return np.round(np.linspace(lo, 1.0, bins + 1), 3)
+
+
+def histogram(values: np.ndarray, edges: np.ndarray) -> list[int]:
+    return np.histogram(values, bins=edges)[0].astype(int).tolist()
+
+
+def measure(walks: Sequence[Walk], weights: ViewWeights, config: LocalerConfig) -> dict[str, Any]:
+    """Every figure for one set of view weights: distributions, thresholds, scores
+    (``"_arrays"``: the same / near / different pair similarities, for histograms)."""
+    cfg = replace(config, view_weights=weights)
+    same, near, diff = pair_similarities(walks, weights)
+    theta_pairs, f1_pairs = best_pair_threshold(same, np.concatenate([near, diff]))
+    sweep = sweep_constant_threshold(walks, cfg, np.round(np.arange(0.30, 0.995, 0.01), 3))
+    best_t, best_s = max(sweep, key=lambda ts: (ts[1].f1, -abs(ts[0] - 0.85)))
+    scores = score_walks(walks, cfg)
+
+    def stats(v: np.ndarray) -> dict[str, float]:
+        if v.size == 0:
+            return {"n": 0}
+        return {"n": int(v.size), "mean": round(float(v.mean()), 4),
+                "p05": round(float(np.percentile(v, 5)), 4),
+                "p50": round(float(np.median(v)), 4),
+                "p95": round(float(np.percentile(v, 95)), 4)}  # fmt: skip
+
+    return {
+        "weights": weights.describe(),
+        "pairs": {"same": stats(same), "near": stats(near), "different": stats(diff)},
+        "best_pair_threshold": round(theta_pairs, 4),
+        "best_pair_f1": round(f1_pairs, 4),
+        "best_constant_threshold": best_t,
+        "best_constant": best_s.to_json(),
+        "schedule": {
+            "thresholds": list(cfg.schedule.thresholds),
+            "sizes": list(cfg.schedule.sizes),
+        },
+        "localer": scores.to_json(),
+        "_arrays": (same, near, diff),
+    }
