@@ -27,19 +27,6 @@ ALLOWED: dict[str, set[str]] = {
             "eval", "serve", "bench"},
 }  # fmt: skip
 
-# Files another issue is rewriting, with the rule they still break; each entry must still be
-# needed (the tests fail once the file is fixed, so the exemption goes with it).
-PENDING: dict[str, str] = {
-    "src/himemvln/bench/serve.py": "#16: imports cli.common and serve.app's private names",
-}
-
-
-def _without_pending(problems: list[str]) -> list[str]:
-    pending = [p for p in problems if p.split(" ")[0] in PENDING]
-    stale = set(PENDING) - {p.split(" ")[0] for p in pending}
-    assert not stale, f"fixed, remove from PENDING: {sorted(stale)}"
-    return [p for p in problems if p not in pending]
-
 
 def _imports(path: Path) -> set[str]:
     out = set()
@@ -58,7 +45,6 @@ def test_imports_point_downward() -> None:
             bad = _imports(path) - allowed - {package, "errors", "core"}
             if bad:
                 problems.append(f"{path.relative_to(ROOT)} imports {sorted(bad)}")
-    problems = _without_pending(problems)
     assert not problems, "\n".join(problems)
 
 
@@ -123,7 +109,6 @@ def test_no_package_imports_another_packages_private_names() -> None:
             private = [a.name for a in node.names if a.name.startswith("_")]
             if private:
                 problems.append(f"{path.relative_to(ROOT)} imports {node.module}: {private}")
-    problems = _without_pending(problems)
     assert not problems, "\n".join(problems)
 
 
