@@ -58,10 +58,22 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+def _type_checking_only(tree: ast.Module) -> set[ast.AST]:
+    """The nodes under ``if TYPE_CHECKING:`` (imports that never run)."""
+    blocks = [n for n in ast.walk(tree) if isinstance(n, ast.If)
+              and ast.unparse(n.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")]  # fmt: skip
+    return {inner for block in blocks for stmt in block.body for inner in ast.walk(stmt)}
+
+
 def _imported_modules(path: Path) -> set[str]:
-    """Every himemvln module the file imports, at module level or inside a function."""
+    """Every himemvln module the file imports at run time, at module level or inside a
+    function (not under ``if TYPE_CHECKING:``)."""
     out = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skip = _type_checking_only(tree)
+    for node in ast.walk(tree):
+        if node in skip:
+            continue
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
