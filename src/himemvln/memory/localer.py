@@ -176,7 +176,8 @@ class CandidateMemory:
 
 
 class Localer:
-    """Short-Term Localer over a :class:`VisualGraphMemory`. One instance per episode."""
+    """Short-Term Localer over a :class:`VisualGraphMemory`; :meth:`reset` starts an
+    episode's memory afresh (the agent keeps one Localer across episodes)."""
 
     def __init__(self, config: LocalerConfig | None = None) -> None:
         self.config = config or LocalerConfig()

@@ -64,24 +64,9 @@ class DepthWaypointConfig:
     w_heat: float = 0.25  # weight of the heatmap score against the coverage gain
     min_separation_deg: float = 15.0  # no two candidates closer than this
     back_deg: float = 60.0  # directions within this of the way the agent came are "back"
-    # Worth of covering a direction back, relative to any other; 1 spreads the picks evenly
-    # all round, as before. 0 sends them where routes go on: reference recall 0.875 -> 0.902
-    # on house-val (0.850 -> 0.879 on house-train). With the heuristic navigator, which
-    # prefers longer moves, navigation is about even: house-val SR 36 -> 41 %, SPL 22.7 ->
-    # 27.5 % (100 episodes), house-train SR 40 -> 38 %, SPL 23.1 -> 19.2 % (first 60).
-    # Before that preference it cost SR (house-val, first 45 episodes: 35.6 -> 28.9 %): the
-    # freed picks were mostly short moves, and the navigator took them.
-    # `bench waypoints --back-weight W`, `eval --set waypoints.back_weight=W`.
-    w_back: float = 0.0
-    # With w_back < 1: the last pick goes back when no other did and a move there is allowed
-    # (spread evenly, the picks reach the way back on their own).
-    keep_back: bool = True
-    # Optional bonus of the directions ahead, w_forward * cos(angle)**forward_power (0 behind):
-    # another way to favour the routes on, measured before w_back and the navigator's
-    # preference for longer moves: `bench waypoints --forward-bonus 0.75` raised reference
-    # recall ~4 points, but SR fell (house-val, 100 episodes: 33 % -> 27 %): off by default.
-    # `eval --set waypoints.forward_bonus=X` sets it.
-    w_forward: float = 0.0
+    w_back: float = 0.0  # worth of the way back (1: even): house-train ref. recall .850 -> .879
+    keep_back: bool = True  # with w_back < 1 the last pick still goes back when none did
+    w_forward: float = 0.0  # w*cos(angle)**power bonus ahead: ref. recall +4 pt, SR 33 -> 27 %
     forward_power: float = 0.5
     max_candidates: int = MAX_CANDIDATES
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
