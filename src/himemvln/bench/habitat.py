@@ -3,15 +3,18 @@
 The same walk (one episode, scripted ``MoveTo`` actions, a 12-view RGB-D panorama per step)
 runs through two ``HabitatEnv``s in lockstep: one calls the simulator in this process, the
 other a sidecar subprocess over a Unix socket. Both drive the same habitat-sim double (the
-strict test double of ``tests/envs/habitat/double``: a ray-cast room, cheap next to a GPU
-render but with real image sizes), so the difference per step is the sidecar's own cost:
-three round trips (turn, forward steps, render), JSON headers, and the panorama's raw bytes
-(about 5 MB at 224/256 px) through shared memory (``--socket-only``: through the socket).
-Target: <= 5 ms per step.
+strict test double ``tests/envs/habitat/double/habitat_sim.py``: a ray-cast room, cheap next
+to a GPU render but with real image sizes). The overhead of a step is its wall time minus
+the simulator's own time (the render, the moves: measured in the sidecar and in process)
+in sidecar mode, less the same in process: the round trip (one ``batch`` request per step),
+JSON headers, and the panorama's 5 MB (224/256 px) through shared memory
+(``--socket-only``: through the socket), and the copy of the RGB views out of it. Target:
+<= 5 ms per step. The transport is broken down too: the request's and the reply's way
+(each waits for its process to get a core) and the copy-out.
 
-Medians over ``--steps`` after warm-up, wall-clock, and the median of the per-step
-differences; in-process and sidecar steps alternate, so load from other processes hits both
-alike (the load average is printed: a shared machine reads slower and noisier).
+Medians over ``--steps`` after warm-up, wall-clock; in-process and sidecar steps alternate,
+so load from other processes hits both alike (the load average is printed: a shared machine
+reads slower and noisier).
 """
 
 from __future__ import annotations
@@ -92,69 +95,76 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 
     folder = _double_dir(args.double)
     rig = RigConfig(rgb_size=args.rgb_size, depth_size=args.depth_size, semantic=args.semantic)
-    env_vars = dict(os.environ, PYTHONPATH=str(folder), HABITAT_SIM_DOUBLE_VERSION=args.double_version)
+    env_vars = dict(os.environ, PYTHONPATH=str(folder),
+                    HABITAT_SIM_DOUBLE_VERSION=args.double_version)  # fmt: skip
     limit = args.steps + WARMUP + 1
+    episode = Episode(
+        episode_id="bench", trajectory_id=0, scene_id="mp3d/bench/bench.glb",
+        start_position=(0.0, 0.0, 0.0), start_rotation=quaternion_from_heading(0.0),
+        goals=(Goal((3.0, 0.0, 1.0), 3.0),), instruction=Instruction("bench"),
+        geodesic_distance=math.hypot(3.0, 1.0),
+    )  # fmt: skip
+    rng = random.Random(0)
+    actions = [MoveTo(rng.random() * 2 * math.pi, 0.25 * rng.randint(1, 8))
+               for _ in range(args.steps + WARMUP)]  # fmt: skip
+    keys = ("in_process", "sidecar", "render", "overhead", "transport", "request", "reply", "copy")
+    times: dict[str, list[float]] = {k: [] for k in keys}
     with tempfile.TemporaryDirectory() as tmp:
         scene = Path(tmp) / "mp3d" / "bench" / "bench.glb"
         scene.parent.mkdir(parents=True)
         scene.write_bytes(b"glTF")
-        local = HabitatEnv(
-            tmp, backend=LocalBackend(_load_double(folder, args.double_version)), rig=rig,
-            max_decision_steps=limit,
-        )  # fmt: skip
-        remote = HabitatEnv(
-            tmp, backend=spawn_sidecar(args.habitat_python or sys.executable, env=env_vars),
-            rig=rig, max_decision_steps=limit,
-        )  # fmt: skip
-        episode = Episode(
-            episode_id="bench", trajectory_id=0, scene_id="mp3d/bench/bench.glb",
-            start_position=(0.0, 0.0, 0.0), start_rotation=quaternion_from_heading(0.0),
-            goals=(Goal((3.0, 0.0, 1.0), 3.0),), instruction=Instruction("bench"),
-            geodesic_distance=math.hypot(3.0, 1.0),
-        )  # fmt: skip
-        rng = random.Random(0)
-        actions = [MoveTo(rng.random() * 2 * math.pi, 0.25 * rng.randint(1, 8))
-                   for _ in range(args.steps + WARMUP)]  # fmt: skip
-        times: dict[str, list[float]] = {"local": [], "sidecar": [], "render": [], "wire": []}
-        client = remote.backend
-        if args.socket_only:
-            client._use_shm = False  # type: ignore[attr-defined]
+        backend = LocalBackend(_load_double(folder, args.double_version))
+        client = spawn_sidecar(args.habitat_python or sys.executable, env=env_vars,
+                               shared_memory=not args.socket_only)  # fmt: skip
+        local = HabitatEnv(tmp, backend=backend, rig=rig, max_decision_steps=limit)
+        remote = HabitatEnv(tmp, backend=client, rig=rig, max_decision_steps=limit)
         try:
             local.reset(episode, seed=0)
             remote.reset(episode, seed=0)
             for i, action in enumerate(actions):
+                compute = backend.compute_ms
                 t_local = _timed(lambda a=action: local.step(a))
-                before = client.transport_ms  # type: ignore[attr-defined]
+                local_compute = backend.compute_ms - compute
+                compute, transport = client.compute_ms, client.transport_ms
+                waits = dict(client.waits_ms)
                 t_remote = _timed(lambda a=action: remote.step(a))
-                wire = client.transport_ms - before  # type: ignore[attr-defined]
-                t_render = _timed(lambda: local.backend.call("render"))
-                if i >= WARMUP:
-                    times["local"].append(t_local)
-                    times["sidecar"].append(t_remote)
-                    times["render"].append(t_render)
-                    times["wire"].append(wire)
+                remote_compute = client.compute_ms - compute
+                t_render = _timed(lambda: backend.call("render"))
+                if i < WARMUP:
+                    continue
+                times["in_process"].append(t_local)
+                times["sidecar"].append(t_remote)
+                times["render"].append(t_render)
+                # each side's step without its own simulator time: what is left differs only
+                # by what the sidecar adds (transport, copies); the two renders may differ
+                # under load, as two processes get the cores unequally
+                times["overhead"].append((t_remote - remote_compute) - (t_local - local_compute))
+                times["transport"].append(client.transport_ms - transport)
+                for key, value in client.waits_ms.items():
+                    times[key].append(value - waits[key])
             same = local.trajectory().to_json() == remote.trajectory().to_json()
-            info = dict(remote.backend.info)  # type: ignore[attr-defined]
+            info = dict(client.info)
         finally:
             local.close()
             remote.close()
-    diffs = sorted(b - a for a, b in zip(times["local"], times["sidecar"], strict=True))
-    wire = sorted(times["wire"])
+    med = {k: statistics.median(v) for k, v in times.items()}
+    mean = {k: statistics.fmean(v) for k, v in times.items()}  # means add up; medians do not
+    over = sorted(times["overhead"])
     bytes_per_step = 12 * (rig.rgb_size**2 * 3 + rig.depth_size**2 * 4)
     bytes_per_step += 12 * rig.depth_size**2 * 4 if rig.semantic else 0
-    overhead = statistics.median(wire)
     return {
         "bench": "habitat", "steps": args.steps, "rgb_size": rig.rgb_size,
         "depth_size": rig.depth_size, "semantic": rig.semantic, "panorama_bytes": bytes_per_step,
         "transport": "socket" if args.socket_only else "shared memory",
         "double": info.get("habitat_sim"), "sidecar_python": info.get("python"),
-        "render_ms": statistics.median(times["render"]),
-        "in_process_step_ms": statistics.median(times["local"]),
-        "sidecar_step_ms": statistics.median(times["sidecar"]),
-        "overhead_ms": overhead, "overhead_p90_ms": wire[int(0.9 * (len(wire) - 1))],
-        "step_difference_ms": statistics.median(diffs),
-        "target_ms": TARGET_MS, "meets_target": overhead <= TARGET_MS,
-        "identical_trajectories": same, "load_average": list(os.getloadavg()),
+        "render_ms": med["render"], "in_process_step_ms": med["in_process"],
+        "sidecar_step_ms": med["sidecar"], "overhead_ms": med["overhead"],
+        "overhead_p90_ms": over[int(0.9 * (len(over) - 1))], "overhead_mean_ms": mean["overhead"],
+        "transport_mean_ms": mean["transport"], "request_wait_mean_ms": mean["request"],
+        "reply_wait_mean_ms": mean["reply"], "copy_out_mean_ms": mean["copy"],
+        "target_ms": TARGET_MS,
+        "meets_target": med["overhead"] <= TARGET_MS, "identical_trajectories": same,
+        "load_average": list(os.getloadavg()),
     }  # fmt: skip
 
 
@@ -187,6 +197,11 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     Console().print(table)
     load = ", ".join(f"{x:.1f}" for x in figures["load_average"])
+    Console().print(f"means: overhead {figures['overhead_mean_ms']:.2f} ms, of it transport "
+                    f"{figures['transport_mean_ms']:.2f} ms = request "
+                    f"{figures['request_wait_mean_ms']:.2f} + reply "
+                    f"{figures['reply_wait_mean_ms']:.2f} + copy-out "
+                    f"{figures['copy_out_mean_ms']:.2f} ms (+ the sidecar's own bookkeeping)")  # fmt: skip
     Console().print(f"panoramas by {figures['transport']}; double habitat-sim "
                     f"{figures['double']}, sidecar Python "
                     f"{figures['sidecar_python']}; {figures['steps']} steps; load average "

@@ -43,7 +43,10 @@ class HabitatBackend(Protocol):
 
     where: str  # for error messages: "in-process habitat-sim 0.3.4", "sidecar unix:///..."
 
-    def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]: ...
+    def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
+        """``(result, buffers)`` of one operation of :mod:`.sidecar`; the buffers may be
+        read-only views valid until the next call (copy what you keep)."""
+        ...
 
     def close(self) -> None: ...
 
@@ -54,12 +57,15 @@ class LocalBackend:
     def __init__(self, habitat_sim: Any) -> None:
         self.session = sidecar.HabitatSession(habitat_sim)
         self.where = f"in-process habitat-sim {getattr(habitat_sim, '__version__', '?')}"
+        self.compute_ms = 0.0  # the simulator's own time, summed over the calls
 
     def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
+        t0 = time.perf_counter()
         try:
             result, buffers = self.session.dispatch(op, args)
         except (RuntimeError, ValueError, KeyError, TypeError, IndexError) as exc:
             raise EnvError(f"{self.where}: {op} failed: {type(exc).__name__}: {exc}") from exc
+        self.compute_ms += (time.perf_counter() - t0) * 1000.0
         return result, dict(buffers)
 
     def close(self) -> None:
@@ -83,7 +89,11 @@ class SidecarClient:
         self.where = f"habitat sidecar {address}"
         self._process = process
         self._log_file = log
-        self.transport_ms = 0.0  # time of the calls beyond the sidecar's own compute
+        # time of the calls beyond the sidecar's own compute, and its parts: the request's and
+        # the reply's way (each waits for its process to get a core) and the copy-out
+        self.transport_ms = 0.0
+        self.waits_ms = {"request": 0.0, "reply": 0.0, "copy": 0.0}
+        self.compute_ms = 0.0  # the simulator's own time in the sidecar, summed
         try:
             kind, target = sidecar.parse_address(address)
         except ValueError as exc:
@@ -127,10 +137,11 @@ class SidecarClient:
                 dict(c, args=dict(c.get("args") or {}, shm=True)) if c["op"] == "render" else c
                 for c in args["calls"]
             ])  # fmt: skip
-        t0 = time.perf_counter()
+        t0, sent = time.perf_counter(), time.monotonic()
         try:
             sidecar.send_message(self._sock, {"op": op, "args": args})
             header, buffers = sidecar.recv_message(self._sock)
+            arrived = time.monotonic()
         except (OSError, EOFError, sidecar.ProtocolError) as exc:
             raise EnvError(f"{self.where}: {op}: the connection failed ({exc}){self._log()}") from None
         if not header.get("ok"):
@@ -154,12 +165,19 @@ class SidecarClient:
                     "next calls send panoramas through the socket"
                 ) from None
         round_trip_ms = (time.perf_counter() - t0) * 1000.0
-        self.transport_ms += round_trip_ms - float(header.get("compute_ms") or 0.0)
+        compute_ms = float(header.get("compute_ms") or 0.0)
+        self.compute_ms += compute_ms
+        self.transport_ms += round_trip_ms - compute_ms
+        if "received" in header and "sent" in header:
+            self.waits_ms["request"] += (float(header["received"]) - sent) * 1000.0
+            self.waits_ms["reply"] += (arrived - float(header["sent"])) * 1000.0
+            self.waits_ms["copy"] += (time.monotonic() - arrived) * 1000.0
         return result, buffers
 
     def _from_shared(self, info: dict[str, Any], layout: list[dict[str, Any]]) -> Buffers:
-        """Copies of the arrays the sidecar wrote into its shared-memory file (mapped once,
-        then unlinked: the mapping stays, nothing is left behind)."""
+        """Read-only views of the arrays the sidecar wrote into its shared-memory file, valid
+        until the next call (the file is mapped once, then unlinked: the mapping stays,
+        nothing is left behind)."""
         path, size = str(info["path"]), int(info["size"])
         if self._shm is None or self._shm_path != path or len(self._shm) < size:
             fd = os.open(path, os.O_RDONLY)
@@ -176,7 +194,7 @@ class SidecarClient:
             shape = tuple(int(d) for d in spec["shape"])
             count = int(np.prod(shape))
             view = np.frombuffer(self._shm, dtype=dtype, count=count, offset=int(spec["offset"]))
-            out[str(spec["name"])] = view.reshape(shape).copy()  # the next render overwrites it
+            out[str(spec["name"])] = view.reshape(shape)  # the next render overwrites it
         return out
 
     def _log(self) -> str:
@@ -224,6 +242,7 @@ def spawn_sidecar(
     *,
     env: Mapping[str, str] | None = None,
     startup_timeout_s: float = STARTUP_TIMEOUT_S,
+    shared_memory: bool = True,
 ) -> SidecarClient:
     """Start ``python sidecar.py`` on a fresh Unix socket and connect to it.
 
@@ -259,7 +278,9 @@ def spawn_sidecar(
                 f"{process.returncode}); its stderr ends:\n{_tail(stderr)}\n"
                 "Check that 'import habitat_sim' works in that python."
             )
-        client = SidecarClient(address, process=process, log=stderr)
+        client = SidecarClient(
+            address, process=process, log=stderr, shared_memory=shared_memory
+        )
     except BaseException:
         if process.poll() is None:
             process.kill()

@@ -112,7 +112,7 @@ def depth_to_metres(depth: np.ndarray, rig: RigConfig, *, normalised: bool = Fal
     missing = d <= 0.0
     if normalised:
         d = d * np.float32(rig.max_depth - rig.min_depth) + np.float32(rig.min_depth)
-    d = np.clip(d, rig.min_depth, rig.max_depth).astype(np.float32)
+    d = np.clip(d, rig.min_depth, rig.max_depth).astype(np.float32, copy=False)  # a new array
     d[missing] = 0.0
     return d
 
@@ -159,6 +159,9 @@ def panorama_from_views(
 ) -> Panorama:
     """The panorama of the rig's views stacked per kind (the sidecar's ``render``).
 
+    The panorama owns its arrays: ``views`` may be read-only views of the sidecar's shared
+    memory, which the next render overwrites.
+
     ``views``: ``rgb`` uint8 ``[12, H, W, 3 or 4]`` (an alpha channel is dropped), ``depth``
     ``[12, H, W]`` through :func:`depth_to_metres`, and ``semantic`` ids ``[12, H, W]`` when
     the rig has semantic cameras; they become int32 with ``labels`` as their table, where an
@@ -176,7 +179,9 @@ def panorama_from_views(
                 f"habitat render: {kind} must be [{NUM_VIEWS}, {size}, {size}, ...], got {got}: "
                 f"the simulator was configured without the panorama rig's {kind} cameras"
             )
-    rgb = np.ascontiguousarray(views["rgb"][..., :3], dtype=np.uint8)
+    rgb = views["rgb"][..., :3]
+    if not (rgb.flags.writeable and rgb.flags.c_contiguous and rgb.dtype == np.uint8):
+        rgb = np.array(rgb, dtype=np.uint8, order="C")  # the sidecar's shared memory: copy
     depth = depth_to_metres(views["depth"], rig, normalised=normalised_depth)
     semantic = None
     table = dict(labels or {})

@@ -37,8 +37,9 @@ Wire format (both directions; never pickle): a 4-byte big-endian length, a UTF-8
 of that length, then the raw little-endian C-order bytes of each array the header lists under
 ``buffers`` (``[{"name", "dtype", "shape"}]``, in order; sizes follow from dtype and shape).
 A request header is ``{"op": ..., "args": {...}}``; a reply is ``{"ok": true, "result":
-{...}, "compute_ms": t, "buffers": [...]}`` (``t``: the operation's own time in the sidecar)
-or ``{"ok": false, "error": {"type", "message"}}``.
+{...}, "compute_ms": t, "received": t0, "sent": t1, "buffers": [...]}`` (``t``: the
+operation's own time in the sidecar; ``t0``, ``t1``: ``time.monotonic()`` when the request
+arrived and the reply left) or ``{"ok": false, "error": {"type", "message"}}``.
 """
 
 import argparse
@@ -503,6 +504,7 @@ def serve_connection(conn, session, token):
             header, _ = recv_message(conn)
         except EOFError:
             return
+        received = time.monotonic()  # system-wide clock: the client can tell waits apart
         op, args = header.get("op"), header.get("args") or {}
         if not greeted:
             if op != "hello":
@@ -521,7 +523,8 @@ def serve_connection(conn, session, token):
             send_message(conn, _error(type(exc).__name__, str(exc)))
             continue
         compute_ms = (time.perf_counter() - t0) * 1000.0  # lets a client tell transport apart
-        send_message(conn, {"ok": True, "result": result, "compute_ms": compute_ms}, buffers)
+        send_message(conn, {"ok": True, "result": result, "compute_ms": compute_ms,
+                            "received": received, "sent": time.monotonic()}, buffers)
 
 
 def _error(kind, message):
