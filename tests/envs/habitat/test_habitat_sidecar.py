@@ -223,3 +223,27 @@ def test_panoramas_by_shared_memory_and_by_socket_are_the_same_bytes(small_rig, 
             assert getattr(a.panorama, kind).tobytes() == getattr(b.panorama, kind).tobytes()
     after = set(shm_dir.glob("himemvln-habitat-*")) if shm_dir.is_dir() else set()
     assert after <= before  # the client unlinked the file once mapped
+
+
+OTHER_PYTHONS = [p for p in os.environ.get("HIMEMVLN_SIDECAR_PYTHONS", "").split(os.pathsep) if p]
+
+
+@pytest.mark.skipif(
+    not OTHER_PYTHONS,
+    reason="set HIMEMVLN_SIDECAR_PYTHONS to other interpreters with numpy (e.g. a Python 3.6 "
+    "venv with numpy 1.19) to run the sidecar in them",
+)
+@pytest.mark.parametrize("python", OTHER_PYTHONS)
+def test_the_sidecar_in_another_python_gives_the_same_walk(small_rig, scenes_dir, python):
+    client = spawn_sidecar(python, env=sidecar_env("0.1.7"))
+    remote = HabitatEnv(scenes_dir, backend=client, rig=small_rig)
+    local = HabitatEnv(scenes_dir, backend=LocalBackend(habitat_sim_double("0.1.7")), rig=small_rig)
+    check_env(remote, make_episode())
+    episode = make_episode(start=(0.5, 0.0, -0.5), heading=0.7, goal=(3.0, 0.0, 1.0))
+    seen_a, traj_a = _walk(local, episode, seed=5)
+    seen_b, traj_b = _walk(remote, episode, seed=5)
+    assert traj_a.to_json() == traj_b.to_json()
+    for a, b in zip(seen_a, seen_b, strict=True):
+        for kind in ("rgb", "depth", "semantic"):
+            assert getattr(a.panorama, kind).tobytes() == getattr(b.panorama, kind).tobytes()
+    remote.close()
