@@ -218,3 +218,10 @@ def test_check_env_on_real_habitat_sim(tmp_path):
     )
     check_env(env, episode)
     env.close()
+
+
+def test_the_env_says_what_simulates(small_rig, scenes_dir):
+    env, _ = _env(small_rig, scenes_dir, version="0.2.5")
+    info = env.simulator_info
+    assert info["habitat_sim"] == "0.2.5" and info["api"] == "0.2+" and info["protocol"] == 1
+    assert info["python"].count(".") == 2 and info["numpy"]

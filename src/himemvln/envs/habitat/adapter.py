@@ -133,12 +133,18 @@ class HabitatEnv:
     def where(self) -> str:
         return self.backend.where
 
+    @property
+    def simulator_info(self) -> dict[str, Any]:
+        """What simulates: habitat-sim's version and API, and the Python and numpy it runs in
+        (a run's numbers depend on them)."""
+        return dict(self.backend.info)
+
     # -- scene ------------------------------------------------------------------------------
 
     def _open_scene(self, scene: Path) -> None:
         if self._scene == scene:
             return
-        logger.info("habitat: loading scene %s (%s)", scene, self.where)
+        logger.info("habitat: loading scene %s (%s, %s)", scene, self.where, self.simulator_info)
         result, _ = self.backend.call(
             "open_scene",
             scene=str(scene),

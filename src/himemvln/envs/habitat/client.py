@@ -42,6 +42,7 @@ class HabitatBackend(Protocol):
     """One simulator session, wherever it runs."""
 
     where: str  # for error messages: "in-process habitat-sim 0.3.4", "sidecar unix:///..."
+    info: dict[str, Any]  # hello's answer: protocol, habitat_sim and numpy versions, python
 
     def call(self, op: str, **args: Any) -> tuple[dict[str, Any], Buffers]:
         """``(result, buffers)`` of one operation of :mod:`.sidecar`; the buffers may be
@@ -56,6 +57,7 @@ class LocalBackend:
 
     def __init__(self, habitat_sim: Any) -> None:
         self.session = sidecar.HabitatSession(habitat_sim)
+        self.info: dict[str, Any] = self.session.op_hello()
         self.where = f"in-process habitat-sim {getattr(habitat_sim, '__version__', '?')}"
         self.compute_ms = 0.0  # the simulator's own time, summed over the calls
 
