@@ -139,6 +139,8 @@ def test_a_start_off_the_navmesh_is_an_error_naming_the_episode(small_rig, scene
         env.reset(make_episode(start=(0.0, 0.0, Z0 - 0.5), episode_id="42"))
     with pytest.raises(EnvError, match="episode 43: .*no navmesh near it"):
         env.reset(make_episode(start=(20.0, 0.0, 0.0), episode_id="43"))
+    with pytest.raises(EnvError, match="before reset"):  # no episode runs after a failed reset
+        env.step(Stop())
     # within the tolerance (5 cm off) the start is kept as given
     obs = env.reset(make_episode(start=(0.0, 0.0, Z0 - 0.05)))
     assert obs.pose.position == pytest.approx((0.0, 0.0, Z0 - 0.05))

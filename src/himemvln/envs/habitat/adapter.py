@@ -170,6 +170,7 @@ class HabitatEnv:
     def reset(self, episode: Episode, *, seed: int | None = None) -> Observation:
         if self._closed:
             raise EnvError("HabitatEnv.reset() after close(): build a new env")
+        self._recorder, self._episode = None, None  # a failed reset leaves no episode running
         self._open_scene(resolve_scene(self.scenes_dir, episode.scene_id))
         if seed is not None:
             self.backend.call("seed", seed=int(seed))
@@ -198,8 +199,10 @@ class HabitatEnv:
         snapped = placed.get("snapped")
         off = math.inf if snapped is None else math.dist(snapped, episode.start_position)
         if off > self.start_tolerance:
-            near = "no navmesh near it" if snapped is None else "the nearest navigable point "
-            near += "" if snapped is None else f"{_vec3(snapped)} is {off:.2f} m away"
+            if snapped is None:
+                near = "no navmesh near it"
+            else:
+                near = f"the nearest navigable point {_vec3(snapped)} is {off:.2f} m away"
             raise EnvError(
                 f"episode {episode.episode_id}: the start {episode.start_position} is off the "
                 f"navmesh of {episode.scene_id} ({near}; tolerance {self.start_tolerance} m): is "
