@@ -5,6 +5,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -169,3 +174,54 @@ def test_gt_is_still_required_for_a_scored_episodes_file(
     assert main(argv) == 2
     assert "needs its ground truth" in capsys.readouterr().err
     assert load_ground_truth(mini_split["gt"])  # the fixture's gt exists: the flag was missing
+
+
+def _worker_pids(parent: int) -> list[int]:
+    """The pool's worker processes of ``parent`` (spawned: their command line runs
+    multiprocessing's spawn_main; the resource tracker does not)."""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == parent and b"spawn_main" in cmdline:
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+def test_a_killed_worker_errors_its_episodes_and_the_run_goes_on(
+    mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "himemvln.cli.main",
+            *eval_argv(mini_split, out, "--workers", "2", "--no-plots")]  # fmt: skip
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    results = out / "episodes.jsonl"
+    killed = None
+    deadline = time.monotonic() + 300
+    try:
+        while time.monotonic() < deadline and proc.poll() is None and killed is None:
+            if results.exists() and results.read_text().count("\n") >= 1:
+                workers = _worker_pids(proc.pid)
+                if workers:
+                    killed = workers[0]
+                    os.kill(killed, signal.SIGKILL)  # as the kernel's OOM killer would
+            time.sleep(0.02)
+        assert killed is not None, "the run ended before a worker could be killed"
+        _, err = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == EXIT_INCOMPLETE, err
+    assert "Traceback" not in err and "BrokenProcessPool" not in err
+    state = RunLines.of(read_result_lines(results))
+    assert state.errored and len(state.finished) + len(state.errored) == 4  # a new pool ran on
+    assert {line["error"]["type"] for line in state.errored.values()} == {"WorkerDied"}
+    summary = _summary(out)
+    assert summary["episodes_errored"] == len(state.errored) and not summary["complete"]
+
+    assert main(eval_argv(mini_split, out, "--no-plots")) == 0  # the rerun retries them
+    assert sorted(RunLines.of(read_result_lines(results)).finished) == ["0", "1", "2", "3"]
+    assert _summary(out)["complete"]
