@@ -89,6 +89,9 @@ def test_default_backend_is_a_runtime_and_config_lists_every_backend() -> None:
     literal = next(a for a in typing.get_args(field) if a is not type(None))
     assert set(typing.get_args(literal)) == set(BACKENDS)
     assert load_config(None, ["encoder.backend=torch"]).encoder.backend == "torch"
+    # unset, it is resolved, so that a run's config.yaml names the backend it ran
+    assert load_config(None, []).encoder.backend == DEFAULT_BACKEND
+    assert load_config(None, ["encoder.name=openclip"]).encoder.backend == "torch"
     with pytest.raises(ConfigError):
         load_config(None, ["encoder.backend=tensorrt"])
 

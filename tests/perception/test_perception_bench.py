@@ -88,11 +88,21 @@ def test_depth_predictor_on_the_corridor_meets_the_targets() -> None:
 
 @pytest.mark.slow
 def test_bench_perception_cli_json(capsys) -> None:
-    assert main(["bench", "perception", "--json", "--repeats", "1"]) == 0
+    assert main(["bench", "perception", "--json", "--repeats", "1", "--panoramas", "1"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert set(report["stages"]) == {"encode_12_views", "waypoints", "descriptions"}
     assert all(s["median_ms"] > 0 for s in report["stages"].values())
     assert report["embedding_dim"] == 1280
+    encoders = report["encoders"]
+    assert {"torch", "onnxruntime"} <= set(encoders) and report["default_backend"] == "onnxruntime"
+    for name, row in encoders.items():  # every backend's views agree with torch's
+        assert row["min_cosine"] >= 0.999, name
+        assert row["cpu_ms"] > 0 and row["p90_ms"] >= row["median_ms"]
+
+
+def test_bench_perception_refuses_an_unknown_backend(capsys) -> None:
+    assert main(["bench", "perception", "--backends", "torch,tflite"]) == 2
+    assert "tflite" in capsys.readouterr().err
 
 
 def test_bench_waypoints_cli_refuses_bad_limit() -> None:

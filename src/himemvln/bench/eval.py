@@ -87,11 +87,7 @@ def metric_differences(base: dict[str, dict], other: dict[str, dict]) -> list[di
 
 
 def _compare_backends(args: argparse.Namespace, overrides: list[str], tmp: Path) -> dict:
-    from himemvln.errors import ConfigError
-
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
-    if len(backends) < 2:
-        raise ConfigError("bench eval: --backends needs at least two, e.g. torch,onnxruntime")
     runs, scores = [], []
     for backend in backends:
         row, per_episode = _measure([*overrides, f"encoder.backend={backend}"], args.workers,
@@ -141,13 +137,22 @@ def run(args: argparse.Namespace) -> int:
     from himemvln.eval.factory import resolve_dataset
 
     overrides = [f"run.split={args.split}", f"run.limit={args.limit}", *args.overrides]
-    resolve_dataset(load_config(None, overrides).run)  # generate the split outside the timing
-    if args.backends:
+    backends = [b.strip() for b in (args.backends or "").split(",") if b.strip()]
+    if backends:
+        from himemvln.errors import ConfigError
         from himemvln.perception.encoders.efficientnet import EfficientNetLiteEncoder
+        from himemvln.perception.encoders.runtime import check_backend
 
-        for backend in args.backends.split(","):  # export outside the timing, and fail early
-            if backend.strip() and backend.strip() != "torch":
-                EfficientNetLiteEncoder(backend=backend.strip(), threads=1)
+        if len(backends) < 2 or len(set(backends)) < len(backends):
+            raise ConfigError("bench eval: --backends needs two or more different ones, e.g. "
+                              "torch,onnxruntime")  # fmt: skip
+        for backend in backends:
+            check_backend(backend)
+        for backend in backends:  # export outside the timing
+            if backend != "torch":
+                EfficientNetLiteEncoder(backend=backend, threads=1)
+    resolve_dataset(load_config(None, overrides).run)  # generate the split outside the timing
+    if backends:
         with tempfile.TemporaryDirectory(prefix="himemvln-bench-eval-") as tmp:
             result = _compare_backends(args, overrides, Path(tmp))
         if args.json:

@@ -152,7 +152,7 @@ def measure(
         check_backend(b)
     views = house_panoramas(panoramas)
     encoders = measure_encoders(chosen, views, repeats, threads, batch)
-    default = DEFAULT_BACKEND if DEFAULT_BACKEND in encoders else chosen[0]
+    timed = DEFAULT_BACKEND if DEFAULT_BACKEND in encoders else chosen[0]  # the stage row
 
     pano = render_panorama(demo_scene(), (0.0, 0.0), 0.3, depth_size=DEPTH_SIZE,
                            rgb_size=RGB_SIZE)  # fmt: skip
@@ -160,7 +160,7 @@ def measure(
     tag = make_tagger(tagger)
     wps = predictor.predict(pano)
     stages: dict[str, dict[str, float]] = {
-        "encode_12_views": {k: encoders[default][k] for k in ("median_ms", "p90_ms")}
+        "encode_12_views": {k: encoders[timed][k] for k in ("median_ms", "p90_ms")}
     }
     for stage, fn in {
         "waypoints": lambda: predictor.predict(pano),
@@ -168,13 +168,14 @@ def measure(
     }.items():
         median, p90 = _median_ms(fn, repeats)
         stages[stage] = {"median_ms": median, "p90_ms": p90}
-    best = encoders[default]
+    best = encoders[timed]
     return {
         "bench": "perception",
         "panorama": f"12 x {RGB_SIZE}px RGB of {panoramas} house panoramas (encoder); "
         f"synthetic, 12 x {DEPTH_SIZE}px depth (waypoints, descriptions)",
         "encoder": encoder,
-        "default_backend": default,
+        "default_backend": DEFAULT_BACKEND,
+        "stage_backend": timed,
         "encoders": encoders,
         "embedding_dim": 1280,
         "waypoint_predictor": waypoints,
@@ -224,10 +225,10 @@ def run(args: argparse.Namespace) -> int:
                     f"{r['cpu_ms']:.1f}", speed, cos)  # fmt: skip
     console.print(enc)
     verdict = "met" if report["meets_target"] else "NOT met"
-    console.print(f"target: {report['default_backend']} <= {TARGET_ENCODE_MS:.0f} ms median, "
+    console.print(f"target: {report['stage_backend']} <= {TARGET_ENCODE_MS:.0f} ms median, "
                   f"cosine >= {TARGET_COSINE}: {verdict}")  # fmt: skip
     table = Table(title=f"Perception per panorama (waypoints {report['waypoint_predictor']}, "
-                  f"encoder on {report['default_backend']})")  # fmt: skip
+                  f"encoder on {report['stage_backend']})")  # fmt: skip
     for col in ("stage", "median ms", "p90 ms"):
         table.add_column(col, justify="right")
     for stage, r in report["stages"].items():

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
 from himemvln.core import DEPTH_SIZE, MAX_DECISION_STEPS, RGB_SIZE
 from himemvln.errors import ConfigError
@@ -59,9 +59,21 @@ class EncoderSettings(_Section):
     checkpoint: str | None = None  # open_clip: local checkpoint file or directory
     model: str | None = None  # open_clip architecture name, e.g. ViT-B-16-SigLIP
     projection_dim: int | None = None
-    # where the network runs (None: the encoder's default, onnxruntime for efficientnet-lite0;
-    # open_clip runs on torch only); see himemvln.perception.encoders.runtime
+    # where the network runs; unset: the encoder's default, resolved here so that the run's
+    # config.yaml names it (onnxruntime for efficientnet-lite0, torch for open_clip, which runs
+    # on torch only); see himemvln.perception.encoders.runtime
     backend: Literal["torch", "onnxruntime", "openvino"] | None = None
+
+    @field_validator("backend")
+    @classmethod
+    def _default_backend(cls, value: str | None, info: ValidationInfo) -> str:
+        if value is not None:
+            return value
+        if info.data.get("name") == "openclip":
+            return "torch"
+        from himemvln.perception.encoders.efficientnet import DEFAULT_BACKEND
+
+        return DEFAULT_BACKEND
 
 
 class DescriberSettings(_Section):
