@@ -247,3 +247,22 @@ def test_the_sidecar_in_another_python_gives_the_same_walk(small_rig, scenes_dir
         for kind in ("rgb", "depth", "semantic"):
             assert getattr(a.panorama, kind).tobytes() == getattr(b.panorama, kind).tobytes()
     remote.close()
+
+
+def test_a_running_sidecar_serves_one_client_after_another(small_rig, scenes_dir, tmp_path):
+    sock = tmp_path / "h.sock"
+    proc = subprocess.Popen(
+        [PYTHON, str(SIDECAR_PATH), "--listen", f"unix://{sock}"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=sidecar_env("0.3.4"),
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().startswith(b"READY ")
+        for _ in range(2):  # each client maps (and unlinks) its own shared-memory file
+            env = HabitatEnv(scenes_dir, backend=SidecarClient(f"unix://{sock}"), rig=small_rig)
+            env.reset(make_episode())
+            assert env.step(MoveTo(0.0, 0.5)).forward_steps_taken == 2
+            assert env.backend._shm is not None  # by shared memory, not the socket fallback
+            env.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)

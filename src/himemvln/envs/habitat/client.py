@@ -159,6 +159,8 @@ class SidecarClient:
             try:
                 buffers.update(self._from_shared(part.pop("shm"), part.pop("shm_buffers")))
             except OSError as exc:  # same machine and user, so not expected: fall back
+                log.warning("%s: cannot map its shared memory (%s): panoramas go by socket",
+                            self.where, exc)  # fmt: skip
                 self._use_shm = False
                 if op == "render":  # no side effects: ask again, by socket
                     return self.call(op, **{k: v for k, v in args.items() if k != "shm"})

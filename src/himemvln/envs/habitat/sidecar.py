@@ -423,7 +423,7 @@ class HabitatSession:
         """A shared-memory file of at least ``size`` bytes, mapped here (made once per size)."""
         if self._shm is not None and len(self._shm) >= size:
             return self._shm
-        self._drop_shared()
+        self.drop_shared()
         folder = "/dev/shm" if os.path.isdir("/dev/shm") else None
         fd, path = tempfile.mkstemp(prefix="himemvln-habitat-", suffix=".buf", dir=folder)
         try:
@@ -434,7 +434,9 @@ class HabitatSession:
         self._shm_path = path
         return self._shm
 
-    def _drop_shared(self):
+    def drop_shared(self):
+        """Forget the shared-memory file (a new client maps a new one: the last has unlinked
+        its file)."""
         if self._shm is not None:
             self._shm.close()
             self._shm = None
@@ -447,7 +449,7 @@ class HabitatSession:
             self.sim.close()
         self.sim = None
         self.scene = None
-        self._drop_shared()
+        self.drop_shared()
         return {}
 
 
@@ -496,6 +498,7 @@ def _listen(address):
 
 def serve_connection(conn, session, token):
     """Answer requests until the client closes; the first must be hello with the token."""
+    session.drop_shared()
     if conn.family != socket.AF_UNIX:
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     greeted = False
