@@ -73,6 +73,8 @@ def test_errors_in_the_sidecar_come_back_as_env_errors(small_rig, scenes_dir):
         env.reset(make_episode())
     with pytest.raises(EnvError, match="unknown operation 'teleport'"):
         env.backend.call("teleport")
+    with pytest.raises(EnvError, match="place: the arguments are not strict JSON"):
+        env.backend.call("place", position=[math.nan, 0.0, 0.0], rotation=[0.0, 0.0, 0.0, 1.0])
     env.close()
 
 

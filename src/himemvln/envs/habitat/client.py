@@ -11,6 +11,7 @@ same file in both, so an episode and seed give the same trajectory either way.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import mmap
 import os
@@ -140,6 +141,10 @@ class SidecarClient:
                 for c in args["calls"]
             ])  # fmt: skip
         t0, sent = time.perf_counter(), time.monotonic()
+        try:
+            json.dumps(args, allow_nan=False)  # a NaN must not take the connection down
+        except (TypeError, ValueError) as exc:
+            raise EnvError(f"{self.where}: {op}: the arguments are not strict JSON ({exc})") from None
         try:
             sidecar.send_message(self._sock, {"op": op, "args": args})
             header, buffers = sidecar.recv_message(self._sock)

@@ -526,8 +526,14 @@ def serve_connection(conn, session, token):
             send_message(conn, _error(type(exc).__name__, str(exc)))
             continue
         compute_ms = (time.perf_counter() - t0) * 1000.0  # lets a client tell transport apart
-        send_message(conn, {"ok": True, "result": result, "compute_ms": compute_ms,
-                            "received": received, "sent": time.monotonic()}, buffers)
+        reply = {"ok": True, "result": result, "compute_ms": compute_ms, "received": received}
+        try:
+            json.dumps(result, allow_nan=False)
+        except ValueError as exc:  # NaN from the simulator: strict JSON has no such number
+            send_message(conn, _error("ValueError", f"{op} gave no JSON result: {exc}"))
+            continue
+        reply["sent"] = time.monotonic()
+        send_message(conn, reply, buffers)
 
 
 def _error(kind, message):
