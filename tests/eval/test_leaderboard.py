@@ -67,6 +67,11 @@ def test_an_unscored_split_runs_and_writes_the_predictions_file(
     text = (out / "predictions.json").read_text()
     assert text == json.dumps(predictions, indent=2)  # as VLN-CE's json.dump(..., indent=2)
 
+    # nothing to compare in a run without metrics: a clear refusal, not a traceback
+    capsys.readouterr()
+    assert main(["compare", str(out), str(out)]) == 2
+    assert "no scored episode" in capsys.readouterr().err
+
     # the command writes the same file from the run folder
     again = tmp_path / "again.json"
     assert main(["predictions", str(out), "--out", str(again)]) == 0

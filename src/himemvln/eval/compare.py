@@ -49,6 +49,12 @@ def load_run(path: Path) -> RunResult:
         summary = json.loads(summary_path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise ConfigError(f"{summary_path}: not valid JSON ({exc.msg})") from exc
+    if not summary.get("metrics"):
+        raise ConfigError(
+            f"{summary_path}: field 'metrics': null; the run has no scored episode (an unscored "
+            "split, or none finished yet): nothing to compare. Finish it with the same "
+            "'himemvln eval' command, or leave it out"
+        )
     config: dict[str, Any] = {}
     config_path = path / "config.yaml"
     if config_path.is_file():
