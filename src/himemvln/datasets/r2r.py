@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
+from himemvln.core.jsonable import json_default
 from himemvln.core.types import Episode, Goal, GroundTruthPath, Instruction
 from himemvln.errors import DatasetError, where
 
@@ -108,21 +109,10 @@ def _read_json(path: Path, what: str) -> Any:
         ) from None
 
 
-def _json_default(obj: Any) -> Any:
-    # numpy scalars and arrays (the house generator builds episodes from numpy values)
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    if isinstance(obj, tuple | list):
-        return list(obj)
-    if isinstance(obj, Mapping):
-        return dict(obj)
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
 def _write_json(path: Path, obj: Any) -> None:
     """Write atomically (a half-written episode file is worse than none)."""
     try:
-        data = json.dumps(obj, default=_json_default, allow_nan=False).encode("utf-8")
+        data = json.dumps(obj, default=json_default, allow_nan=False).encode("utf-8")
     except ValueError as exc:
         raise DatasetError(f"{path}: cannot be written: {exc}; expected finite numbers") from None
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -508,7 +498,7 @@ def save_episode_file(path: str | Path, episode_file: EpisodeFile) -> None:
     path = Path(path)
     data = episode_file.to_json()
     # Never write what load_episode_file would refuse: check the very object written.
-    _parse_episode_file(path, json.loads(json.dumps(data, default=_json_default)))
+    _parse_episode_file(path, json.loads(json.dumps(data, default=json_default)))
     _write_json(path, data)
 
 
@@ -619,7 +609,7 @@ def save_ground_truth(path: str | Path, gt: Mapping[str, GroundTruthPath]) -> No
     """Write a ground-truth file in the R2R-CE format; validated before writing."""
     path = Path(path)
     data = gt_to_json(gt)
-    _parse_gt(path, json.loads(json.dumps(data, default=_json_default)))
+    _parse_gt(path, json.loads(json.dumps(data, default=json_default)))
     _write_json(path, data)
 
 
