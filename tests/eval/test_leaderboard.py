@@ -108,3 +108,33 @@ def test_the_real_test_split_resolves_without_gt(r2r_dir: Path) -> None:
     assert len(dataset.episodes) == 3408 and dataset.gt == {}
     assert all(not e.goals for e in dataset.episodes)
 
+
+
+def test_the_mesh_env_walks_an_episode_without_goals(tmp_path: Path) -> None:
+    """The simulator side of a Matterport leaderboard run: no goal, no geodesic field."""
+    import numpy as np
+    import trimesh
+
+    from himemvln.core import Episode, Instruction, MoveTo, Stop, quaternion_from_heading
+    from himemvln.envs.mesh import MeshEnv, MeshEnvConfig
+
+    def box(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> trimesh.Trimesh:
+        m = trimesh.creation.box(extents=np.subtract(hi, lo))
+        m.apply_translation(np.add(lo, hi) / 2)
+        return m
+
+    walls = [box((-2.1, 0, -2.1), (2.1, 2.6, -2)), box((-2.1, 0, 2), (2.1, 2.6, 2.1)),
+             box((-2.1, 0, -2), (-2, 2.6, 2)), box((2, 0, -2), (2.1, 2.6, 2))]  # fmt: skip
+    scene = trimesh.Scene([box((-2, -0.1, -2), (2, 0, 2)), *walls])
+    path = tmp_path / "room.glb"
+    path.write_bytes(scene.export(file_type="glb"))
+    episode = Episode("1", 1, "room.glb", (0.0, 0.0, 1.0), quaternion_from_heading(0.0), (),
+                      Instruction("walk ahead and stop"), math.nan)  # fmt: skip
+    env = MeshEnv(path, MeshEnvConfig(rgb_size=8, depth_size=8))
+    env.reset(episode)
+    env.step(MoveTo(0.0, 1.0))
+    env.step(Stop())
+    record = env.trajectory()
+    env.close()
+    assert record.stopped and len(record.positions) == 5  # the start and four 0.25 m steps
+    assert all(math.isnan(d) for d in record.geodesic_distances)

@@ -263,8 +263,6 @@ class MeshEnv:
     def reset(self, episode: Episode, *, seed: int | None = None) -> Observation:
         """Place the agent at the start (the scene has no randomness: ``seed`` is unused)."""
         del seed
-        if not episode.goals:
-            raise EnvError(f"episode {episode.episode_id}: the episode has no goal")
         scene = self.scene(episode.scene_id, tuple(float(v) for v in episode.start_position))
         where = f"{scene.path.name}: episode {episode.episode_id}"
         try:
@@ -272,6 +270,21 @@ class MeshEnv:
         except EnvError as exc:
             raise EnvError(f"{where}: start {episode.start_position}: {exc}") from exc
         x, z = self._start_on_grid(grid, episode, where)
+        field, d0 = self._goal_field(grid, episode, where, x, z)
+        self._scene, self._grid, self._field, self._episode = scene, grid, field, episode
+        self._heading = heading_from_quaternion(episode.start_rotation)
+        self._recorder = EpisodeRecorder(episode.episode_id, self._position(x, z), d0,
+                                         self._heading, self.max_decision_steps)  # fmt: skip
+        self._obs = self._observe()
+        return self._obs
+
+    @staticmethod
+    def _goal_field(grid: NavigableGrid, episode: Episode, where: str, x: float,
+                    z: float) -> tuple[GeodesicField | None, float]:  # fmt: skip
+        """The goal's geodesic field and the start's distance; an episode without goals (an
+        unscored leaderboard split) walks with no field and NaN distances."""
+        if not episode.goals:
+            return None, math.nan
         gx, gy, gz = episode.goal_position
         try:
             field = grid.geodesic_field((gx, gz))
@@ -283,12 +296,7 @@ class MeshEnv:
         if not math.isfinite(d0):
             raise EnvError(f"{where}: no navigable path joins the start ({x:.2f}, {z:.2f}) to "
                            f"the goal ({gx:.2f}, {gz:.2f})")  # fmt: skip
-        self._scene, self._grid, self._field, self._episode = scene, grid, field, episode
-        self._heading = heading_from_quaternion(episode.start_rotation)
-        self._recorder = EpisodeRecorder(episode.episode_id, self._position(x, z), d0,
-                                         self._heading, self.max_decision_steps)  # fmt: skip
-        self._obs = self._observe()
-        return self._obs
+        return field, d0
 
     def _start_on_grid(self, grid: NavigableGrid, episode: Episode,
                        where: str) -> tuple[float, float]:  # fmt: skip
@@ -315,7 +323,7 @@ class MeshEnv:
                            pose=Pose(pos, self._heading), step=self._recorder.steps)  # fmt: skip
 
     def step(self, action: Action) -> StepResult:
-        if self._recorder is None or self._grid is None or self._field is None:
+        if self._recorder is None or self._grid is None:
             raise EnvError("MeshEnv.step before reset: call reset(episode) first")
         rec = self._recorder
         rec.check_running()
@@ -336,7 +344,9 @@ class MeshEnv:
         moved = walk(self._grid, here, self._heading, n, forward_step=self.config.forward_step,
                      allow_sliding=self.config.allow_sliding)  # fmt: skip
         positions = [self._position(px, pz) for px, pz in moved.points]
-        distances = [self._field.distance_at(p) for p in moved.points]
+        field = self._field
+        distances = [field.distance_at(p) if field is not None else math.nan
+                     for p in moved.points]  # fmt: skip
         rec.add_move(positions, distances, moved.collisions, self._heading)
         self._obs = self._observe()
         return StepResult(self._obs, stopped=False, truncated=rec.truncated,
