@@ -78,7 +78,7 @@ def outcome_to_line(outcome: EpisodeOutcome, episode: Episode, seed: int) -> dic
     return line
 
 
-def _worker_died_line(episode: Episode, exc: BaseException) -> dict[str, Any]:
+def _worker_died_line(episode: Episode, exc: BaseException, seed: int) -> dict[str, Any]:
     message = (
         f"the worker process running episode {episode.episode_id} died ({exc}); it was killed "
         "(out of memory?) or crashed in native code"
@@ -86,7 +86,7 @@ def _worker_died_line(episode: Episode, exc: BaseException) -> dict[str, Any]:
     error = {"type": "WorkerDied", "message": message, "fatal": False,
              "traceback_digest": "worker-died", "traceback": ""}  # fmt: skip
     return {"episode_id": episode.episode_id, "status": "error", "error": error, "walked": None,
-            "seed": None, "wall_s": 0.0, "log": {}}  # fmt: skip
+            "seed": seed, "wall_s": 0.0, "log": {}}  # fmt: skip
 
 
 # --- worker process state -------------------------------------------------------------------
@@ -365,7 +365,8 @@ class EvalRunner:
                         lost = [episode, *inflight.values()]
                         inflight.clear()
                         for ep in lost:
-                            yield _worker_died_line(ep, exc)
+                            seed = episode_seed(self.config.run.seed, ep.episode_id)
+                            yield _worker_died_line(ep, exc, seed)
                         return
                     if "start_error" in line:
                         _raise_start_error(line["start_error"])
