@@ -12,12 +12,13 @@ SRC = ROOT / "src" / "himemvln"
 # package -> the himemvln packages it may import (itself, errors and core are always allowed)
 ALLOWED: dict[str, set[str]] = {
     "core": set(),
+    "language": set(),
     "perception": set(),
-    "memory": set(),
-    "navigator": set(),
-    "agent": {"perception", "memory", "navigator"},
+    "memory": {"language"},
+    "navigator": {"language"},
+    "agent": {"language", "perception", "memory", "navigator"},
     "envs": set(),
-    "datasets": {"envs"},
+    "datasets": {"envs", "language"},
     "eval": {"language", "perception", "memory", "navigator", "agent", "envs", "datasets"},
     "serve": {"language", "perception", "memory", "navigator", "agent", "envs", "datasets",
               "eval"},

@@ -8,48 +8,27 @@ from __future__ import annotations
 
 import gzip
 import json
-import re
+import math
 from pathlib import Path
 
 import pytest
 
+from himemvln.datasets.instruction_report import Label
+from himemvln.language import head_noun
+from himemvln.language.clauses import split_clauses
 from himemvln.memory.schema import (
+    DIRECTION_ANGLES,
     extract_directions,
     extract_final_target,
     rule_schema,
-    split_clauses,
 )
 
 LABELS = Path(__file__).parent / "data" / "final_targets.json"
-# A head noun ends where the first modifier phrase starts: "the table under the mirror".
-_CUT = frozenset(
-    "of to on in at near by with under before after behind beside between from into leading "
-    "exiting that which directly straight where for above below across inside outside past "
-    "around".split()
-)
-_DETS = frozenset("the a an this that your another its".split())
-
-
-def head_noun(phrase: str) -> str:
-    """Last word before the first modifier ("next" only as "next to"), plural 's' dropped."""
-    words = re.findall(r"[a-z0-9']+", phrase.lower())
-    kept: list[str] = []
-    for i, w in enumerate(words):
-        if w in _CUT or (w == "next" and words[i + 1 : i + 2] == ["to"]):
-            break
-        kept.append(w)
-    kept = [w for w in kept if w not in _DETS]
-    if not kept:
-        return ""
-    head = kept[-1]
-    return head[:-1] if len(head) > 3 and head.endswith("s") and not head.endswith("ss") else head
 
 
 def matches(extracted: str, label: dict[str, object]) -> bool:
     """Head noun equal to (or containing) the label's head noun or an accepted phrasing's."""
-    got = head_noun(extracted)
-    wanted = [head_noun(str(label["target"]))] + [head_noun(str(a)) for a in label["accept"]]  # type: ignore[attr-defined]
-    return bool(got) and any(w and (got == w or w in got) for w in wanted)
+    return Label(str(label["target"]), tuple(label["accept"])).matches(extracted)  # type: ignore[arg-type]
 
 
 def test_head_noun_rules() -> None:
@@ -116,7 +95,7 @@ def test_directions_in_order_without_descriptions() -> None:
 
 def test_clauses_split_on_verbs_not_on_noun_lists() -> None:
     assert split_clauses("Walk between the bar and chairs and stop at the door, then wait.") == [
-        "walk between the bar and chairs", "stop at the door", "wait",
+        "walk between the bar and chairs".split(), "stop at the door".split(), ["wait"],
     ]  # fmt: skip
 
 
@@ -127,6 +106,12 @@ def test_rule_schema_fields_are_short_and_ordered() -> None:
     )
     assert s.final_target == "the corner of the bar" and s.source == "rules"
     assert s.primary_dir == "straight" and s.directions == ("straight",)
-    assert s.nav_pattern == "pool -> bar and chairs -> corner of bar"
+    assert s.nav_pattern == "pool -> bar -> chairs -> corner of bar"
     empty = rule_schema("")
     assert empty.final_target == "not specified" and empty.primary_dir == "not specified"
+
+
+def test_schema_directions_have_the_language_layers_angles() -> None:
+    assert DIRECTION_ANGLES["slight left"] == pytest.approx(math.radians(45))
+    assert DIRECTION_ANGLES["sharp right"] == pytest.approx(math.radians(-150))
+    assert set(DIRECTION_ANGLES) >= {"straight", "left", "right", "around"}

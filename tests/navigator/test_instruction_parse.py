@@ -1,4 +1,5 @@
-"""The sub-instruction splitter, on real R2R instructions and on known examples."""
+"""The sub-instructions the heuristic navigator follows, on real R2R instructions and on known
+examples (:func:`himemvln.language.parse_instruction`)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import math
 
 import pytest
 
-from himemvln.navigator.instruction_parse import parse_instruction
+from himemvln.language import parse_instruction
 
 
 @pytest.fixture(scope="module")
@@ -51,14 +52,15 @@ def test_known_r2r_examples():
 
     assert cues("Take a sharp left. Walk under the chandelier and wait next to the billiards "
                 "table. ") == [
-        ("left", True, ()), (None, False, ("chandelier",)), (None, False, ("billiards table",)),
+        ("sharp_left", True, ()), (None, False, ("chandelier",)),
+        (None, False, ("billiards table",)),
     ]  # fmt: skip
     first = parse_instruction("Turn around and walk to the end of the bed.").subs[0]
     assert first.direction == "around" and first.turn and math.isclose(first.angle, math.pi)
     p = parse_instruction("follow the bay windows then take a left. go slightly right and stop "
                           "by the staircase. ")  # fmt: skip
     assert [s.direction for s in p.subs] == [None, "left", "slight_right", None]
-    assert p.final_target == "staircase"
+    assert p.final_target == "the staircase" and p.stop_terms == ("staircase",)
 
 
 def test_typos_and_compounds_are_fixed():
@@ -92,4 +94,5 @@ def test_single_clause_is_split_at_the_goal():
 
 def test_empty_instruction_does_not_raise():
     assert parse_instruction("").subs == ()
-    assert parse_instruction("...").final_target is None
+    assert parse_instruction("...").target is None
+    assert parse_instruction("...").final_target == "not specified"

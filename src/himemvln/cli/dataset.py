@@ -23,6 +23,21 @@ def register(subparsers: Any) -> None:
     inspect.add_argument("--gt", metavar="GT", help="ground-truth file {split}_gt.json.gz")
     inspect.add_argument("--json", action="store_true", help="print the figures as JSON")
     inspect.set_defaults(func=_inspect)
+    parse = sub.add_parser(
+        "parse",
+        help="read every instruction as the agent does and print the parse",
+        description="Parse each episode's instruction with himemvln.language: FinalTarget (head "
+        "noun and phrase), PrimaryDir, NavPattern, sub-instructions and the heuristic "
+        "navigator's stop target; totals (empty targets, 'not specified' share, landmarks "
+        "that are verbs/distances/turns, parse time) and, with --labels, the scores on them.",
+    )
+    parse.add_argument("path", metavar="EPISODES", help="episode file, {split}.json.gz or .json")
+    parse.add_argument("--labels", metavar="LABELS", action="append", default=[],
+                       help="hand labels {episode_id: {target, accept, dir}} (repeatable)")
+    parse.add_argument("--limit", type=int, metavar="N", help="print only the first N rows")
+    parse.add_argument("--json", action="store_true", help="one JSON line per episode, then "
+                       "the totals")  # fmt: skip
+    parse.set_defaults(func=_parse)
     parser.set_defaults(func=lambda args: _print_help(parser))
 
 
@@ -95,4 +110,65 @@ def _inspect(args: argparse.Namespace) -> int:
     console = Console(highlight=False)
     console.print(headline, soft_wrap=True)
     console.print(table)
+    return 0
+
+
+def _parse(args: argparse.Namespace) -> int:
+    import json
+
+    from rich.console import Console
+    from rich.table import Table
+
+    from himemvln.datasets.instruction_report import load_labels, parse_episodes
+    from himemvln.datasets.r2r import load_episode_file
+    from himemvln.navigator.heuristic import stop_targets
+
+    episodes = load_episode_file(args.path).episodes
+    labels = {eid: lab for path in args.labels for eid, lab in load_labels(path).items()}
+    report = parse_episodes(episodes, stop_targets, labels if args.labels else None)
+    rows = report.rows[: args.limit] if args.limit is not None else report.rows
+    if args.json:
+        for row in rows:
+            print(json.dumps(row.to_json(), ensure_ascii=False))
+        print(json.dumps(report.to_json(), ensure_ascii=False))  # the last line: totals
+        return 0
+    table = Table()
+    for name in ("episode", "final target (head)", "stop target", "primary dir", "subs"):
+        table.add_column(name)
+    for row in rows:
+        p = row.parsed
+        head = p.target.head if p.target else "-"
+        table.add_row(row.episode_id, f"{p.final_target} ({head})", ", ".join(row.stop_target),
+                      p.primary_dir, str(len(p.subs)))  # fmt: skip
+    console = Console(highlight=False)
+    console.print(table)
+    totals = report.totals()
+    n = max(report.episodes, 1)
+    lines = [
+        f"{report.episodes} episodes; empty FinalTarget {totals['empty_final_target']} "
+        f"({100 * totals['empty_final_target'] / n:.1f}%), empty stop target "
+        f"{totals['empty_stop_target']}; PrimaryDir 'not specified' "
+        f"{100 * totals['primary_dir_not_specified']:.1f}%; mean sub-instructions "
+        f"{totals['mean_sub_instructions']:.2f}",
+        "landmarks that are a verb / distance / turn: "
+        + " / ".join(str(v) for v in totals["landmark_problems"].values())
+        + " (target 0)",
+        f"parse time {totals['parse_s']:.2f} s for {report.episodes} instructions "
+        f"({totals['parse_ms_per_instruction']:.2f} ms each; target <= 10 s for R2R-CE train's "
+        "10,819, timed on a machine shared with other work)",
+    ]
+    score = report.labels
+    if score is not None:
+        s = score.to_json()
+        lines.append(
+            f"labels: {score.labelled}; FinalTarget head noun {100 * s['final_target_head_noun']:.1f}% "
+            f"(target >= 97%), stop target {100 * s['stop_target_head_noun']:.1f}% (target >= "
+            f"97%), stop target = FinalTarget {100 * s['stop_target_is_final_target']:.1f}%; "
+            f"first PrimaryDir word {100 * s['first_direction']:.1f}% of "
+            f"{score.direction_labelled}, 'not specified' where a direction is named: "
+            f"{score.false_not_specified}"
+        )
+        lines += [f"  wrong {w}" for w in score.wrong]
+    for line in lines:
+        console.print(line, soft_wrap=True)
     return 0

@@ -28,17 +28,11 @@ from typing import Literal
 
 import numpy as np
 
-Turn = Literal[
-    "straight", "slight_left", "slight_right", "left", "right", "sharp_left", "sharp_right",
-    "around",
-]  # fmt: skip
+from himemvln.language.directions import TURNS, Turn  # the one turn vocabulary
+
 Side = Literal["left", "right", "ahead"]
 Relation = Literal["next_to", "in_front_of", "between"]
 
-TURNS: tuple[str, ...] = (
-    "straight", "slight_left", "slight_right", "left", "right", "sharp_left", "sharp_right",
-    "around",
-)  # fmt: skip
 RELATIONS: tuple[str, ...] = ("next_to", "in_front_of", "between")
 
 

@@ -34,6 +34,12 @@ from himemvln.datasets.instructions import (
     Turn,
 )
 from himemvln.envs.house.spec import HouseSpec, ObjectSpec
+from himemvln.language.directions import (
+    SHARP_FROM_DEG,
+    SLIGHT_BELOW_DEG,
+    STRAIGHT_BELOW_DEG,
+    turn_of_angle,
+)
 
 # Objects with a front a person would stand "in front of".
 FRONT_CATEGORIES = frozenset({
@@ -49,9 +55,9 @@ NOT_LANDMARKS = frozenset({"rug"})
 class RouteConfig:
     """Thresholds of the description (metres and degrees); see the module docstring."""
 
-    turn_deg: float = 35.0
-    slight_deg: float = 60.0
-    sharp_deg: float = 135.0
+    turn_deg: float = STRAIGHT_BELOW_DEG  # the direction bands shared with every reader
+    slight_deg: float = SLIGHT_BELOW_DEG
+    sharp_deg: float = SHARP_FROM_DEG
     simplify_tol: float = 0.15
     merge_corners: float = 1.0
     quiet_ends: float = 1.0  # no turn within this of the start or the goal
@@ -191,19 +197,15 @@ def nearest_point(rect: Sequence[float], x: float, z: float) -> tuple[float, flo
 
 
 def classify_turn(angle: float, cfg: RouteConfig, *, initial: bool = False) -> Turn:
-    """Turn word of a heading change (radians, CCW positive = left)."""
-    deg = math.degrees(wrap_angle(angle))
-    mag = abs(deg)
-    side = "left" if deg > 0 else "right"
-    if mag < cfg.turn_deg:
-        return "straight"
-    if mag < cfg.slight_deg:
-        return "slight_left" if side == "left" else "slight_right"
-    if mag < cfg.sharp_deg:
-        return side  # type: ignore[return-value]
-    if initial:
-        return "around"
-    return "sharp_left" if side == "left" else "sharp_right"
+    """Turn key of a heading change (radians, CCW positive = left), by the language layer's
+    bands (:func:`himemvln.language.turn_of_angle`) with this config's thresholds."""
+    return turn_of_angle(
+        math.degrees(wrap_angle(angle)),
+        initial=initial,
+        straight_below=cfg.turn_deg,
+        slight_below=cfg.slight_deg,
+        sharp_from=cfg.sharp_deg,
+    )
 
 
 class _Route:

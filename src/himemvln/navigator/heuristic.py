@@ -1,7 +1,8 @@
 """HeuristicNavigator: the embedded default navigator, no LLM.
 
 The paper's "without MLLM" ablation made a real baseline. It reads the instruction once
-(:mod:`instruction_parse`) into ordered sub-instructions, then at every step:
+(:func:`himemvln.language.parse_instruction`) into ordered sub-instructions and the FinalTarget
+it stops at (the Globaler's rule schema reads the same), then at every step:
 
 1. advances over the sub-instructions already done — a turn once a move in its direction was
    made, a landmark once it is close, anything after a small step budget;
@@ -24,6 +25,8 @@ import numpy as np
 
 from himemvln.core import angle_difference
 from himemvln.errors import ConfigError
+from himemvln.language import ParsedInstruction, SubInstruction, landmarks_of, parse_instruction
+from himemvln.language.lexicon import ADJECTIVES
 from himemvln.navigator.base import (
     CandidateInfo,
     ChatModel,
@@ -33,13 +36,6 @@ from himemvln.navigator.base import (
     StepContext,
     StepRecord,
     priority_value,
-)
-from himemvln.navigator.instruction_parse import (
-    ADJECTIVES,
-    ParsedInstruction,
-    SubInstruction,
-    landmarks_of,
-    parse_instruction,
 )
 from himemvln.navigator.text_similarity import TextSimilarity, make_similarity
 
@@ -92,6 +88,11 @@ class HeuristicConfig:
         return tuple(f.name for f in fields(cls))
 
 
+def stop_targets(parsed: ParsedInstruction) -> tuple[str, ...]:
+    """What the navigator stops near: the FinalTarget's landmarks (the schema's FinalTarget)."""
+    return parsed.stop_terms
+
+
 def landmark_variants(landmark: str) -> tuple[str, ...]:
     """The phrase, and without leading adjectives ("white double doors" -> "doors")."""
     words = landmark.split()
@@ -139,10 +140,8 @@ class HeuristicNavigator:
 
     def reset(self, ctx: EpisodeContext) -> None:
         self.parsed = parse_instruction(ctx.instruction)
-        targets = list(self.parsed.subs[-1].landmarks[-1:]) if self.parsed.subs else []
-        if not targets and self.parsed.final_target:
-            targets.append(self.parsed.final_target)
-        for key, value in (ctx.schema or {}).items():
+        targets = list(stop_targets(self.parsed))
+        for key, value in (ctx.schema or {}).items():  # an LLM's FinalTarget may name more
             if key.lower().replace("_", "") == "finaltarget" and value:
                 targets.extend(t for t in landmarks_of(value) if t not in targets)
         self._final_targets = tuple(targets)
