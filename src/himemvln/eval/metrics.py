@@ -43,7 +43,7 @@ from himemvln.core.geometry import angle_difference, heading_towards
 from himemvln.core.types import Episode, TrajectoryRecord
 
 SuccessProtocol = Literal["vlnce", "opennav"]
-PROTOCOLS: tuple[str, ...] = get_args(SuccessProtocol)
+PROTOCOLS: tuple[SuccessProtocol, ...] = get_args(SuccessProtocol)
 
 SUCCESS_DISTANCE = 3.0  # metres; R2R-CE's goal radius, also the nDTW normaliser
 # metres: "the same place" for the amnesia metrics over decision ends (moves are 0.25-3 m);

@@ -11,11 +11,10 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from himemvln.eval.dataset import EvalDataset
-from himemvln.eval.metrics import SuccessProtocol
+from himemvln.eval.metrics import PROTOCOLS, SuccessProtocol
 from himemvln.eval.trajectories import ScoreReport, record_from_json, score_run
 from himemvln.navigator.llm_client import LLMUsage
 
-PROTOCOLS: tuple[SuccessProtocol, ...] = ("vlnce", "opennav")
 AMNESIA_KEYS = ("revisit_rate", "loop_count", "reversal_rate")
 
 
