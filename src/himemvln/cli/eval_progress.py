@@ -87,7 +87,8 @@ class EvalProgress:
         if self._progress is not None:
             self._progress.update(self._task, advance=1, stats=self._stats())
         elif self.enabled:
-            self.console.print(f"episode {line['episode_id']} done: running {self._stats()}")
+            ended = "errored" if line.get("error") else "done"
+            self.console.print(f"episode {line['episode_id']} {ended}: running {self._stats()}")
 
     def print_result(self, outcome: Any) -> None:
         from himemvln.eval.report import errored_line

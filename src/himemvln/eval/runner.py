@@ -276,8 +276,10 @@ class EvalRunner:
                         in_a_row += 1
                         errored[eid] = line
                         error = line["error"]
-                        log.error("episode %s errored: %s: %s\n%s", eid, error["type"],
-                                  error["message"], error["traceback"])  # fmt: skip
+                        log.error("episode %s errored: %s: %s", eid, error["type"],
+                                  error["message"])  # fmt: skip
+                        # the traceback goes to run.log only (INFO): one line on the terminal
+                        log.info("episode %s traceback:\n%s", eid, error["traceback"])
                     else:
                         in_a_row = 0
                         line["metrics"] = self.line_metrics(line)
