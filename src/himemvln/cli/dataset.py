@@ -153,9 +153,9 @@ def _parse(args: argparse.Namespace) -> int:
         "landmarks that are a verb / distance / turn: "
         + " / ".join(str(v) for v in totals["landmark_problems"].values())
         + " (target 0)",
-        f"parse time {totals['parse_s']:.2f} s for {report.episodes} instructions "
-        f"({totals['parse_ms_per_instruction']:.2f} ms each; target <= 10 s for R2R-CE train's "
-        "10,819, timed on a machine shared with other work)",
+        f"parse time {totals['parse_s']:.2f} s wall, {totals['parse_cpu_s']:.2f} s CPU for "
+        f"{report.episodes} instructions ({totals['parse_ms_per_instruction']:.2f} ms each; "
+        "target <= 10 s for R2R-CE train's 10,819; wall time grows with the machine's load)",
     ]
     score = report.labels
     if score is not None:

@@ -124,7 +124,8 @@ class LabelScore:
 @dataclass(frozen=True)
 class ParseReport:
     rows: tuple[ParsedEpisode, ...]
-    parse_s: float
+    parse_s: float  # wall clock
+    parse_cpu_s: float  # this process's CPU time: what the parse costs when a core is free
     landmark_problems: Mapping[str, int] = field(default_factory=dict)
     labels: LabelScore | None = None
 
@@ -144,6 +145,7 @@ class ParseReport:
             "mean_sub_instructions": round(sum(len(r.parsed.subs) for r in self.rows) / n, 3),
             "landmark_problems": dict(self.landmark_problems),
             "parse_s": round(self.parse_s, 3),
+            "parse_cpu_s": round(self.parse_cpu_s, 3),
             "parse_ms_per_instruction": round(1000 * self.parse_s / n, 3),
         }
 
@@ -189,9 +191,9 @@ def parse_episodes(
 ) -> ParseReport:
     """Parse every episode's instruction (timed), check its landmarks, score the labels."""
     texts = [e.instruction.text for e in episodes]
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     parsed = [parse_instruction(text) for text in texts]
-    parse_s = time.perf_counter() - t0
+    parse_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
     rows = tuple(
         ParsedEpisode(str(e.episode_id), p, tuple(stop_targets(p)))
         for e, p in zip(episodes, parsed, strict=True)
@@ -203,4 +205,4 @@ def parse_episodes(
             if kind is not None:
                 problems[kind] += 1
     score = _score(rows, labels) if labels is not None else None
-    return ParseReport(rows, parse_s, problems, score)
+    return ParseReport(rows, parse_s, cpu_s, problems, score)
