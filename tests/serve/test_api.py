@@ -256,7 +256,9 @@ def test_concurrent_step_gets_409(serve: Any, panorama: Panorama, shared_models:
     slow = _SlowNavigator(agent.navigator)
     agent.navigator = slow
     agents = _OneAgent(shared_models, agent)
-    with serve(agents=agents) as url, httpx.Client(base_url=url, timeout=60) as http:
+    # Two decision slots at least: the held step keeps one, the second step needs another.
+    with serve(agents=agents, max_concurrent_steps=2) as url, \
+            httpx.Client(base_url=url, timeout=60) as http:
         eid = _episode(http)
         step_url = f"/v1/episodes/{eid}/step"
         body = panorama_npz(panorama)
@@ -344,6 +346,15 @@ def test_openapi_documents_the_endpoints(serve: Any) -> None:
                 "/v1/episodes/{episode_id}/executed", "/v1/episodes/{episode_id}"} <= set(spec["paths"])  # fmt: skip
         body = spec["paths"]["/v1/episodes/{episode_id}/step"]["post"]["requestBody"]["content"]
         assert {"application/x-npz", "multipart/form-data"} <= set(body)
+        # JSON bodies are parsed by the routes themselves (off the event loop), still documented
+        create = spec["paths"]["/v1/episodes"]["post"]["requestBody"]["content"]
+        schema = create["application/json"]["schema"]
+        assert "instruction" in schema["required"]
+        ref = schema["properties"]["settings"]["$ref"].rsplit("/", 1)[1]
+        assert ref in spec["components"]["schemas"]
+        executed = spec["paths"]["/v1/episodes/{episode_id}/executed"]["post"]["requestBody"]
+        assert {"turned", "travelled"} <= set(executed["content"]["application/json"]["schema"]
+                                              ["properties"])  # fmt: skip
         assert http.get("/docs").status_code == 200
 
 

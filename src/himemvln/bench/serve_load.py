@@ -55,6 +55,7 @@ class EpisodeRun:
     agent_ms: list[float] = field(default_factory=list)
     decode_ms: list[float] = field(default_factory=list)
     queue_ms: list[float] = field(default_factory=list)
+    server_cpu_ms: list[float] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
 
 
@@ -95,6 +96,7 @@ def run_load(args: argparse.Namespace) -> int:
         "agent_ms": _percentiles([x for r in together for x in r.agent_ms]),
         "decode_ms": _percentiles([x for r in together for x in r.decode_ms]),
         "queue_ms": _percentiles([x for r in together for x in r.queue_ms]),
+        "server_cpu_ms": _percentiles([x for r in together for x in r.server_cpu_ms]),
         "solo_server_ms": _percentiles([x for r in solo for x in r.server_ms]),
         "solo_agent_ms": _percentiles([x for r in solo for x in r.agent_ms]),
         "errors": sum(len(r.errors) for r in together) + sum(len(r.errors) for r in solo),
@@ -295,6 +297,7 @@ def _episode(url: str, index: int, steps: int, pool: list[Any], token: str) -> E
                 run.agent_ms.append(float(reply["timings"]["agent_ms"]))
                 run.decode_ms.append(float(reply["timings"]["decode_ms"]))
                 run.queue_ms.append(float(reply["timings"].get("queue_ms", 0.0)))
+                run.server_cpu_ms.append(float(reply["timings"].get("server_cpu_ms", 0.0)))
                 run.replies.append({k: v for k, v in reply.items() if k not in VOLATILE})
                 if reply["done"]:
                     break
@@ -334,6 +337,8 @@ def _print(f: dict[str, Any]) -> None:
         f"p95 <= {SERVER_TARGET_MS:g}", s["p95"] <= SERVER_TARGET_MS)  # fmt: skip
     d, q = f["decode_ms"], f["queue_ms"]
     row("  of which decode p50 / p95 ms", f"{d['p50']:.1f} / {d['p95']:.1f}", "", None)
+    c = f["server_cpu_ms"]
+    row("  its CPU time p50 / p95 ms", f"{c['p50']:.1f} / {c['p95']:.1f}", "", None)
     row("agent p50 / p95 ms", f"{a['p50']:.0f} / {a['p95']:.0f}", "", None)
     row("queue for a decision slot p50 / p95 ms", f"{q['p50']:.0f} / {q['p95']:.0f}", "", None)
     so, sa = f["solo_server_ms"], f["solo_agent_ms"]

@@ -32,6 +32,12 @@ def register(subparsers: Any) -> None:
                    help="end episodes idle for S seconds (default 900)")  # fmt: skip
     p.add_argument("--max-request-mb", type=float, default=32.0,
                    help="largest request body, MiB (default 32)")  # fmt: skip
+    p.add_argument("--max-json-kb", type=float, default=64.0,
+                   help="largest JSON body (create, executed), KiB (default 64)")  # fmt: skip
+    p.add_argument("--max-part-mb", type=float, default=16.0,
+                   help="largest multipart part (an image or the NPZ), MiB (default 16)")  # fmt: skip
+    p.add_argument("--max-meta-mb", type=float, default=2.0,
+                   help="largest step metadata (pose, step, labels), MiB (default 2)")  # fmt: skip
     p.add_argument("--max-episodes", type=int, default=8,
                    help="live episodes at once; they share one set of models (default 8)")  # fmt: skip
     p.add_argument("--header-timeout", type=float, default=10.0, metavar="S",
@@ -65,6 +71,9 @@ def settings_from_args(args: argparse.Namespace) -> Any:
             log_dir=args.log_dir,
             idle_timeout_s=args.idle_timeout,
             max_request_bytes=int(args.max_request_mb * MIB),
+            max_json_bytes=int(args.max_json_kb * 1024),
+            max_part_bytes=int(args.max_part_mb * MIB),
+            max_meta_bytes=int(args.max_meta_mb * MIB),
             max_episodes=args.max_episodes,
             header_timeout_s=args.header_timeout,
             body_timeout_s=args.body_timeout,

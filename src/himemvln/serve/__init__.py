@@ -3,7 +3,14 @@
 Server side (needs the ``[serve]`` extra: fastapi, uvicorn, python-multipart):
 
 * :mod:`~himemvln.serve.app` — ``create_app(settings) -> FastAPI``;
-* :mod:`~himemvln.serve.sessions` — one episode per session, its lock, expiry and JSONL log;
+* :mod:`~himemvln.serve.guard` — Host, token, content type and length before any body byte,
+  then the body read with a cap and a timeout;
+* :mod:`~himemvln.serve.server` — uvicorn with head/body timeouts and a connection cap;
+* :mod:`~himemvln.serve.payload` and :mod:`~himemvln.serve.multipart` — a step body to a
+  validated panorama (strict multipart);
+* :mod:`~himemvln.serve.sessions` — one episode per session, its lock, expiry, JSONL log and
+  transactional steps;
+* :mod:`~himemvln.serve.agents` — one set of models per server, one light agent per episode;
 * :mod:`~himemvln.serve.auth` — the bearer token (required off loopback).
 
 Robot side (numpy, httpx, Pillow; never the server, never torch):

@@ -348,13 +348,16 @@ def _add_routes(
         body = await request.body()
         content_type = request.headers.get("content-type", "")
 
-        def decide() -> StepResponse:  # one worker-thread hop: parse, decode, lock, decide
-            t0 = time.perf_counter()
-            decoded = decode_step_body(body, content_type, limits)
-            data = StepInput(decoded.panorama, decoded.meta, received_at,
-                             read_done - received_at, time.perf_counter() - t0)  # fmt: skip
-            with manager.locked(session):
-                return manager.step(session, data)
+        def decide() -> StepResponse:  # one worker-thread hop: slot, decode, lock, decide
+            queued = time.perf_counter()
+            with manager.decision_slot():
+                t0, cpu0 = time.perf_counter(), time.thread_time()
+                decoded = decode_step_body(body, content_type, limits)
+                data = StepInput(decoded.panorama, decoded.meta, received_at,
+                                 read_done - received_at, time.perf_counter() - t0, cpu0,
+                                 queue_s=t0 - queued)  # fmt: skip
+                with manager.locked(session):
+                    return manager.step(session, data)
 
         return await _in_worker(decide)
 

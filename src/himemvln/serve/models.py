@@ -190,6 +190,10 @@ class StepTimings(_Response):
     queue_ms: float = Field(
         0.0, description="waiting for one of the server's decision slots (--max-concurrent-steps)"
     )
+    server_cpu_ms: float = Field(
+        0.0, description="CPU time of the server's own work in its worker thread (decode, "
+        "checkpoint, reply): server_ms less the waits for a CPU on a loaded machine",
+    )
     total_ms: float
     agent: dict[str, float] = Field(default_factory=dict, description="the agent's parts, s")
 

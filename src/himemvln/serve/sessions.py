@@ -209,7 +209,7 @@ class SessionConfig:
     max_episodes: int = 8
     max_decision_steps: int = 15
     keep_ended: int = 256  # ended sessions kept in RAM (for retried final steps)
-    max_concurrent_steps: int = 2  # agents deciding at once; other steps queue
+    max_concurrent_steps: int = 2  # steps decoded and decided at once; others queue
 
 
 @dataclass(eq=False)
@@ -238,6 +238,8 @@ class StepInput:
     received_at: float  # time.perf_counter() at the start of the request
     read_s: float  # receiving the body
     decode_s: float  # parsing, decoding and validating it
+    cpu_started: float | None = None  # time.thread_time() when this thread began the request
+    queue_s: float = 0.0  # waiting for a decision slot
 
 
 class SessionManager:
@@ -274,6 +276,16 @@ class SessionManager:
                 "to go on"
             )
         raise NotFound(f"no episode {episode_id}")
+
+    @contextmanager
+    def decision_slot(self) -> Iterator[None]:
+        """One of ``max_concurrent_steps`` slots for decoding and deciding a step (waits).
+
+        Queued steps hold only their request body, not a decoded panorama, and the steps being
+        worked on do not compete with the queued ones for the cores.
+        """
+        with self._decision_slots:
+            yield
 
     @contextmanager
     def locked(self, session: Session) -> Iterator[Session]:
@@ -375,15 +387,13 @@ class SessionManager:
             pose=Pose(tuple(pose.position), pose.heading) if pose else Pose((0.0, 0.0, 0.0), 0.0),
             step=session.steps,
         )
-        queued = time.perf_counter()
-        with self._decision_slots:
-            t0 = time.perf_counter()
-            try:
-                action = agent.act(observation)
-            except Exception as exc:
-                raise _agent_failure(session, exc) from exc
-            agent_s = time.perf_counter() - t0
-        queue_s = t0 - queued
+        t0, cpu0 = time.perf_counter(), time.thread_time()
+        try:
+            action = agent.act(observation)
+        except Exception as exc:
+            raise _agent_failure(session, exc) from exc
+        agent_s, agent_cpu_s = time.perf_counter() - t0, time.thread_time() - cpu0
+        queue_s = data.queue_s
         episode_log = agent.episode_log()
         steps = episode_log.get("steps") or [{}]
         record = steps[-1]
@@ -401,7 +411,9 @@ class SessionManager:
         reply.timings = StepTimings(
             read_ms=_ms(data.read_s), decode_ms=_ms(data.decode_s), agent_ms=_ms(agent_s),
             server_ms=_ms(total_s - agent_s - queue_s - data.read_s), queue_ms=_ms(queue_s),
-            total_ms=_ms(total_s),
+            total_ms=_ms(total_s), server_cpu_ms=_ms(
+                time.thread_time() - data.cpu_started - agent_cpu_s
+                if data.cpu_started is not None else 0.0),
             agent={k: float(v) for k, v in record.get("timings", {}).items()},
         )  # fmt: skip
         lines.append({

@@ -49,8 +49,8 @@ class ServeSettings(BaseModel):
     body_timeout_s: float = Field(15.0, gt=0, le=3600)
     keep_alive_timeout_s: float = Field(5.0, gt=0, le=3600)
     max_connections: int = Field(64, ge=1, le=100_000)
-    # Agents deciding at once (None: one per CPU core); the other steps wait their turn
-    # (timings.queue_ms). More than the cores only adds contention: every step gets slower.
+    # Steps decoded and decided at once (None: one per CPU core); the other steps wait their
+    # turn (timings.queue_ms). More than the cores only adds contention and memory.
     max_concurrent_steps: int | None = Field(None, ge=1, le=1024)
     # Host header values accepted (host names or addresses, without the port). None: in the
     # default no-token loopback mode only loopback names (localhost, 127.0.0.1, ::1), so a web
