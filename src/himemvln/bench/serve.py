@@ -231,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from himemvln.cli.common import print_json
+    from himemvln.bench.output import print_json
     from himemvln.errors import ConfigError
 
     if args.repeats < 1:

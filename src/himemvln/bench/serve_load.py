@@ -60,7 +60,7 @@ class EpisodeRun:
 
 
 def run_load(args: argparse.Namespace) -> int:
-    from himemvln.cli.common import print_json
+    from himemvln.bench.output import print_json
     from himemvln.errors import ConfigError
 
     n, steps = args.concurrent, args.steps
