@@ -156,6 +156,15 @@ def test_idle_and_half_sent_heads_are_closed(serve: Any, sent: bytes) -> None:
         sock.close()
 
 
+def test_an_endless_request_head_is_refused(serve: Any) -> None:
+    with serve() as url:
+        sock = _connect(url)
+        sock.sendall(_head("GET", "/health", url)[:-2] + b"X-Pad: " + b"a" * (80 * 1024))
+        status, _, _ = _response(sock)
+        assert status == 431 and _closed(sock)
+        sock.close()
+
+
 def test_a_body_that_stops_gets_408_and_the_connection_closes(serve: Any) -> None:
     with serve(body_timeout_s=0.5) as url:
         sock = _connect(url)
@@ -289,6 +298,36 @@ def test_a_failed_log_write_keeps_nothing_and_the_retry_decides_the_same(
         assert _steps(http, eid, panoramas, range(2, 4)) == reference[2:]
         events = [json.loads(x)["event"] for x in log_file.read_text().splitlines()]
         assert events.count("step") == 4
+
+
+def test_a_report_whose_log_write_fails_is_not_kept(
+    serve: Any, panoramas: list[Panorama], tmp_path: Any
+) -> None:
+    with serve() as url, httpx.Client(base_url=url, timeout=60) as http:
+        eid = _episode(http)
+        first = _steps(http, eid, panoramas, range(1))[0]
+        assert first["action"]["type"] == "move_to"  # a move awaits its report
+        log_file = tmp_path / "logs" / f"{eid}.jsonl"
+        kept = log_file.read_bytes()
+        log_file.unlink()
+        log_file.mkdir()
+        report = {"turned": 0.5, "travelled": 0.25, "step": 0}
+        failed = http.post(f"/v1/episodes/{eid}/executed", json=report)
+        assert failed.status_code == 500 and failed.json()["code"] == "not_recorded"
+        shutil.rmtree(log_file)
+        log_file.write_bytes(kept)
+        assert _episode_state(http, eid)["awaiting_executed"] is True  # still pending
+        again = http.post(f"/v1/episodes/{eid}/executed", json=report)
+        assert again.status_code == 200, again.text
+        history = _episode_state(http, eid)["history"]
+        assert history[0]["executed"]["travelled"] == 0.25
+        assert history[0]["executed_assumed"] is False
+
+
+def _episode_state(http: httpx.Client, eid: str) -> dict[str, Any]:
+    r = http.get(f"/v1/episodes/{eid}")
+    assert r.status_code == 200, r.text
+    return dict(r.json())
 
 
 class _FailsOnce:
