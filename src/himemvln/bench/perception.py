@@ -213,14 +213,16 @@ def run(args: argparse.Namespace) -> int:
         return 0
     console = Console()
     enc = Table(title=f"encode 12 views, {report['encoder']} ({report['repeats']} interleaved "
-                f"runs over {args.panoramas} house panoramas)", caption="* the default backend")  # fmt: skip
-    for col in ("backend", "threads", "median ms", "p90 ms", "CPU ms", "vs torch",
-                "min cosine to torch"):  # fmt: skip
-        enc.add_column(col, justify="right")
+                f"runs over {args.panoramas} house panoramas)",
+                caption="* the default backend; speedup and min cos (lowest cosine of a view's "
+                "embedding) against torch")  # fmt: skip
+    # short headers: the table fits 80 columns (a log file, a CI page)
+    for col in ("backend", "threads", "median ms", "p90 ms", "CPU ms", "speedup", "min cos"):
+        enc.add_column(col, justify="right", no_wrap=True)
     for name, r in report["encoders"].items():
         label = f"{name} *" if name == report["default_backend"] else name
         speed = f"{r['speedup_vs_torch']:.2f}x" if r.get("speedup_vs_torch") else "-"
-        cos = f"{r['min_cosine']:.6f}" if "min_cosine" in r else "- (torch not timed)"
+        cos = f"{r['min_cosine']:.6f}" if "min_cosine" in r else "-"
         enc.add_row(label, str(r["threads"]), f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}",
                     f"{r['cpu_ms']:.1f}", speed, cos)  # fmt: skip
     console.print(enc)

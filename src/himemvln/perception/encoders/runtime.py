@@ -147,8 +147,8 @@ def cached_export(
 
 
 class OnnxRuntimeModel:
-    """onnxruntime's CPU provider with every graph optimisation (its NCHWc layout pass: 3x
-    faster than the basic fusions here), one intra-op pool, no spinning."""
+    """onnxruntime's CPU provider with every graph optimisation (its NCHWc layout pass made a
+    panorama 2-3x faster than ORT_ENABLE_EXTENDED here), one intra-op pool, no spinning."""
 
     backend = "onnxruntime"
 
@@ -162,8 +162,8 @@ class OnnxRuntimeModel:
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
-        # Spinning workers burn a core each while they wait: on 2 shared cores, W worker
-        # processes would fight their own pools (measured 213 vs 241 ms at 2 threads, loaded).
+        # Spinning threads burn a core while they wait: on shared cores they slow everyone
+        # (2 threads, interleaved at load 3.7: 213 ms without spinning, 241 ms with).
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.threads = threads
         self._session = ort.InferenceSession(
