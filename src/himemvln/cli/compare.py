@@ -13,14 +13,33 @@ def register(subparsers: Any) -> None:
         help="compare eval runs side by side (table and chart)",
         description="Read the summary.json of each eval run folder and print the paper's "
         "table with one row per run (e.g. full / no Localer / no Globaler / no memory, or "
-        "several navigator models), plus the navigation-amnesia table. With --out, also "
-        "write a Markdown report and a bar chart next to it.",
+        "several navigator models), plus the navigation-amnesia table, and each run's paired "
+        "differences against the first (SR, SPL, nDTW, OSR, NE over the same episodes, with "
+        "95 % bootstrap intervals; runs over different episodes are refused unless "
+        "--unpaired). With --out, also write a Markdown report and a bar chart next to it.",
     )
     p.add_argument("runs", nargs="+", type=Path, metavar="DIR", help="eval output folders")
     p.add_argument("--protocol", choices=("vlnce", "opennav"),
                    help="protocol of the table (default: each run's own)")  # fmt: skip
     p.add_argument("--out", type=Path, help="write a Markdown report here (chart beside it)")
+    p.add_argument("--unpaired", action="store_true",
+                   help="side by side only: no paired differences against the first run "
+                   "(needed for runs over different episodes)")  # fmt: skip
     p.set_defaults(func=run)
+
+
+def _paired_table(comparison: Any) -> Any:
+    from rich.table import Table
+
+    from himemvln.eval.paired import PAIRED_HEADERS, paired_cells
+
+    table = Table(title=f"paired differences against {comparison.paired[0].base} "
+                  "(95 % bootstrap interval; * excludes 0)")  # fmt: skip
+    for col in PAIRED_HEADERS:
+        table.add_column(col, justify="left" if col == "run" else "right")
+    for row in comparison.paired:
+        table.add_row(*paired_cells(row))
+    return table
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from himemvln.eval.compare import compare_runs, load_run
 
     runs = [load_run(d) for d in args.runs]
-    comparison = compare_runs(runs, protocol=args.protocol)
+    comparison = compare_runs(runs, protocol=args.protocol, paired=not args.unpaired)
     table = Table(title=f"{len(runs)} runs")
     for col in ("run", "episodes", "protocol", "TL (m)", "NE (m)", "nDTW (%)", "OSR (%)",
                 "SR (%)", "SPL (%)", "revisit (%)", "loops", "reversal (%)"):  # fmt: skip
@@ -38,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
     for row in comparison.rows:
         table.add_row(*row)
     Console().print(table)
+    if comparison.paired:
+        Console().print(_paired_table(comparison))
     if args.out is not None:
         chart = comparison.write(args.out)
         Console().print(f"wrote {args.out} and {chart}")

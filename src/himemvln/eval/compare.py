@@ -11,6 +11,7 @@ from typing import Any
 import yaml
 
 from himemvln.errors import ConfigError
+from himemvln.eval.paired import PairedRow, load_episode_scores, pair_runs, paired_table_md
 from himemvln.eval.report import amnesia_table_md, metrics_table_md
 
 
@@ -74,6 +75,7 @@ def _num(v: Any) -> str:
 class Comparison:
     runs: tuple[RunResult, ...]
     protocols: tuple[str, ...]
+    paired: tuple[PairedRow, ...] = ()  # each run against the first, same episodes
 
     def metrics(self, i: int) -> dict[str, Any]:
         return self.runs[i].summary["metrics"][self.protocols[i]]
@@ -108,6 +110,7 @@ class Comparison:
             "",
             amnesia_table_md(named),
             "",
+            *([paired_table_md(self.paired), ""] if self.paired else []),
             f"![metrics]({chart.name})",
             "",
         ]
@@ -116,6 +119,15 @@ class Comparison:
         return chart
 
 
-def compare_runs(runs: list[RunResult], protocol: str | None = None) -> Comparison:
+def compare_runs(
+    runs: list[RunResult], protocol: str | None = None, *, paired: bool = True
+) -> Comparison:
+    """The runs side by side; with ``paired`` (and two runs or more) also each run's paired
+    differences against the first, refused (ConfigError) when their episodes differ."""
     protocols = tuple(protocol or run.summary["protocol"] for run in runs)
-    return Comparison(tuple(runs), protocols)
+    rows: tuple[PairedRow, ...] = ()
+    if paired and len(runs) > 1:
+        pairs = zip(runs, protocols, strict=True)
+        scores = [load_episode_scores(r.path, r.name, p) for r, p in pairs]
+        rows = tuple(pair_runs(scores))
+    return Comparison(tuple(runs), protocols, rows)

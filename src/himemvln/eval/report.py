@@ -45,6 +45,26 @@ def metrics_table_md(rows: Sequence[tuple[str, Mapping[str, float | None]]]) -> 
     return "\n".join(out)
 
 
+def intervals_md(summary: Mapping[str, Any]) -> list[str]:
+    """The run protocol's means with their 95 % bootstrap intervals (summary's ``intervals``)."""
+    intervals = (summary.get("intervals") or {}).get(summary["protocol"])
+    if not intervals:
+        return []
+    boot = summary["bootstrap"]
+    out = [
+        f"{100 * boot['confidence']:.0f} % intervals ({boot['method']}, {boot['resamples']} "
+        f"resamples, seed {boot['seed']}):",
+        "",
+        "| metric | mean | low | high |",
+        "|---|---:|---:|---:|",
+    ]
+    for name, iv in intervals.items():
+        fmt = _num if name == "NE" else _pct
+        out.append(f"| {name}{' (m)' if name == 'NE' else ' (%)'} | {fmt(iv['mean'])} | "
+                   f"{fmt(iv['low'])} | {fmt(iv['high'])} |")  # fmt: skip
+    return [*out, ""]
+
+
 def amnesia_table_md(rows: Sequence[tuple[str, Mapping[str, float | None]]]) -> str:
     out = [
         "| run | revisit rate (%) | loops / episode | reversal rate (%) |",
@@ -136,6 +156,7 @@ def _scored_sections(summary: Mapping[str, Any], report: ScoreReport) -> list[st
     parts = [
         metrics_table_md([(protocol, metrics), (other, summary["metrics"][other])]),
         "",
+        *intervals_md(summary),
         "## Navigation amnesia",
         "",
         amnesia_table_md([(protocol, metrics)]),

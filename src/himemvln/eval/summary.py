@@ -12,6 +12,7 @@ from typing import Any
 
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.metrics import PROTOCOLS, SuccessProtocol
+from himemvln.eval.statistics import bootstrap_settings, metric_intervals
 from himemvln.eval.trajectories import ScoreReport, record_from_json, score_run
 from himemvln.navigator.llm_client import LLMUsage
 
@@ -116,6 +117,12 @@ def error_counts(errored: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     return {"count": len(errored), "episodes": sorted(errored), "causes": list(causes.values())}
 
 
+def _intervals(report: ScoreReport) -> dict[str, dict[str, float]]:
+    """95 % bootstrap intervals of SR, SPL, nDTW, OSR and NE over the scored episodes."""
+    per_episode = {eid: m.as_dict() for eid, m in report.per_episode.items()}
+    return {k: v.to_json() for k, v in metric_intervals(per_episode).items()}
+
+
 def build_summary(
     lines: Sequence[dict[str, Any]],
     dataset: EvalDataset,
@@ -146,6 +153,8 @@ def build_summary(
         "config_fingerprint": fingerprint,
         "metrics": metrics,
         "amnesia": {k: metrics[protocol][k] for k in AMNESIA_KEYS} if metrics else None,
+        "intervals": {p: _intervals(r) for p, r in reports.items()} or None,
+        "bootstrap": bootstrap_settings(),
         "llm": llm_usage(lines),
         "fallbacks": fallback_counts(lines),
         "warnings": llm_warnings(llm_usage(lines)),
