@@ -58,6 +58,8 @@ def register(subparsers: Any) -> None:
                         help="drive N episodes at once through a 'himemvln serve' subprocess "
                         "(the real agent) and print server/agent p50/p95, errors, peak RSS")  # fmt: skip
     parser.add_argument("--steps", type=int, default=6, help="--concurrent: steps per episode")
+    parser.add_argument("--max-concurrent-steps", type=int, metavar="K",
+                        help="--concurrent: the server's decision slots (default: its CPU cores)")  # fmt: skip
     parser.add_argument("--config", type=Path, help="--concurrent: the served agent's YAML")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="--concurrent: override an agent config key")  # fmt: skip

@@ -133,6 +133,8 @@ def _server(
                "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port),
                "--log-dir", str(tmp / "logs"), "--max-episodes", str(n),
                "--max-connections", str(max(64, 4 * n))]  # fmt: skip
+    if getattr(args, "max_concurrent_steps", None):
+        command += ["--max-concurrent-steps", str(args.max_concurrent_steps)]
     if args.config is not None:
         command += ["--config", str(args.config)]
     for item in args.overrides:

@@ -83,7 +83,7 @@ class ServedAgent(Protocol):
 
     def report_executed(self, turned: float, travelled: float) -> None: ...
 
-    def episode_log(self) -> dict[str, Any]: ...
+    def episode_log(self) -> Any: ...  # a dict, or a typed log with to_json()
 
 
 AgentFactory = Callable[[], ServedAgent]
@@ -394,7 +394,7 @@ class SessionManager:
             raise _agent_failure(session, exc) from exc
         agent_s, agent_cpu_s = time.perf_counter() - t0, time.thread_time() - cpu0
         queue_s = data.queue_s
-        episode_log = agent.episode_log()
+        episode_log = _log_json(agent)
         steps = episode_log.get("steps") or [{}]
         record = steps[-1]
         index = session.steps
@@ -481,7 +481,7 @@ class SessionManager:
     # -- end ------------------------------------------------------------------------------------
     def _end(self, session: Session, reason: EpisodeStatus) -> None:
         """Write the end record and drop the agent (caller holds the lock)."""
-        data = session.agent.episode_log() if session.agent is not None else {}
+        data = _log_json(session.agent) if session.agent is not None else {}
         self._write(session, [_end_record(session, reason, session.steps, data)], "the end")
         self._close(session, reason)
 
@@ -569,6 +569,12 @@ class SessionManager:
             history=[history[k] for k in sorted(history)],
             summary=end.get("summary") if end else None,
         )
+
+
+def _log_json(agent: ServedAgent) -> dict[str, Any]:
+    """The agent's episode log as JSON (a typed log with ``to_json`` or already a dict)."""
+    data: Any = agent.episode_log()
+    return data.to_json() if hasattr(data, "to_json") else dict(data)
 
 
 def _assume_executed(session: Session, agent: ServedAgent) -> dict[str, Any]:
