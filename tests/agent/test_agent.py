@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 
 import himemvln.agent
+from himemvln.agent.records import EpisodeLog
 from himemvln.core import MoveTo, Stop
 from himemvln.eval.config import EvalConfig, load_config
 from himemvln.eval.episode_loop import run_episode
@@ -28,13 +29,14 @@ def _config(split: dict[str, Path], *extra: str) -> EvalConfig:
     ])  # fmt: skip
 
 
-def _run(config: EvalConfig, index: int = 0) -> tuple[Any, dict[str, Any]]:
+def _run(config: EvalConfig, index: int = 0) -> tuple[Any, EpisodeLog]:
     dataset = resolve_dataset(config.run, config.env.scenes_dir)
     env = build_env(config, dataset)
     agent = build_agent(config)
     outcome = run_episode(env, agent, dataset.episodes[index], seed=0)
     env.close()
     assert outcome.error is None, outcome.error
+    assert outcome.log is not None
     return outcome, outcome.log
 
 
@@ -54,15 +56,17 @@ def test_the_agent_imports_no_environment() -> None:
 
 def test_full_agent_records_both_memories_each_step(mini_split: dict[str, Path]) -> None:
     outcome, log = _run(_config(mini_split))
-    steps = log["steps"]
+    steps = log.steps
     assert 1 <= len(steps) <= 6
     for step in steps:
-        assert step["localer_text"]
-        assert step["globaler_text"].startswith("Review the direction you came from")
-        assert step["localization"]["node"] >= 0
-        assert step["candidates"], "the depth predictor found candidates"
-    assert log["localer"]["graph"]["num_nodes"] >= 1
-    assert log["globaler"]["schema"]["FinalTarget"]
+        assert step.localer_text
+        assert step.globaler_text is not None
+        assert step.globaler_text.startswith("Review the direction you came from")
+        assert step.localization is not None and step.localization.node >= 0
+        assert step.candidates, "the depth predictor found candidates"
+    assert log.localer is not None and log.localer.graph["num_nodes"] >= 1
+    assert log.globaler is not None and log.globaler.schema is not None
+    assert log.globaler.schema["FinalTarget"]
     record = outcome.record
     assert record.steps == len(steps)
     assert len(record.decision_indices) == len(steps) + 1
@@ -74,9 +78,9 @@ def test_full_agent_records_both_memories_each_step(mini_split: dict[str, Path])
 )  # fmt: skip
 def test_ablations_remove_their_memory(mini_split: dict[str, Path], switch: str, key: str) -> None:
     _, log = _run(_config(mini_split, switch))
-    assert all(step[key] is None for step in log["steps"])
+    assert all(getattr(step, key) is None for step in log.steps)
     other = "globaler_text" if key == "localer_text" else "localer_text"
-    assert all(step[other] for step in log["steps"])
+    assert all(getattr(step, other) for step in log.steps)
 
 
 def test_fixed_protocol_moves_exactly_n_times_and_ignores_early_stop(
@@ -90,8 +94,8 @@ def test_fixed_protocol_moves_exactly_n_times_and_ignores_early_stop(
             update={"navigator": config.navigator.model_copy(update={"llm_url": server.url})}
         )
         _, log = _run(config)
-    actions = [s["action"]["type"] for s in log["steps"]]
-    assert actions == ["move_to", "move_to", "move_to", "stop"]
+    actions = [type(s.action).__name__ for s in log.steps]
+    assert actions == ["MoveTo", "MoveTo", "MoveTo", "Stop"]
 
 
 def test_llm_navigator_gets_both_memories_in_a_cache_friendly_prompt(
@@ -106,19 +110,21 @@ def test_llm_navigator_gets_both_memories_in_a_cache_friendly_prompt(
         )
         _, log = _run(config)
         prompts = [r.body["messages"] for r in server.chat_requests()]
-    assert len(prompts) == len(log["steps"]) >= 2
-    assert log["llm_usage"]["calls"] == log["llm_usage"]["attempts"] == len(prompts)
-    assert log["counters"]["fallbacks"] == log["llm_usage"]["fallbacks"] == 0
+    assert len(prompts) == len(log.steps) >= 2
+    assert log.llm_usage is not None
+    assert log.llm_usage.calls == log.llm_usage.attempts == len(prompts)
+    assert log.counters.fallbacks == log.llm_usage.fallbacks == 0
     last_user = prompts[1][-1]["content"]
     text = last_user if isinstance(last_user, str) else json.dumps(last_user)
     assert "Review the direction you came from" in text  # the Globaler
-    assert log["steps"][1]["localer_text"].splitlines()[0] in text  # the Localer
+    assert str(log.steps[1].localer_text).splitlines()[0] in text  # the Localer
     # the episode part (system + instruction + schema) leads, identical at every step
     users = [p[-1]["content"] for p in prompts]
     prefix = os.path.commonprefix(users)
     assert all(p[0] == prompts[0][0] for p in prompts)
-    assert log["instruction"] in prefix
-    assert log["globaler"]["schema"]["FinalTarget"] in prefix
+    assert log.instruction in prefix
+    assert log.globaler is not None and log.globaler.schema is not None
+    assert log.globaler.schema["FinalTarget"] in prefix
     system = len(prompts[0][0]["content"])
     assert (system + len(prefix)) >= 0.3 * (system + max(len(u) for u in users))
 
@@ -141,7 +147,7 @@ def test_a_dead_end_turns_instead_of_stopping(mini_split: dict[str, Path]) -> No
     action = agent.act(obs)
     assert isinstance(action, MoveTo) and action.distance == 0.0
     assert not isinstance(action, Stop)
-    assert agent.episode_log()["counters"]["dead_ends"] == 1
+    assert agent.episode_log().counters.dead_ends == 1
     env.close()
 
 
@@ -165,12 +171,14 @@ def test_the_predictor_is_told_the_way_back_after_each_move(mini_split: dict[str
     agent.waypoints = recording  # type: ignore[assignment]
     outcome = run_episode(env, agent, dataset.episodes[0], seed=0)
     env.close()
-    steps = outcome.log["steps"]
+    assert outcome.log is not None
+    steps = outcome.log.steps
     assert recording.came_from[0] is None  # the start heading says nothing of the route
     assert len(recording.came_from) == len(steps) >= 2
     moved = 0
     for before, after in zip(steps, recording.came_from[1:], strict=False):
-        if before["executed"]["travelled"] > 0:
+        assert before.executed is not None
+        if before.executed.travelled > 0:
             assert after == pytest.approx(math.pi)
             moved += 1
     assert moved >= 1

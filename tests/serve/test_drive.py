@@ -26,6 +26,7 @@ def tiny_split(tmp_path_factory: pytest.TempPathFactory) -> Any:
 def test_drive_equals_the_in_process_run(
     tiny_split: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    from himemvln.agent.records import action_to_json
     from himemvln.eval.config import load_config
     from himemvln.eval.episode_loop import run_episode
     from himemvln.eval.factory import build_agent, build_env, resolve_dataset
@@ -56,7 +57,8 @@ def test_drive_equals_the_in_process_run(
     assert served["trajectory"]["positions"] == [list(p) for p in local.record.positions]
     assert served["trajectory"]["stopped"] == local.record.stopped
     assert served["trajectory"]["steps"] == local.record.steps
-    local_actions = [s["action"] for s in local.log["steps"]]
+    assert local.log is not None
+    local_actions = [action_to_json(s.action) for s in local.log.steps]
 
     def plain(action: dict[str, Any]) -> dict[str, Any]:
         return {k: v for k, v in action.items() if k != "forward_steps" and v is not None}

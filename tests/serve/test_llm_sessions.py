@@ -28,6 +28,8 @@ def test_each_session_counts_its_own_llm_use_and_its_own_schema_call(
         server.push(Reply(schema))
         a.start("ep-a", "Turn left and stop at the lamp.")
         b.start("ep-b", "Walk to the sofa.")  # a concurrent session's reset leaves a's alone
-    assert a.episode_log()["llm_usage"]["schema_calls"] == 1
-    assert a.episode_log()["llm_usage"]["attempts"] == 1
-    assert b.episode_log()["llm_usage"]["schema_calls"] == 1
+    usage_a, usage_b = a.episode_log().llm_usage, b.episode_log().llm_usage
+    assert usage_a is not None and usage_b is not None
+    assert usage_a.schema_calls == 1
+    assert usage_a.attempts == 1
+    assert usage_b.schema_calls == 1

@@ -4,5 +4,6 @@ Imports no environment: the runner and the robot server are where agents meet en
 """
 
 from himemvln.agent.agent import AgentConfig, HiMemVLNAgent
+from himemvln.agent.records import AgentStep, EpisodeLog
 
-__all__ = ["AgentConfig", "HiMemVLNAgent"]
+__all__ = ["AgentConfig", "AgentStep", "EpisodeLog", "HiMemVLNAgent"]

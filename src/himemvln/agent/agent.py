@@ -10,11 +10,19 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
 
+from himemvln.agent.records import (
+    AgentStep,
+    CandidateRecord,
+    EpisodeCounters,
+    EpisodeLog,
+    GlobalerState,
+    LocalerState,
+)
 from himemvln.core import (
     FORWARD_STEP,
     MAX_DECISION_STEPS,
@@ -29,6 +37,7 @@ from himemvln.core import (
     Waypoint,
 )
 from himemvln.memory import CandidateMemory, Globaler, Localer
+from himemvln.memory.localer import Localization
 from himemvln.navigator.base import (
     CandidateInfo,
     Decision,
@@ -72,12 +81,12 @@ class _EpisodeState:
     instruction: str = ""
     seed: int = 0
     step: int = 0
-    steps: list[dict[str, Any]] = field(default_factory=list)
+    steps: list[AgentStep] = field(default_factory=list)
     pending_move: MoveTo | None = None
     # The way back (radians CCW from the heading) for the waypoint predictor: None at the
     # start, pi after a move that went anywhere, carried round by a turn on the spot.
     came_from: float | None = None
-    counters: dict[str, float] = field(default_factory=dict)
+    counters: EpisodeCounters = field(default_factory=EpisodeCounters)
 
 
 class HiMemVLNAgent:
@@ -111,7 +120,6 @@ class HiMemVLNAgent:
     def start(self, episode_id: str, instruction: str, *, seed: int = 0) -> None:
         """Start an episode from its instruction alone (what a robot server has)."""
         self._state = _EpisodeState(episode_id=episode_id, instruction=instruction, seed=seed)
-        self._state.counters = {"fallbacks": 0, "repairs": 0, "dead_ends": 0}
         llm = self.navigator.llm
         if llm is not None:
             llm.usage.reset()  # per-episode LLM counters; the schema call below is counted
@@ -192,7 +200,7 @@ class HiMemVLNAgent:
         elif state.came_from is not None:
             state.came_from = (state.came_from - turned) % (2.0 * math.pi)
         if state.steps:
-            state.steps[-1]["executed"] = {"turned": turned, "travelled": travelled}
+            state.steps[-1] = state.steps[-1].with_executed(turned, travelled)
         state.pending_move = None
 
     # -- pieces of a step -------------------------------------------------------------------------
@@ -223,7 +231,7 @@ class HiMemVLNAgent:
         observation: Observation,
         descriptions: list[CandidateDescription],
         view_embeddings: np.ndarray | None,
-    ) -> tuple[list[CandidateMemory] | None, dict[str, Any] | None, str | None]:
+    ) -> tuple[list[CandidateMemory] | None, Localization | None, str | None]:
         if self.localer is None or view_embeddings is None:
             return None, None, None
         localization, memories = self.localer.step(
@@ -233,7 +241,7 @@ class HiMemVLNAgent:
             position=observation.pose.position,
         )
         text = self.localer.prompt_text(memories, [d.id for d in descriptions])
-        return memories, localization.to_json(), text
+        return memories, localization, text
 
     def _globaler_step(
         self, descriptions: list[CandidateDescription]
@@ -288,7 +296,8 @@ class HiMemVLNAgent:
         return MoveTo(chosen.angle, chosen.distance)
 
     def _dead_end(self) -> MoveTo:
-        self._state.counters["dead_ends"] += 1
+        counters = self._state.counters
+        self._state.counters = replace(counters, dead_ends=counters.dead_ends + 1)
         return MoveTo(self.config.dead_end_turn, 0.0)
 
     def _record(
@@ -297,61 +306,55 @@ class HiMemVLNAgent:
         context: StepContext,
         decision: Decision,
         action: Action,
-        localization: dict[str, Any] | None,
+        localization: Localization | None,
         timings: dict[str, float],
     ) -> None:
         state = self._state
         rec = decision.record
         counters = state.counters
-        counters["fallbacks"] += int(rec.parse_status == "fallback")
-        counters["repairs"] += int(rec.parse_status == "repaired")
+        state.counters = replace(
+            counters,
+            fallbacks=counters.fallbacks + int(rec.parse_status == "fallback"),
+            repairs=counters.repairs + int(rec.parse_status == "repaired"),
+        )
+        candidates = tuple(
+            CandidateRecord(
+                c.id, round(c.angle, 4), c.distance, c.text, c.novelty, c.priority, c.points_back
+            )
+            for c in context.candidates
+        )
         state.steps.append(
-            {
-                "step": state.step,
-                "pose": {
-                    "position": list(observation.pose.position),
-                    "heading": observation.pose.heading,
-                },
-                "candidates": [
-                    {
-                        "id": c.id,
-                        "angle": round(c.angle, 4),
-                        "distance": c.distance,
-                        "text": c.text,
-                        "novelty": c.novelty,
-                        "priority": c.priority,
-                        "points_back": c.points_back,
-                    }
-                    for c in context.candidates
-                ],  # fmt: skip
-                "localization": localization,
-                "localer_text": context.localer_text,
-                "globaler_text": context.globaler_text,
-                "decision": decision.to_json(),
-                "action": _action_json(action),
-                "timings": {k: round(v, 5) for k, v in timings.items()},
-            }
+            AgentStep(
+                step=state.step,
+                pose=observation.pose,
+                candidates=candidates,
+                localization=localization,
+                localer_text=context.localer_text,
+                globaler_text=context.globaler_text,
+                decision=decision,
+                action=action,
+                timings={k: round(v, 5) for k, v in timings.items()},
+            )
         )
         state.pending_move = action if isinstance(action, MoveTo) else None
         state.step += 1
 
-    def episode_log(self) -> dict[str, Any]:
+    def last_step(self) -> AgentStep | None:
+        """The record of the latest decision step (None before the first)."""
+        return self._state.steps[-1] if self._state.steps else None
+
+    def episode_log(self) -> EpisodeLog:
         state = self._state
-        return {
-            "episode_id": state.episode_id,
-            "instruction": state.instruction,
-            "steps": state.steps,
-            "counters": dict(state.counters),
-            "llm_usage": llm.usage.to_json() if (llm := self.navigator.llm) is not None else None,
-            "localer": self.localer.to_json() if self.localer is not None else None,
-            "globaler": self.globaler.to_json() if self.globaler is not None else None,
-        }
-
-
-def _action_json(action: Action) -> dict[str, Any]:
-    if isinstance(action, MoveTo):
-        return {"type": "move_to", "angle": action.angle, "distance": action.distance}
-    return {"type": "stop"}
+        llm = self.navigator.llm
+        return EpisodeLog(
+            episode_id=state.episode_id,
+            instruction=state.instruction,
+            steps=tuple(state.steps),
+            counters=state.counters,
+            llm_usage=replace(llm.usage) if llm is not None else None,
+            localer=LocalerState.from_json(self.localer.to_json()) if self.localer is not None else None,
+            globaler=GlobalerState.from_json(self.globaler.to_json()) if self.globaler is not None else None,
+        )
 
 
 def _schema_fields(schema_json: Mapping[str, Any]) -> dict[str, str]:

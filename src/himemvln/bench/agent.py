@@ -84,12 +84,13 @@ def measure(split: str, episode_index: int, steps: int) -> dict[str, Any]:
     outcome = run_episode(env, agent, episode, seed=0)
     if outcome.error:
         raise RuntimeError(outcome.error["traceback"])
-    step_logs = outcome.log["steps"]
+    assert outcome.log is not None
+    step_logs = outcome.log.steps
     # the agent's own time: everything in act() but the encoder (and no LLM is called)
-    own_ms = [1000 * sum(v for k, v in s["timings"].items() if k != "encode_s") for s in step_logs]
+    own_ms = [1000 * sum(v for k, v in s.timings.items() if k != "encode_s") for s in step_logs]
     stage_ms = {
-        key: statistics.median(1000 * s["timings"][key] for s in step_logs)
-        for key in step_logs[0]["timings"]
+        key: statistics.median(1000 * s.timings[key] for s in step_logs)
+        for key in step_logs[0].timings
     }
     tokenizer = WordPieceTokenizer(model_dir() / "vocab.txt")
     builder = PromptBuilder(vision=False)
@@ -103,7 +104,7 @@ def measure(split: str, episode_index: int, steps: int) -> dict[str, Any]:
     return {
         "episode": episode.episode_id,
         "decision_steps": len(step_logs),
-        "localer_nodes": (outcome.log.get("localer") or {}).get("graph", {}).get("num_nodes"),
+        "localer_nodes": localer.graph["num_nodes"] if (localer := outcome.log.localer) else None,
         "prompt_tokens": {str(s): n for s, n in tokens.items()},
         "prefix_tokens": prefix_tokens,
         "prefix_share_min": min(prefix_tokens / n for n in tokens.values()),

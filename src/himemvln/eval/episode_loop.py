@@ -9,10 +9,11 @@ from __future__ import annotations
 import hashlib
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from himemvln.agent.records import EpisodeLog
 from himemvln.core import Action, Episode, MoveTo, Observation, StepResult, Stop, TrajectoryRecord
 from himemvln.envs.base import NavEnv
 
@@ -28,8 +29,8 @@ class EpisodeAgent(Protocol):
         """Told what the environment did with the last action (e.g. a move cut short)."""
         ...
 
-    def episode_log(self) -> dict[str, Any]:
-        """JSON-serialisable decision-step records, memory state and counters."""
+    def episode_log(self) -> EpisodeLog:
+        """The decision-step records, memory state and counters."""
         ...
 
 
@@ -43,7 +44,7 @@ class EpisodeOutcome:
 
     episode_id: str
     record: TrajectoryRecord | None
-    log: dict[str, Any] = field(default_factory=dict)
+    log: EpisodeLog | None = None
     wall_s: float = 0.0
     error: dict[str, Any] | None = None
     walked: TrajectoryRecord | None = None
@@ -93,11 +94,11 @@ def run_episode(env: NavEnv, agent: EpisodeAgent, episode: Episode, *, seed: int
             time.perf_counter() - start,
         )
     except Exception as exc:  # noqa: BLE001 - MemoryError included: recorded, not scored
-        log: dict[str, Any] = {}
+        log: EpisodeLog | None = None
         try:
             log = agent.episode_log()
         except Exception:  # noqa: BLE001 - the log is best effort after a failure
-            log = {}
+            log = None
         walked = None
         if reset_done:
             try:

@@ -11,6 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from himemvln.agent.records import LocalerState, line_log
 from himemvln.core import Episode, GroundTruthPath
 
 log = logging.getLogger(__name__)
@@ -74,7 +75,8 @@ def plot_episode(
                 label="agent")  # fmt: skip
         ends = [positions[i] for i in line.get("decision_indices") or [] if i < len(positions)]
         ax.scatter([p[0] for p in ends], [p[2] for p in ends], s=12, color="tab:blue", zorder=3)
-    _plot_localer(ax, (line.get("log") or {}).get("localer"))
+    log = line_log(line)
+    _plot_localer(ax, log.localer if log is not None else None)
     sx, _, sz = episode.start_position
     gx, _, gz = episode.goal_position
     ax.scatter([sx], [sz], marker="o", s=80, color="black", zorder=4, label="start")
@@ -99,16 +101,15 @@ def plot_episode(
     return path
 
 
-def _plot_localer(ax: Any, localer: Mapping[str, Any] | None) -> None:
-    if not localer:
+def _plot_localer(ax: Any, localer: LocalerState | None) -> None:
+    if localer is None:
         return
-    graph = localer.get("graph") or localer
-    nodes = [n for n in graph.get("nodes") or [] if n.get("position") is not None]
+    nodes = [n for n in localer.graph_nodes() if n["position"] is not None]
     if not nodes:
         return
     xs = [n["position"][0] for n in nodes]
     zs = [n["position"][2] for n in nodes]
-    visits = [n.get("visit_count", 1) for n in nodes]
+    visits = [n["visit_count"] for n in nodes]
     ax.scatter(xs, zs, s=[30 + 40 * (v - 1) for v in visits], facecolors="none",
                edgecolors="tab:purple", lw=1.0, zorder=3, label="Localer nodes")  # fmt: skip
     revisited = [(x, z) for x, z, v in zip(xs, zs, visits, strict=True) if v > 1]

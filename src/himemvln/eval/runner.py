@@ -65,7 +65,8 @@ def outcome_to_line(outcome: EpisodeOutcome, episode: Episode, seed: int) -> dic
     An error line has no top-level record, so no reader scores it; what the episode walked
     before the exception is kept under ``walked``.
     """
-    common = {"seed": seed, "wall_s": round(outcome.wall_s, 4), "log": outcome.log}
+    log = outcome.log.to_json() if outcome.log is not None else {}
+    common = {"seed": seed, "wall_s": round(outcome.wall_s, 4), "log": log}
     if outcome.record is None:
         walked = outcome.walked.to_json() if outcome.walked is not None else None
         return {"episode_id": episode.episode_id, "status": "error", "error": outcome.error,

@@ -10,6 +10,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from himemvln.agent.records import EpisodeLog, line_log
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.metrics import PROTOCOLS, SuccessProtocol
 from himemvln.eval.statistics import bootstrap_settings, metric_intervals
@@ -25,6 +26,11 @@ def score_lines(
     by_id = {e.episode_id: e for e in dataset.episodes}
     records = [record_from_json(line, episodes_by_id=by_id) for line in lines]
     return score_run(records, dataset.episodes, dataset.gt, protocol)
+
+
+def _logs(lines: Sequence[Mapping[str, Any]]) -> list[EpisodeLog]:
+    """The agent's logs of the lines (an episode that failed before it had one has none)."""
+    return [log for line in lines if (log := line_log(line)) is not None]
 
 
 def _per_step(total: float, steps: int) -> float:
@@ -46,11 +52,11 @@ def llm_usage(lines: Sequence[dict[str, Any]]) -> dict[str, float | int]:
     included), and per decision step."""
     totals: dict[str, float | int] = LLMUsage().to_json()  # every key, zero without an LLM
     steps = 0
-    for line in lines:
-        log = line.get("log") or {}
-        for key, value in (log.get("llm_usage") or {}).items():
-            totals[key] = totals.get(key, 0) + value
-        steps += len(log.get("steps") or [])
+    for log in _logs(lines):
+        if log.llm_usage is not None:
+            for key, value in log.llm_usage.to_json().items():
+                totals[key] += value
+        steps += len(log.steps)
     decision_calls = totals.get("calls", 0) - totals.get("schema_calls", 0)
     return {
         **{k: (round(v, 6) if k in USAGE_FLOATS else v) for k, v in sorted(totals.items())},
@@ -79,16 +85,14 @@ def fallback_counts(lines: Sequence[dict[str, Any]]) -> dict[str, int]:
     counts = {"navigator_fallbacks": 0, "navigator_repair_attempts": 0,
               "navigator_repair_successes": 0, "schema_fallbacks": 0,
               "dead_ends": 0}  # fmt: skip
-    for line in lines:
-        log = line.get("log") or {}
-        counters = log.get("counters") or {}
-        usage = log.get("llm_usage") or {}
-        counts["navigator_fallbacks"] += int(counters.get("fallbacks", 0))
-        counts["navigator_repair_attempts"] += int(usage.get("repair_attempts", 0))
-        counts["navigator_repair_successes"] += int(usage.get("repair_successes", 0))
-        counts["dead_ends"] += int(counters.get("dead_ends", 0))
-        stats = (log.get("globaler") or {}).get("stats") or {}
-        counts["schema_fallbacks"] += int(stats.get("fallbacks", 0))
+    for log in _logs(lines):
+        counts["navigator_fallbacks"] += log.counters.fallbacks
+        counts["dead_ends"] += log.counters.dead_ends
+        if log.llm_usage is not None:
+            counts["navigator_repair_attempts"] += log.llm_usage.repair_attempts
+            counts["navigator_repair_successes"] += log.llm_usage.repair_successes
+        if log.globaler is not None:
+            counts["schema_fallbacks"] += log.globaler.stats.fallbacks
     return counts
 
 
@@ -96,11 +100,11 @@ def step_timings(lines: Sequence[dict[str, Any]]) -> dict[str, float]:
     """Mean seconds per decision step of each stage (perception, memory, navigator)."""
     sums: dict[str, float] = {}
     count = 0
-    for line in lines:
-        for step in (line.get("log") or {}).get("steps") or []:
+    for log in _logs(lines):
+        for step in log.steps:
             count += 1
-            for key, value in (step.get("timings") or {}).items():
-                sums[key] = sums.get(key, 0.0) + float(value)
+            for key, value in step.timings.items():
+                sums[key] = sums.get(key, 0.0) + value
     return {key: value / count for key, value in sorted(sums.items())} if count else {}
 
 

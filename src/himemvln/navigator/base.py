@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
@@ -112,6 +112,15 @@ class Reasoning:
             "thought": self.thought,
         }
 
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Reasoning:
+        return cls(
+            subgoals=tuple(str(g) for g in data["subgoals"]),
+            current_subgoal=int(data["current_subgoal"]),
+            progress=float(data["progress"]),
+            thought=str(data["thought"]),
+        )
+
 
 @dataclass(frozen=True)
 class StepRecord:
@@ -152,6 +161,15 @@ class StepRecord:
             "decide_s": self.decide_s,
         }
 
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> StepRecord:
+        """Read :meth:`to_json`; a field missing from a line written before it existed
+        (``attempts``, ``decide_s``, ...) reads as its default, which is what those runs did."""
+        known = {f.name for f in fields(cls)}
+        values = {k: v for k, v in data.items() if k in known}
+        values["messages"] = tuple(values.get("messages", ()))
+        return cls(**values)
+
 
 @dataclass(frozen=True)
 class Decision:
@@ -171,6 +189,15 @@ class Decision:
             "reasoning": self.reasoning.to_json(),
             "record": self.record.to_json(),
         }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Decision:
+        choice = data["decision"]
+        return cls(
+            choice=None if choice == "STOP" else int(choice),
+            reasoning=Reasoning.from_json(data["reasoning"]),
+            record=StepRecord.from_json(data["record"]),
+        )
 
 
 @runtime_checkable
