@@ -11,14 +11,16 @@ error line of the same episode. A last line cut off by a kill is dropped and rew
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
+from himemvln.core.jsonable import json_default
 from himemvln.errors import TrajectoryError
 
 log = logging.getLogger(__name__)
@@ -59,40 +61,54 @@ def repair_torn_tail(path: Path) -> None:
         log.warning("%s: removed an incomplete last line of %d bytes", path, len(data) - cut)
 
 
+def append_durably(
+    path: Path, records: Iterable[Mapping[str, Any]], *, compact: bool = True
+) -> None:
+    """Append ``records`` as JSON lines in one write, flushed and fsynced before returning.
+
+    On failure the file is cut back to its length before, so it holds all of them or none.
+    ``compact`` drops the spaces after separators and escapes non-ASCII (``episodes.jsonl``);
+    otherwise the text stays as written (the robot server's episode logs).
+    """
+    if compact:
+        text = "".join(
+            json.dumps(r, separators=(",", ":"), default=json_default) + "\n" for r in records
+        )
+    else:
+        text = "".join(
+            json.dumps(r, default=json_default, ensure_ascii=False) + "\n" for r in records
+        )
+    size = path.stat().st_size if path.is_file() else 0
+    try:
+        with path.open("a", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            if path.is_file() and path.stat().st_size > size:
+                os.truncate(path, size)
+        raise
+
+
 class ResultWriter:
     """Appends one JSON line per episode and makes it durable before returning."""
 
     def __init__(self, path: Path) -> None:
         repair_torn_tail(path)
-        self._handle: IO[str] = path.open("a", encoding="utf-8")
+        self.path = path
 
     def write(self, line: dict[str, Any]) -> None:
-        self._handle.write(json.dumps(line, separators=(",", ":"), default=_json_default) + "\n")
-        self._handle.flush()
-        os.fsync(self._handle.fileno())
+        append_durably(self.path, [line])
 
     def close(self) -> None:
-        self._handle.close()
+        """Nothing stays open between lines (each write opens, fsyncs and closes)."""
 
     def __enter__(self) -> ResultWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _json_default(obj: Any) -> Any:
-    # numpy scalars and arrays end up in logs (similarities, embeddings' norms)
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    if isinstance(obj, (set, frozenset, tuple)):
-        return list(obj)
-    raise TypeError(f"cannot serialise {type(obj).__name__} to JSON")
-
-
-def iter_finished_ids(lines: list[dict[str, Any]]) -> Iterator[str]:
-    for line in lines:
-        yield str(line["episode_id"])
 
 
 def is_error_line(line: dict[str, Any]) -> bool:

@@ -28,8 +28,6 @@ import concurrent.futures as cf
 import json
 import logging
 import multiprocessing
-import os
-import time
 import traceback
 import zlib
 from collections.abc import Callable, Iterator
@@ -402,10 +400,3 @@ def _setup_file_log(path: Path) -> None:
     if root.level == logging.NOTSET or root.level > logging.INFO:
         root.setLevel(logging.INFO)
 
-
-def wall_clock() -> float:
-    return time.perf_counter()
-
-
-def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
