@@ -45,3 +45,41 @@ def test_fingerprint_ignores_how_many_and_how_fast() -> None:
     assert a.fingerprint() == b.fingerprint()
     assert load_config(None, ["localer.enabled=false"]).fingerprint() != b.fingerprint()
     assert "run.seed" in VALID_KEYS
+
+
+def _eval_flags(*argv: str) -> EvalConfig:
+    from himemvln.cli.eval import flag_settings
+    from himemvln.cli.main import build_parser
+
+    args = build_parser().parse_args(["eval", *argv])
+    return load_config(args.config, args.overrides, flags=flag_settings(args))
+
+
+def test_typed_flags_are_taken_as_typed_not_read_as_yaml() -> None:
+    config = _eval_flags("--scenes-dir", "2024", "--model", "yes", "--limit", "2")
+    assert config.env.scenes_dir == "2024" and config.navigator.model == "yes"
+    assert config.run.limit == 2
+
+
+def test_set_keeps_the_text_where_the_key_takes_text() -> None:
+    config = load_config(None, ["env.scenes_dir=2024", "navigator.model=yes", "env.rgb_size=64",
+                                "localer.enabled=no", "waypoints.back_weight=1"])  # fmt: skip
+    assert config.env.scenes_dir == "2024" and config.navigator.model == "yes"
+    assert config.env.rgb_size == 64 and config.localer.enabled is False
+    assert config.waypoints.back_weight == 1.0
+    assert load_config(None, ["env.scenes_dir=null"]).env.scenes_dir is None
+
+
+def test_errors_name_the_flag_the_set_item_or_the_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"--limit: run.limit: .*greater than or equal to 1"):
+        _eval_flags("--limit", "0")
+    with pytest.raises(ConfigError, match=r"--set env.rgb_size=8: env.rgb_size"):
+        _eval_flags("--limit", "2", "--set", "env.rgb_size=8")
+    path = tmp_path / "c.yaml"
+    path.write_text("env:\n  rgb_size: 8\n")
+    with pytest.raises(ConfigError, match=rf"{path}: env.rgb_size"):
+        load_config(path)
+    # a --set after the file wins, and so does the blame
+    with pytest.raises(ConfigError, match=r"--set env.rgb_size=9: env.rgb_size") as info:
+        load_config(path, ["env.rgb_size=9"])
+    assert "defaults" not in str(info.value)

@@ -14,7 +14,10 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from himemvln.eval.config import Setting
 
 
 def register(subparsers: Any) -> None:
@@ -84,15 +87,18 @@ def drive_episode(
     return result
 
 
-def _overrides(args: argparse.Namespace) -> list[str]:
-    pairs = [
-        ("run.split", args.split),
-        ("run.episodes", str(args.episodes) if args.episodes else None),
-        ("run.gt", str(args.gt) if args.gt else None),
-        ("env.scenes_dir", args.scenes_dir),
-        ("run.seed", args.seed),
+def _flag_settings(args: argparse.Namespace) -> list[Setting]:
+    """The flags as typed settings (an error names the flag), before --set."""
+    from himemvln.eval.config import Setting
+
+    triples = [
+        ("run.split", args.split, "--split"),
+        ("run.episodes", str(args.episodes) if args.episodes else None, "--episodes"),
+        ("run.gt", str(args.gt) if args.gt else None, "--gt"),
+        ("env.scenes_dir", args.scenes_dir, "--scenes-dir"),
+        ("run.seed", args.seed, "--seed"),
     ]
-    return [f"{k}={v}" for k, v in pairs if v is not None]
+    return [Setting(k, v, flag) for k, v, flag in triples if v is not None]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -104,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     from himemvln.eval.runner import episode_seed
     from himemvln.serve.client import NavigatorClient
 
-    config = load_config(args.config, _overrides(args) + list(args.overrides))
+    config = load_config(args.config, args.overrides, flags=_flag_settings(args))
     if config.env.kind != "house":
         raise ConfigError("himemvln drive runs the house simulator: leave env.kind=house")
     dataset = resolve_dataset(config.run, config.env.scenes_dir)

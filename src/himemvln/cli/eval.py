@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from himemvln.eval.config import Setting
 
 
 def register(subparsers: Any) -> None:
@@ -57,8 +60,11 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=run_eval)
 
 
-def overrides_from_args(args: argparse.Namespace) -> list[str]:
-    """Flags become ``--set`` overrides, applied after --config and before explicit --set."""
+def flag_settings(args: argparse.Namespace) -> list[Setting]:
+    """The flags as typed settings, applied after --config and before --set (an error
+    names the flag)."""
+    from himemvln.eval.config import Setting
+
     pairs: list[tuple[str, Any]] = [
         ("run.split", args.split),
         ("run.episodes", str(args.episodes) if args.episodes else None),
@@ -79,7 +85,16 @@ def overrides_from_args(args: argparse.Namespace) -> list[str]:
         ("localer.enabled", False if args.no_localer else None),
         ("globaler.enabled", False if args.no_globaler else None),
     ]
-    return [f"{k}={v}" for k, v in pairs if v is not None]
+    return [Setting(k, v, _FLAGS.get(k, "--" + k.split(".")[-1].replace("_", "-")))
+            for k, v in pairs if v is not None]  # fmt: skip
+
+
+# Keys whose flag is not --<key> (the rest are named after their key).
+_FLAGS = {
+    "run.retry_errors": "--no-retry-errors", "env.kind": "--env",
+    "navigator.kind": "--navigator", "localer.enabled": "--no-localer",
+    "globaler.enabled": "--no-globaler",
+}  # fmt: skip
 
 
 def run_eval(args: argparse.Namespace) -> int:
@@ -87,7 +102,7 @@ def run_eval(args: argparse.Namespace) -> int:
     from himemvln.eval.config import load_config
     from himemvln.eval.pipeline import evaluate
 
-    config = load_config(args.config, overrides_from_args(args) + list(args.overrides))
+    config = load_config(args.config, args.overrides, flags=flag_settings(args))
     out = args.out or default_out_dir(config)
     progress = EvalProgress(enabled=not args.quiet)
     with progress:

@@ -9,11 +9,21 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    TypeAdapter,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+)
 
 from himemvln.core import DEPTH_SIZE, MAX_DECISION_STEPS, RGB_SIZE
 from himemvln.errors import ConfigError
@@ -186,18 +196,39 @@ def _describe_fields(model: type[BaseModel], prefix: str = "") -> list[str]:
 VALID_KEYS: tuple[str, ...] = tuple(_describe_fields(EvalConfig))
 
 
-def _format_validation_error(exc: ValidationError, source: str) -> str:
-    lines = [f"{source}: invalid configuration"]
+@dataclass(frozen=True)
+class Setting:
+    """One value a command-line flag sets: the config ``key`` (``section.key``), its typed
+    ``value`` (validated as it is, never re-read as YAML) and the ``flag`` an error names."""
+
+    key: str
+    value: Any
+    flag: str
+
+
+def _source_of(loc: tuple[Any, ...], sources: Mapping[str, str]) -> str:
+    """Who set the key at ``loc`` (or the section above it): a flag, --set, the file."""
+    parts = [str(p) for p in loc]
+    for end in range(len(parts), 0, -1):
+        source = sources.get(".".join(parts[:end]))
+        if source is not None:
+            return source
+    return "the defaults"
+
+
+def _format_validation_error(exc: ValidationError, sources: Mapping[str, str]) -> str:
+    lines = ["invalid configuration"]
     for err in exc.errors():
         loc = ".".join(str(p) for p in err["loc"])
+        origin = _source_of(err["loc"], sources)
         if err["type"] == "extra_forbidden":
             section = loc.rsplit(".", 1)[0] if "." in loc else ""
             valid = [k for k in VALID_KEYS if k.startswith(section + ".")] if section else None
             if not valid:
                 valid = sorted(EvalConfig.model_fields)
-            lines.append(f"  unknown key {loc!r}. Valid keys: {', '.join(valid)}")
+            lines.append(f"  {origin}: unknown key {loc!r}. Valid keys: {', '.join(valid)}")
         else:
-            lines.append(f"  {loc}: {err['msg']} (got {err.get('input')!r})")
+            lines.append(f"  {origin}: {loc}: {err['msg']} (got {err.get('input')!r})")
     return "\n".join(lines)
 
 
@@ -212,41 +243,97 @@ def _unknown_key_hint(key: str) -> str:
     return f"unknown key {key!r}.{hint} Valid keys: {', '.join(same or VALID_KEYS)}"
 
 
-def _parse_value(text: str) -> Any:
-    # YAML scalars: 3 -> int, 0.5 -> float, true -> bool, null -> None, else the string.
+def _field_annotation(key: str) -> Any:
+    section, name = key.split(".", 1)
+    model = EvalConfig.model_fields[section].annotation
+    assert isinstance(model, type) and issubclass(model, BaseModel)
+    return model.model_fields[name].annotation
+
+
+def _parse_value(key: str, text: str) -> Any:
+    """A ``--set`` value: YAML scalars (3 -> int, 0.5 -> float, true -> bool, null -> None,
+    [a, b] -> a list), except where the key takes the text as it is (a string key given
+    ``2024`` or ``yes`` keeps the text)."""
     try:
-        return yaml.safe_load(text)
+        value = yaml.safe_load(text)
     except yaml.YAMLError:
         return text
+    if value is None or isinstance(value, str):
+        return value
+    adapter: TypeAdapter[Any] = TypeAdapter(_field_annotation(key))
+    try:
+        adapter.validate_python(value)
+    except ValidationError:
+        try:
+            adapter.validate_python(text)
+        except ValidationError:
+            return value  # neither fits: the error shows the value as YAML read it
+        return text
+    return value
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Apply ``section.key=value`` strings to a nested dict (copying it)."""
+def _set_key(data: dict[str, Any], key: str, value: Any) -> None:
+    *sections, name = key.split(".")
+    node = data
+    for part in sections:
+        node = node.setdefault(part, {})
+    node[name] = value
+
+
+def apply_overrides(
+    data: dict[str, Any], overrides: Sequence[str], sources: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """Apply ``section.key=value`` strings to a nested dict (copying it); ``sources`` gets
+    each key's ``--set`` item, for errors."""
     result = json.loads(json.dumps(data))
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"--set {item!r}: expected section.key=value, e.g. env.rgb_size=64")
         key, value = item.split("=", 1)
-        parts = key.strip().split(".")
-        if key.strip() not in VALID_KEYS:
-            raise ConfigError(f"--set {key.strip()!r}: {_unknown_key_hint(key.strip())}")
-        node = result
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = _parse_value(value)
+        key = key.strip()
+        if key not in VALID_KEYS:
+            raise ConfigError(f"--set {key!r}: {_unknown_key_hint(key)}")
+        _set_key(result, key, _parse_value(key, value))
+        if sources is not None:
+            sources[key] = f"--set {item}"
     return result
+
+
+def apply_settings(
+    data: dict[str, Any], settings: Sequence[Setting], sources: dict[str, str]
+) -> dict[str, Any]:
+    """Apply typed flag values to a nested dict (copying it); ``sources`` gets each flag."""
+    result = json.loads(json.dumps(data))
+    for setting in settings:
+        if setting.key not in VALID_KEYS:
+            raise ConfigError(f"{setting.flag}: {_unknown_key_hint(setting.key)}")
+        _set_key(result, setting.key, setting.value)
+        sources[setting.key] = setting.flag
+    return result
+
+
+def _leaf_keys(data: Mapping[str, Any], prefix: str = "") -> list[str]:
+    keys = []
+    for key, value in data.items():
+        if isinstance(value, Mapping):
+            keys.extend(_leaf_keys(value, f"{prefix}{key}."))
+        else:
+            keys.append(f"{prefix}{key}")
+    return keys
 
 
 def load_config(
     path: str | Path | None = None,
-    overrides: list[str] | None = None,
+    overrides: Sequence[str] | None = None,
     base: dict[str, Any] | None = None,
+    flags: Sequence[Setting] = (),
 ) -> EvalConfig:
-    """Read a YAML config (or start from defaults), apply overrides, validate."""
+    """Read a YAML config (or start from defaults), apply the flags, then the ``--set``
+    overrides, validate. An error names where each bad value came from: the flag, the
+    ``--set`` item, the file, or the defaults."""
     data: dict[str, Any] = dict(base or {})
-    source = "defaults"
+    sources: dict[str, str] = {}
     if path is not None:
-        source = str(path)
         try:
             loaded = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
         except OSError as exc:
@@ -258,11 +345,13 @@ def load_config(
         if not isinstance(loaded, dict):
             raise ConfigError(f"{path}: the top level must be a mapping of sections")
         data = _deep_merge(data, loaded)
-    data = apply_overrides(data, overrides or [])
+        sources.update((key, str(path)) for key in _leaf_keys(loaded))
+    data = apply_settings(data, flags, sources)
+    data = apply_overrides(data, overrides or [], sources)
     try:
         return EvalConfig.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(_format_validation_error(exc, source)) from None
+        raise ConfigError(_format_validation_error(exc, sources)) from None
 
 
 def _deep_merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
