@@ -20,6 +20,7 @@ from himemvln.errors import HiMemVLNError
 COMMAND_MODULES: tuple[str, ...] = (
     "himemvln.cli.eval",
     "himemvln.cli.compare",
+    "himemvln.cli.analyze",
     "himemvln.cli.dataset",
     "himemvln.cli.score",
     "himemvln.cli.predictions",
