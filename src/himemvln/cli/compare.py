@@ -42,21 +42,44 @@ def _paired_table(comparison: Any) -> Any:
     return table
 
 
+# Columns of Comparison.rows, split into three narrow tables keyed by run number so that
+# the figures fit an 80-column terminal (one table of 12 columns needed ~130).
+RUN_COLUMNS = ("run", "episodes", "protocol")
+METRIC_COLUMNS = ("TL (m)", "NE (m)", "nDTW %", "OSR %", "SR %", "SPL %")
+AMNESIA_COLUMNS = ("revisit %", "loops", "reversal %")
+
+
+def _run_tables(rows: list[tuple[str, ...]]) -> list[Any]:
+    from rich import box
+    from rich.table import Table
+
+    def table(title: str, columns: tuple[str, ...]) -> Any:
+        t = Table(title=title, box=box.SIMPLE_HEAD, title_justify="left")
+        t.add_column("#", justify="right")
+        for col in columns:
+            t.add_column(col, justify="left" if col == "run" else "right",
+                         overflow="fold" if col == "run" else "ellipsis")  # fmt: skip
+        return t
+
+    runs = table(f"{len(rows)} runs", RUN_COLUMNS)
+    metrics = table("metrics", METRIC_COLUMNS)
+    amnesia = table("navigation amnesia", AMNESIA_COLUMNS)
+    for i, row in enumerate(rows, start=1):
+        runs.add_row(str(i), *row[:3])
+        metrics.add_row(str(i), *row[3:9])
+        amnesia.add_row(str(i), *row[9:12])
+    return [runs, metrics, amnesia]
+
+
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.table import Table
 
     from himemvln.eval.compare import compare_runs, load_run
 
     runs = [load_run(d) for d in args.runs]
     comparison = compare_runs(runs, protocol=args.protocol, paired=not args.unpaired)
-    table = Table(title=f"{len(runs)} runs")
-    for col in ("run", "episodes", "protocol", "TL (m)", "NE (m)", "nDTW (%)", "OSR (%)",
-                "SR (%)", "SPL (%)", "revisit (%)", "loops", "reversal (%)"):  # fmt: skip
-        table.add_column(col, justify="left" if col == "run" else "right")
-    for row in comparison.rows:
-        table.add_row(*row)
-    Console().print(table)
+    for table in _run_tables(comparison.rows):
+        Console().print(table)
     if comparison.paired:
         Console().print(_paired_table(comparison))
     if args.out is not None:

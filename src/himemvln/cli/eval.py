@@ -50,6 +50,8 @@ def register(subparsers: Any) -> None:
                      metavar="KEY=VALUE", help="override a config key, e.g. env.rgb_size=64")  # fmt: skip
     run.add_argument("--out", type=Path, help="output folder (default runs/<split>-<navigator>)")
     run.add_argument("--no-plots", action="store_true", help="skip the per-episode maps")
+    run.add_argument("--video", action="store_true",
+                     help="one MP4 per episode in videos/ (needs the 'video' extra)")  # fmt: skip
     run.add_argument("--max-consecutive-errors", type=int, metavar="N",
                      help="circuit breaker: stop after N errored episodes in a row, the rest "
                      "left pending (default 3; 0 never stops)")  # fmt: skip
@@ -112,6 +114,7 @@ def run_eval(args: argparse.Namespace) -> int:
             on_start=progress.start,
             on_result=progress.update,
             plots=not args.no_plots,
+            video=args.video,
         )
     progress.print_result(outcome)
     return EXIT_OK if outcome.complete else EXIT_INCOMPLETE

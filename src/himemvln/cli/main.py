@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "himemvln.cli.eval",
     "himemvln.cli.compare",
     "himemvln.cli.analyze",
+    "himemvln.cli.view",
     "himemvln.cli.dataset",
     "himemvln.cli.score",
     "himemvln.cli.predictions",

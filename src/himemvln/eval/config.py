@@ -142,10 +142,14 @@ class RunSettings(_Section):
     # circuit breaker: this many errored episodes in a row stop the run (0: never stop)
     max_consecutive_errors: int = Field(3, ge=0)
     retry_errors: bool = True  # a rerun runs the errored episodes again
+    # per-step view strips for the viewer and videos (eval/step_images.py): px per view, 0 off
+    step_images: int = Field(64, ge=0, le=512)
 
 
 # Keys that may change when a run is resumed: they do not change what an episode scores.
-RESUMABLE_RUN_KEYS = ("limit", "workers", "protocol", "max_consecutive_errors", "retry_errors")
+RESUMABLE_RUN_KEYS = (
+    "limit", "workers", "protocol", "max_consecutive_errors", "retry_errors", "step_images",
+)  # fmt: skip
 RESUMABLE_NAVIGATOR_KEYS = ("llm_url", "api_key_env")
 
 

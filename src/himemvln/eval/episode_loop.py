@@ -68,17 +68,38 @@ def error_info(exc: BaseException) -> dict[str, Any]:
     }
 
 
-def run_episode(env: NavEnv, agent: EpisodeAgent, episode: Episode, *, seed: int) -> EpisodeOutcome:
+class StepObserver(Protocol):
+    """Sees each observation the agent acts on (e.g. to save what it saw); changes nothing."""
+
+    files: list[str]
+
+    def begin(self, episode_id: str) -> None: ...
+
+    def record(self, observation: Observation) -> None: ...
+
+
+def run_episode(
+    env: NavEnv,
+    agent: EpisodeAgent,
+    episode: Episode,
+    *,
+    seed: int,
+    observer: StepObserver | None = None,
+) -> EpisodeOutcome:
     """Run one episode to its end. An exception is caught and returned as the outcome's
     ``error``, never raised: one bad episode must not end a 100-episode run, and the runner
     decides whether the run goes on (its circuit breaker)."""
     start = time.perf_counter()
     reset_done = False
+    if observer is not None:
+        observer.begin(episode.episode_id)
     try:
         observation = env.reset(episode, seed=seed)
         reset_done = True
         agent.reset(episode, seed=seed)
         while True:
+            if observer is not None:
+                observer.record(observation)
             action = agent.act(observation)
             if not isinstance(action, MoveTo | Stop):
                 raise TypeError(f"agent returned {action!r}, expected MoveTo or Stop")
@@ -90,7 +111,7 @@ def run_episode(env: NavEnv, agent: EpisodeAgent, episode: Episode, *, seed: int
         return EpisodeOutcome(
             episode.episode_id,
             env.trajectory(),
-            agent.episode_log(),
+            _with_step_images(agent.episode_log(), observer),
             time.perf_counter() - start,
         )
     except Exception as exc:  # noqa: BLE001 - MemoryError included: recorded, not scored
@@ -99,6 +120,7 @@ def run_episode(env: NavEnv, agent: EpisodeAgent, episode: Episode, *, seed: int
             log = agent.episode_log()
         except Exception:  # noqa: BLE001 - the log is best effort after a failure
             log = None
+        log = _with_step_images(log, observer)
         walked = None
         if reset_done:
             try:
@@ -108,3 +130,12 @@ def run_episode(env: NavEnv, agent: EpisodeAgent, episode: Episode, *, seed: int
         return EpisodeOutcome(
             episode.episode_id, None, log, time.perf_counter() - start, error_info(exc), walked
         )
+
+
+def _with_step_images(
+    log: EpisodeLog | None, observer: StepObserver | None
+) -> EpisodeLog | None:
+    """Each step record names its image (``view_strip``, relative to the run folder)."""
+    if observer is None or log is None:
+        return log
+    return log.with_view_strips(observer.files)

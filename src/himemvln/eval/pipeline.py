@@ -52,6 +52,7 @@ def evaluate(
     on_result: ProgressCallback | None = None,
     on_start: Any = None,
     plots: bool = True,
+    video: bool = False,
 ) -> EvalOutcome:
     """Run the pending episodes of ``config`` into ``out_dir`` and (re)write its outputs.
 
@@ -92,15 +93,48 @@ def evaluate(
         + ("" if config.localer.enabled else ", no Localer")
         + ("" if config.globaler.enabled else ", no Globaler")
     )
-    write_report(out_dir / "report.md", summary, report, lines, title, errored=state.errored)
+    write_report(out_dir / "report.md", summary, report, lines, title, errored=state.errored,
+                 step_limit=step_limit(config))  # fmt: skip
     predictions = None
     if report is not None:
         write_vlnce_stats(out_dir, dataset.name, report)
         if plots:
             write_episode_plots(out_dir / "plots", lines, dataset, config, report)
+    if video:  # one MP4 per finished episode (eval/video.py), scored or not
+        from himemvln.eval.video import write_run_videos
+
+        write_run_videos(out_dir, lines, dataset, config)
     elif not summary["scored"] and summary["complete"]:
         predictions = write_predictions(out_dir / PREDICTIONS_FILE, lines, dataset.episodes)
     return EvalOutcome(out_dir, summary, report, runner.ran, wall, stopped_by, predictions)
+
+
+def step_limit(config: EvalConfig) -> int:
+    """The decision steps an episode may take: the env's limit, or Open-Nav's fixed count."""
+    if config.agent.stop_protocol == "fixed":
+        return min(config.agent.fixed_steps + 1, config.env.max_decision_steps)
+    return config.env.max_decision_steps
+
+
+def _check_endpoints(config: EvalConfig) -> None:
+    from himemvln.eval.llm_start import endpoints
+
+    if config.navigator.kind != "llm" or config.executor.kind == "ray":
+        return
+    if len(endpoints(config.navigator)) > 1:
+        raise ConfigError(
+            "navigator.llm_url: several endpoints need --executor ray, which pins each worker "
+            "to one; with --executor local give one --llm-url"
+        )
+
+
+def _executor(config: EvalConfig, dataset: EvalDataset) -> Executor | None:
+    """The executor of ``executor.kind`` (None: the runner's own local processes)."""
+    if config.executor.kind == "local":
+        return None
+    from himemvln.eval.executors.ray_actors import RayExecutor
+
+    return RayExecutor(config, dataset)
 
 
 def _negotiate(config: EvalConfig) -> tuple[EvalConfig, Any]:

@@ -7,7 +7,9 @@ with -z, the heading-0 direction, pointing up the page).
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,28 +30,88 @@ def _pyplot():  # type: ignore[no-untyped-def]
     return plt
 
 
+# Catalogue placements that do not stand on the floor as obstacles (catalogue.py).
+FLOOR_PLACEMENTS = frozenset({"floor"})  # rugs: walked over, drawn as part of the floor
+WALL_PLACEMENTS = frozenset({"wall_mounted"})  # paintings, mirrors: drawn on their wall
+WALL_COLOUR = "0.15"
+
+
+def object_corners(obj: Any) -> list[tuple[float, float]]:
+    """The four floor corners (x, z) of an object's footprint, its yaw applied.
+
+    Local x (width) maps to (cos yaw, -sin yaw) and local z (depth) to (sin yaw, cos yaw),
+    so that local -z, the front, is ``ObjectSpec.front()`` (heading convention).
+    """
+    w, _, d = obj.size
+    c, s = math.cos(obj.yaw), math.sin(obj.yaw)
+    x, _, z = obj.position
+    return [
+        (x + c * u * w / 2 + s * v * d / 2, z - s * u * w / 2 + c * v * d / 2)
+        for u, v in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+    ]
+
+
 def house_outline(spec: Any) -> OutlineDrawer:
-    """Rooms (with their kind), doorways and furniture footprints of a house spec."""
-    from matplotlib.patches import Rectangle
+    """A house as seen from above: room floors (with their kind), solid walls with their door
+    gaps, rugs as part of the floor, wall-mounted items on their wall, furniture footprints
+    rotated by their yaw."""
+    from matplotlib.patches import Polygon, Rectangle
+
+    from himemvln.envs.house.catalogue import CATALOGUE
+    from himemvln.envs.house.walls import wall_boxes
+
+    def placement(obj: Any) -> str:
+        cls = CATALOGUE.get(obj.category)
+        return cls.placement if cls is not None else "wall"
 
     def draw(ax: Any) -> None:
         for room in spec.rooms:
             x0, z0, x1, z1 = room.bounds
-            ax.add_patch(Rectangle((x0, z0), x1 - x0, z1 - z0, fill=True, alpha=0.08,
-                                   edgecolor="0.35", facecolor="0.6", lw=1.2))  # fmt: skip
+            ax.add_patch(Rectangle((x0, z0), x1 - x0, z1 - z0, facecolor="0.96", lw=0,
+                                   zorder=0))  # fmt: skip
             ax.text((x0 + x1) / 2, (z0 + z1) / 2, room.kind, ha="center", va="center",
-                    fontsize=7, color="0.35")  # fmt: skip
+                    fontsize=7, color="0.45", zorder=1)  # fmt: skip
         for obj in spec.objects:
-            w, _, d = obj.size
-            ax.add_patch(Rectangle((obj.position[0] - w / 2, obj.position[2] - d / 2), w, d,
-                                   facecolor="0.8", edgecolor="0.6", lw=0.5))  # fmt: skip
-        for door in spec.doors:
-            a, b = door.span
-            c = door.wall_coordinate
-            xs, zs = ((a, b), (c, c)) if door.axis == "x" else ((c, c), (a, b))
-            ax.plot(xs, zs, color="white", lw=3, solid_capstyle="butt")
+            kind = placement(obj)
+            corners = object_corners(obj)
+            if kind in FLOOR_PLACEMENTS:
+                ax.add_patch(Polygon(corners, closed=True, facecolor="#efe6d2", edgecolor="none",
+                                     zorder=0.5))  # fmt: skip
+            elif kind in WALL_PLACEMENTS:
+                # the long side of its footprint, a thick stroke on the wall it hangs on
+                (ax0, az0), (ax1, az1) = corners[0], corners[1]
+                ax.plot([ax0, ax1], [az0, az1], color="tab:orange", lw=3, zorder=2.5,
+                        solid_capstyle="butt")  # fmt: skip
+            else:
+                ax.add_patch(Polygon(corners, closed=True, facecolor="0.78", edgecolor="0.5",
+                                     lw=0.5, zorder=1.5))  # fmt: skip
+        for box in wall_boxes(spec):
+            if box.lo[1] > 0.0:
+                continue  # a lintel above a doorway: the way through stays open
+            x0, z0, x1, z1 = box.footprint()
+            ax.add_patch(Rectangle((x0, z0), x1 - x0, z1 - z0, facecolor=WALL_COLOUR, lw=0,
+                                   zorder=2))  # fmt: skip
 
     return draw
+
+
+@dataclass(frozen=True)
+class MapFrame:
+    """Where the floor plane lies in a saved map image: pixel = offset + scale * metres.
+
+    ``px = x0_px + sx * x`` and ``py = z0_px + sz * z`` (pixels from the top left), so a
+    viewer can put the agent of step k onto the PNG without redrawing it.
+    """
+
+    width: int
+    height: int
+    x0_px: float
+    sx: float
+    z0_px: float
+    sz: float
+
+    def to_json(self) -> dict[str, float]:
+        return asdict(self)
 
 
 def plot_episode(
@@ -60,29 +122,57 @@ def plot_episode(
     outline: OutlineDrawer | None = None,
     metrics: Mapping[str, float] | None = None,
 ) -> Path:
-    """The agent's path, the gt path, start, goal (3 m success circle), the Localer's nodes
-    (size = visits) and revisits."""
+    """The agent's path, the gt path, start, end, goal (its success circle), the Localer's
+    nodes (size = visits) and revisits."""
+    draw_episode_map(path, line, episode, gt, outline, metrics)
+    return path
+
+
+def draw_episode_map(
+    path: Path,
+    line: Mapping[str, Any],
+    episode: Episode,
+    gt: GroundTruthPath | None,
+    outline: OutlineDrawer | None = None,
+    metrics: Mapping[str, float] | None = None,
+) -> MapFrame:
+    """``plot_episode``, returning where the floor plane lies in the PNG."""
     plt = _pyplot()
+    from matplotlib.lines import Line2D
+
     fig, ax = plt.subplots(figsize=(6, 6), dpi=110)
     if outline is not None:
         outline(ax)
     if gt is not None and gt.locations:
         ax.plot([p[0] for p in gt.locations], [p[2] for p in gt.locations], color="tab:green",
-                lw=2, alpha=0.7, label="ground truth")  # fmt: skip
-    positions = line.get("positions") or []
+                lw=2, alpha=0.7, label="ground truth", zorder=3)  # fmt: skip
+    positions = line.get("positions") or (line.get("walked") or {}).get("positions") or []
     if positions:
         ax.plot([p[0] for p in positions], [p[2] for p in positions], color="tab:blue", lw=1.6,
-                label="agent")  # fmt: skip
+                label="agent", zorder=3)  # fmt: skip
         ends = [positions[i] for i in line.get("decision_indices") or [] if i < len(positions)]
         ax.scatter([p[0] for p in ends], [p[2] for p in ends], s=12, color="tab:blue", zorder=3)
     log = line_log(line)
     _plot_localer(ax, log.localer if log is not None else None)
     sx, _, sz = episode.start_position
-    gx, _, gz = episode.goal_position
     ax.scatter([sx], [sz], marker="o", s=80, color="black", zorder=4, label="start")
-    ax.scatter([gx], [gz], marker="*", s=160, color="tab:red", zorder=4, label="goal")
-    ax.add_patch(plt.Circle((gx, gz), episode.goals[0].radius, color="tab:red", fill=False,
-                            ls="--", lw=0.8))  # fmt: skip
+    if positions:
+        ex, _, ez = positions[-1]
+        ax.scatter([ex], [ez], marker="s", s=60, color="tab:blue", edgecolors="white",
+                   zorder=5, label="end")  # fmt: skip
+    if episode.goals:
+        gx, _, gz = episode.goal_position
+        radius = episode.goals[0].radius
+        ax.scatter([gx], [gz], marker="*", s=160, color="tab:red", zorder=4, label="goal")
+        ax.add_patch(plt.Circle((gx, gz), radius, color="tab:red", fill=False, ls="--", lw=0.8,
+                                zorder=4))  # fmt: skip
+    handles, labels = ax.get_legend_handles_labels()
+    if episode.goals:
+        handles.append(Line2D([], [], color="tab:red", ls="--", lw=0.8))
+        labels.append(f"success ({episode.goals[0].radius:g} m)")
+    if outline is not None:
+        handles.append(Line2D([], [], color=WALL_COLOUR, lw=3))
+        labels.append("wall")
     ax.set_aspect("equal")
     ax.invert_yaxis()
     ax.set_xlabel("x (m)")
@@ -93,12 +183,22 @@ def plot_episode(
     if line.get("error"):
         title += " — ERROR"
     ax.set_title(title, fontsize=9)
-    ax.legend(loc="best", fontsize=7)
+    ax.legend(handles, labels, loc="best", fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
+    frame = _map_frame(fig, ax)
     plt.close(fig)
-    return path
+    return frame
+
+
+def _map_frame(fig: Any, ax: Any) -> MapFrame:
+    fig.canvas.draw()
+    width, height = (int(round(v)) for v in fig.canvas.get_width_height())
+    (ax0, ay0), (ax1, ay1) = ax.transData.transform([(0.0, 0.0), (1.0, 1.0)])
+    # matplotlib's display y grows upwards; image rows grow downwards
+    return MapFrame(width, height, float(ax0), float(ax1 - ax0), float(height - ay0),
+                    float(ay0 - ay1))  # fmt: skip
 
 
 def _plot_localer(ax: Any, localer: LocalerState | None) -> None:

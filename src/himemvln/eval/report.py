@@ -31,18 +31,35 @@ def _num(v: float | None, digits: int = 2) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
 
 
-def metrics_table_md(rows: Sequence[tuple[str, Mapping[str, float | None]]]) -> str:
-    """The paper's table as Markdown: one row per (name, metrics)."""
+def metrics_table_md(
+    rows: Sequence[tuple[str, Mapping[str, float | None]]], first: str = "run"
+) -> str:
+    """The paper's table as Markdown: one row per (name, metrics); ``first`` heads the names
+    (a run, or a protocol)."""
     out = [
-        "| run | TL (m) | NE (m) | nDTW (%) | OSR (%) | SR (%) | SPL (%) |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        f"| {first} | TL (m) | NE (m) | nDTW (%) | OSR (%) | SR (%) | SPL (%) | SDTW (%) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, m in rows:
         out.append(
             f"| {name} | {_num(m['TL'])} | {_num(m['NE'])} | {_pct(m['nDTW'])} | "
-            f"{_pct(m['OSR'])} | {_pct(m['SR'])} | {_pct(m['SPL'])} |"
+            f"{_pct(m['OSR'])} | {_pct(m['SR'])} | {_pct(m['SPL'])} | {_pct(m.get('SDTW'))} |"
         )
     return "\n".join(out)
+
+
+def how_it_ended(line: Mapping[str, Any], step_limit: int | None = None) -> str:
+    """'STOP' (the agent chose it), 'STOP at step limit' (it stopped on its last allowed
+    decision step, which the heuristic navigator does when the budget runs out), 'step
+    limit' (the environment truncated), or 'error'."""
+    if line.get("status") == "error" or line.get("error"):
+        return "error"
+    if line.get("truncated"):
+        return "step limit"
+    if line.get("stopped"):
+        at_limit = step_limit is not None and int(line.get("steps") or 0) >= step_limit
+        return "STOP at step limit" if at_limit else "STOP"
+    return "ended"
 
 
 def intervals_md(summary: Mapping[str, Any]) -> list[str]:
@@ -65,9 +82,11 @@ def intervals_md(summary: Mapping[str, Any]) -> list[str]:
     return [*out, ""]
 
 
-def amnesia_table_md(rows: Sequence[tuple[str, Mapping[str, float | None]]]) -> str:
+def amnesia_table_md(
+    rows: Sequence[tuple[str, Mapping[str, float | None]]], first: str = "run"
+) -> str:
     out = [
-        "| run | revisit rate (%) | loops / episode | reversal rate (%) |",
+        f"| {first} | revisit rate (%) | loops / episode | reversal rate (%) |",
         "|---|---:|---:|---:|",
     ]
     for name, m in rows:
@@ -122,9 +141,11 @@ def write_report(
     lines: Sequence[dict[str, Any]],
     title: str,
     errored: Mapping[str, dict[str, Any]] | None = None,
+    step_limit: int | None = None,
 ) -> None:
     """``report.md``; ``report`` is None when nothing is scored (an unscored split, or no
-    episode finished)."""
+    episode finished). ``step_limit`` (the run's decision-step limit) tells a STOP on the
+    last allowed step from one the agent chose earlier."""
     protocol = summary["protocol"]
     parts = [f"# {title}", ""]
     warning = errored_line(summary)
@@ -140,7 +161,7 @@ def write_report(
         "",
     ]
     if report is not None and summary["metrics"]:
-        parts += _scored_sections(summary, report)
+        parts += _scored_sections(summary, report, lines, step_limit)
     elif not summary.get("scored", True):
         parts += ["An unscored (leaderboard) split: no metrics; the predictions file is what "
                   "the leaderboard scores.", ""]  # fmt: skip
@@ -149,29 +170,36 @@ def write_report(
     path.write_text("\n".join(parts) + "\n", encoding="utf-8")
 
 
-def _scored_sections(summary: Mapping[str, Any], report: ScoreReport) -> list[str]:
+def _scored_sections(
+    summary: Mapping[str, Any],
+    report: ScoreReport,
+    lines: Sequence[dict[str, Any]] = (),
+    step_limit: int | None = None,
+) -> list[str]:
     protocol = summary["protocol"]
     other = "opennav" if protocol == "vlnce" else "vlnce"
     metrics = summary["metrics"][protocol]
     parts = [
-        metrics_table_md([(protocol, metrics), (other, summary["metrics"][other])]),
+        metrics_table_md([(protocol, metrics), (other, summary["metrics"][other])],
+                         first="protocol"),  # fmt: skip
         "",
         *intervals_md(summary),
         "## Navigation amnesia",
         "",
-        amnesia_table_md([(protocol, metrics)]),
+        amnesia_table_md([(protocol, metrics)], first="protocol"),
         "",
     ]
     parts += [
         "## Episodes",
         "",
-        "| episode | SR | NE (m) | SPL (%) | nDTW (%) | TL (m) | steps |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| episode | SR | NE (m) | SPL (%) | nDTW (%) | SDTW (%) | TL (m) | steps | ended by |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|",
     ]
+    ended = {str(line["episode_id"]): how_it_ended(line, step_limit) for line in lines}
     for eid, m in report.per_episode.items():
         parts.append(
-            f"| {eid} | {m.SR:.0f} | {m.NE:.2f} | {_pct(m.SPL)} | {_pct(m.nDTW)} | {m.TL:.2f} | "
-            f"{m.steps} |"
+            f"| {eid} | {m.SR:.0f} | {m.NE:.2f} | {_pct(m.SPL)} | {_pct(m.nDTW)} | "
+            f"{_pct(m.SDTW)} | {m.TL:.2f} | {m.steps} | {ended.get(eid, '-')} |"
         )
     return [*parts, ""]
 

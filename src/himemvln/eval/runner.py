@@ -10,6 +10,8 @@ Layout of ``--out DIR``::
     report.md          the paper-style table and the per-episode list
     stats_*.json       VLN-CE-style files, so existing scripts read the results
     plots/             a top-down map per episode
+    frames/            what the agent saw at each decision step (eval/step_images.py)
+    videos/            with --video: one MP4 per episode (eval/video.py)
 
 Every episode gets its own seed (from the run seed and its id), so an episode's result does
 not depend on which worker ran it or what ran before: a run killed and resumed ends with the
@@ -100,6 +102,7 @@ def _init_worker(
     dataset: EvalDataset,
     torch_threads: int,
     blas_threads: int | None = None,
+    out_dir: str | None = None,
 ) -> None:
     from himemvln.eval.factory import build_agent, build_env
 
@@ -120,6 +123,11 @@ def _init_worker(
     _WORKER["agent"] = build_agent(config)
     _WORKER["episodes"] = {e.episode_id: e for e in dataset.episodes}
     _WORKER["seed"] = config.run.seed
+    _WORKER["observer"] = None
+    if out_dir is not None and config.run.step_images > 0:
+        from himemvln.eval.step_images import StepImageRecorder
+
+        _WORKER["observer"] = StepImageRecorder(Path(out_dir), config.run.step_images)
 
 
 def _init_pool_worker(*args: Any) -> None:
@@ -142,7 +150,8 @@ def _run_in_worker(episode_id: str) -> dict[str, Any]:
         return {"start_error": _WORKER["start_error"]}
     episode = _WORKER["episodes"][episode_id]
     seed = episode_seed(_WORKER["seed"], episode_id)
-    outcome = run_episode(_WORKER["env"], _WORKER["agent"], episode, seed=seed)
+    outcome = run_episode(_WORKER["env"], _WORKER["agent"], episode, seed=seed,
+                          observer=_WORKER.get("observer"))  # fmt: skip
     return outcome_to_line(outcome, episode, seed)
 
 
@@ -331,7 +340,7 @@ class EvalRunner:
         # One torch thread per worker: W processes on W cores, and the encoder's numbers do
         # not depend on how many threads ran it.
         if workers <= 1:
-            _init_worker(config_data, self.dataset, torch_threads=1)
+            _init_worker(config_data, self.dataset, torch_threads=1, out_dir=str(self.out_dir))
             for episode in todo:
                 yield _run_in_worker(episode.episode_id)
             return
@@ -349,7 +358,7 @@ class EvalRunner:
             max_workers=workers,
             mp_context=context,
             initializer=_init_pool_worker,
-            initargs=(config_data, self.dataset, 1, 1),
+            initargs=(config_data, self.dataset, 1, 1, str(self.out_dir)),
         )
         inflight: dict[cf.Future[dict[str, Any]], Episode] = {}
         try:

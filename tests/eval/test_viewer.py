@@ -1,0 +1,202 @@
+"""The episode viewer, per-step images and videos, on a house run and an LLM run: real eval
+runs, the real renderer, a real headless Chromium and the real encoder."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+from pathlib import Path
+from typing import Any
+
+import pytest
+from eval_helpers import eval_argv
+from headless_chromium import HeadlessChromium, chromium_path
+from PIL import Image
+
+from himemvln.cli.main import main
+from scripted_server import ScriptedServer, json_answer
+
+VIEWS = 12
+
+
+def _lines(run: Path) -> list[dict[str, Any]]:
+    return [json.loads(x) for x in (run / "episodes.jsonl").open(encoding="utf-8")]
+
+
+def _js_data(path: Path) -> Any:
+    text = path.read_text(encoding="utf-8")
+    m = re.fullmatch(r"HIMEM\.(index|episode)\((.*)\);\n", text, re.S)
+    assert m, f"{path} is not a HIMEM data script"
+    return json.loads(m.group(2).replace("<\\/", "</"))
+
+
+@pytest.fixture(scope="module")
+def house_run(mini_split: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("viewer") / "house"
+    assert main(eval_argv(mini_split, out, "--limit", "2", "--no-plots")) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def llm_run(mini_split: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("viewer") / "llm"
+    with ScriptedServer() as server:  # every answer: candidate 0, well-formed JSON
+        argv = eval_argv(mini_split, out, "--limit", "2", "--no-plots", "--navigator", "llm",
+                         "--llm-url", server.url, "--model", "scripted-model")  # fmt: skip
+        assert main(argv) == 0
+    return out
+
+
+# -- per-step images ------------------------------------------------------------------------------
+def test_each_step_names_a_bounded_view_strip(house_run: Path) -> None:
+    for line in _lines(house_run):
+        steps = line["log"]["steps"]
+        assert steps
+        for k, step in enumerate(steps):
+            name = step["view_strip"]
+            assert name == f"frames/{line['episode_id']}/step_{k:03d}.jpg"
+            with Image.open(house_run / name) as image:
+                assert image.size == (VIEWS * 64, 64)  # run.step_images' default, 64 px a view
+
+
+def test_episodes_score_the_same_with_images_off(
+    mini_split: dict[str, Path], house_run: Path, tmp_path: Path
+) -> None:
+    off = tmp_path / "off"
+    argv = eval_argv(mini_split, off, "--limit", "2", "--no-plots", "--set", "run.step_images=0")
+    assert main(argv) == 0
+    assert not (off / "frames").exists()
+    for on_line, off_line in zip(_lines(house_run), _lines(off), strict=True):
+        assert on_line["positions"] == off_line["positions"]
+        assert on_line["metrics"] == off_line["metrics"]
+        assert [s["action"] for s in on_line["log"]["steps"]] == [
+            s["action"] for s in off_line["log"]["steps"]
+        ]
+        assert all("view_strip" not in s for s in off_line["log"]["steps"])
+    # same behaviour: the images are no part of the fingerprint, and the folder resumes
+    on = json.loads((house_run / "summary.json").read_text())
+    off_summary = json.loads((off / "summary.json").read_text())
+    assert on["config_fingerprint"] == off_summary["config_fingerprint"]
+    assert main(argv[:-2] + ["--set", "run.step_images=32"]) == 0  # resumes: nothing to run
+
+
+# -- the site -------------------------------------------------------------------------------------
+def test_view_writes_a_self_contained_site(house_run: Path, tmp_path: Path) -> None:
+    site = tmp_path / "site"
+    assert main(["view", str(house_run), "--out", str(site)]) == 0
+    index = _js_data(site / "data" / "index.js")
+    lines = {str(line["episode_id"]): line for line in _lines(house_run)}
+    assert [e["id"] for e in index["episodes"]] == list(lines)
+    for entry in index["episodes"]:
+        line = lines[entry["id"]]
+        expected = "STOP" if line["stopped"] else "step limit"
+        assert entry["ended"].startswith(expected)
+        assert entry["metrics"]["SR"] == line["metrics"]["vlnce"]["SR"]
+        data = _js_data(site / "data" / f"{entry['slug']}.js")
+        assert len(data["steps"]) == line["steps"]
+        assert (site / data["map"]["image"]).is_file()
+        for step in data["steps"]:
+            assert (site / step["view_strip"]).is_file()  # copied: the site stands alone
+            assert step["candidates"] and step["localer_text"] and step["globaler_text"]
+        assert data["graph"]["nodes"] and data["localizations"]
+    for name in ("index.html", "viewer.js", "viewer.css"):
+        assert (site / name).is_file()
+
+
+def test_view_of_a_folder_without_episodes_names_the_file(tmp_path: Path, capsys) -> None:
+    (tmp_path / "config.yaml").write_text("run: {split: house-val}\n")
+    assert main(["view", str(tmp_path)]) == 2
+    assert "episodes.jsonl: no episode has ended yet" in capsys.readouterr().err
+
+
+def _browser_or_skip() -> Path:
+    binary = chromium_path()
+    if binary is None:
+        if os.environ.get("CI"):
+            pytest.fail("/usr/bin/chromium is missing in CI (.ci/run installs it)")
+        pytest.skip("headless Chromium (/usr/bin/chromium) is not installed: apt-get install "
+                    "chromium (.ci/run does)")  # fmt: skip
+    pytest.importorskip("websocket", reason="websocket-client (the dev extra) drives Chromium")
+    return binary
+
+
+def _not_blank(png: bytes) -> None:
+    image = Image.open(io.BytesIO(png)).convert("RGB")
+    colours = image.getcolors(maxcolors=1 << 20) or []
+    assert image.size[0] > 400 and len(colours) > 50, "the screenshot is (nearly) one colour"
+
+
+def test_site_in_headless_chromium(house_run: Path, tmp_path: Path) -> None:
+    binary = _browser_or_skip()
+    site = tmp_path / "site"
+    assert main(["view", str(house_run), "--out", str(site)]) == 0
+    url = (site / "index.html").as_uri()
+    first = _js_data(site / "data" / "index.js")["episodes"][0]
+    with HeadlessChromium(binary) as browser:
+        browser.open(url)
+        assert browser.wait_for("document.querySelectorAll('#episode-list tbody tr').length") == 2
+        browser.evaluate("(() => { const f = document.getElementById('filter'); "
+                         f"f.value = {json.dumps(first['instruction'][:30])}; "
+                         "f.dispatchEvent(new Event('input')); })()")  # fmt: skip
+        assert browser.evaluate("document.querySelectorAll('#episode-list tbody tr').length") == 1
+        browser.open(f"{url}#episode={first['id']}")
+        title = browser.wait_for("document.getElementById('step-title')?.textContent")
+        assert title.startswith("Step 0:")
+        assert browser.wait_for("document.querySelector('#map img').complete && "
+                                "document.querySelector('#map img').naturalWidth")  # fmt: skip
+        shown = browser.evaluate(
+            "(() => { const s = document.getElementById('step-slider'); s.value = 2; "
+            "s.dispatchEvent(new Event('input')); return [document.getElementById('step-panel')"
+            ".dataset.step, document.getElementById('step-title').textContent, "
+            "document.querySelectorAll('#view-strip .tile').length, "
+            "document.querySelectorAll('#candidates tr').length]; })()"
+        )
+        assert shown[0] == "2" and shown[1].startswith("Step 2:")
+        assert shown[2] == VIEWS and shown[3] > 1
+        _not_blank(browser.screenshot())
+        assert browser.console_errors == []
+
+
+def test_llm_run_shows_prompt_answer_and_parse_status(llm_run: Path, tmp_path: Path) -> None:
+    site = tmp_path / "site"
+    assert main(["view", str(llm_run), "--out", str(site)]) == 0
+    entry = _js_data(site / "data" / "index.js")["episodes"][0]
+    data = _js_data(site / "data" / f"{entry['slug']}.js")
+    step = data["steps"][0]
+    assert step["messages"] and step["raw_output"] == json_answer(0)
+    assert step["parse_status"] == "ok" and step["choice"] == 0
+    if chromium_path() is None:
+        return  # the page itself is checked by test_site_in_headless_chromium's skip reason
+    with HeadlessChromium(_browser_or_skip()) as browser:
+        browser.open(f"{(site / 'index.html').as_uri()}#episode={entry['id']}")
+        assert browser.wait_for("document.getElementById('raw-answer')?.textContent") == json_answer(0)
+        assert "instruction" in browser.evaluate("document.getElementById('prompt').textContent").lower()
+        assert browser.evaluate("document.getElementById('parse-status').textContent") == "ok"
+        assert browser.console_errors == []
+
+
+# -- videos ---------------------------------------------------------------------------------------
+def test_view_video_has_a_frame_per_decision_step(house_run: Path, tmp_path: Path) -> None:
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra")
+    from himemvln.eval.video import FRAME_SIZE
+
+    site = tmp_path / "site"
+    assert main(["view", str(house_run), "--out", str(site), "--video"]) == 0
+    entry = _js_data(site / "data" / "index.js")["episodes"][0]
+    data = _js_data(site / "data" / f"{entry['slug']}.js")
+    reader = imageio_ffmpeg.read_frames(str(site / data["video"]))
+    meta = next(reader)
+    frames = sum(1 for _ in reader)
+    assert tuple(meta["size"]) == FRAME_SIZE
+    assert frames == len(data["steps"])
+
+
+def test_eval_video_on_a_finished_run_adds_the_videos(
+    mini_split: dict[str, Path], house_run: Path
+) -> None:
+    pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra")
+    assert main(eval_argv(mini_split, house_run, "--limit", "2", "--no-plots", "--video")) == 0
+    for line in _lines(house_run):
+        assert (house_run / "videos" / f"{line['episode_id']}.mp4").stat().st_size > 1000
