@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
 import threading
 import time
 import zipfile
@@ -59,7 +60,9 @@ def test_full_episode(serve: Any, panorama: Panorama) -> None:
         client.executed(eid, first.action.angle, 0.5)  # cut short: half a metre
         second = client.step(eid, panorama, form="images")  # JPEG + PNG, no semantics
         assert second.step == 1 and second.raw["semantics"] is False
-        assert all(c["text"].endswith(" m") for c in second.raw["candidates"])  # geometry only
+        named = {"fridge", "counter", "sofa", "tv", "plant", "kitchen", "living room"}
+        for c in second.raw["candidates"]:  # no labels came: nothing is named by them
+            assert not any(re.search(rf"\b{w}\b", c["text"]) for w in named), c["text"]
         state = client.episode(eid)
         assert state["status"] == "active" and state["live"] and state["steps"] == 2
         assert state["history"][0]["executed"]["travelled"] == 0.5
