@@ -116,27 +116,6 @@ def step_limit(config: EvalConfig) -> int:
     return config.env.max_decision_steps
 
 
-def _check_endpoints(config: EvalConfig) -> None:
-    from himemvln.eval.llm_start import endpoints
-
-    if config.navigator.kind != "llm" or config.executor.kind == "ray":
-        return
-    if len(endpoints(config.navigator)) > 1:
-        raise ConfigError(
-            "navigator.llm_url: several endpoints need --executor ray, which pins each worker "
-            "to one; with --executor local give one --llm-url"
-        )
-
-
-def _executor(config: EvalConfig, dataset: EvalDataset) -> Executor | None:
-    """The executor of ``executor.kind`` (None: the runner's own local processes)."""
-    if config.executor.kind == "local":
-        return None
-    from himemvln.eval.executors.ray_actors import RayExecutor
-
-    return RayExecutor(config, dataset)
-
-
 def _negotiate(config: EvalConfig) -> tuple[EvalConfig, Any]:
     """Ask the LLM server once what it can do, before any worker starts (issue 15's
     ``llm_start``); workers get the pinned result and do not probe again."""
