@@ -83,3 +83,17 @@ def test_errors_name_the_flag_the_set_item_or_the_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"--set env.rgb_size=9: env.rgb_size") as info:
         load_config(path, ["env.rgb_size=9"])
     assert "defaults" not in str(info.value)
+
+
+def test_the_schema_cache_file_is_in_the_config_not_in_the_environment(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("HIMEMVLN_CACHE", str(tmp_path))
+    llm = load_config(None, ["globaler.extractor=llm"])
+    assert llm.globaler.schema_cache == str(tmp_path / "schema_cache.json")
+    assert load_config(None, ["globaler.extractor=llm", "globaler.schema_cache=''"]) \
+        .globaler.schema_cache == ""  # fmt: skip
+    assert load_config().globaler.schema_cache is None  # the rules extractor caches nothing
+    # where the answers are cached does not change the fingerprint (a resume may move it)
+    moved = load_config(None, ["globaler.extractor=llm", "globaler.schema_cache=/elsewhere.json"])
+    assert moved.fingerprint() == llm.fingerprint()

@@ -43,7 +43,8 @@ def mixed_server() -> Callable[[dict[str, Any]], Reply]:
 def llm_argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
     return eval_argv(split, out, "--navigator", "llm", "--llm-url", url, "--model",
                      "scripted-model", "--no-plots", "--set", "globaler.extractor=llm",
-                     *extra)  # fmt: skip
+                     # no schema cache: every schema call reaches the server
+                     "--set", "globaler.schema_cache=''", *extra)  # fmt: skip
 
 
 def _without_timing(summary: dict[str, Any]) -> dict[str, Any]:
@@ -57,13 +58,8 @@ def _probes(summary: dict[str, Any]) -> int:
     return int((summary["llm"].get("negotiated") or {}).get("probes", 0))
 
 
-@pytest.fixture
-def no_schema_cache(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("HIMEMVLN_SCHEMA_CACHE", "")  # every schema call reaches the server
-
-
 def test_summary_counts_what_the_server_saw_and_a_resumed_run_agrees(
-    mini_split: dict[str, Path], tmp_path: Path, no_schema_cache: None
+    mini_split: dict[str, Path], tmp_path: Path
 ) -> None:
     with ScriptedServer(respond=mixed_server()) as server:
         assert main(llm_argv(mini_split, tmp_path / "straight", server.url, "--limit", "3")) == 0
@@ -91,7 +87,7 @@ def test_summary_counts_what_the_server_saw_and_a_resumed_run_agrees(
 
 
 def test_a_run_of_fallbacks_says_so(
-    mini_split: dict[str, Path], tmp_path: Path, no_schema_cache: None,
+    mini_split: dict[str, Path], tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:  # fmt: skip
     out = tmp_path / "fallbacks"
@@ -114,7 +110,7 @@ SECRET = "sk-run-3c1f9e-never-in-a-file"
 
 @pytest.mark.parametrize("refused_at", ["start", "first decision"])
 def test_an_echoed_key_reaches_no_file_and_no_terminal(
-    mini_split: dict[str, Path], tmp_path: Path, no_schema_cache: None,
+    mini_split: dict[str, Path], tmp_path: Path,
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], refused_at: str,
 ) -> None:  # fmt: skip
     monkeypatch.setenv("HIMEMVLN_API_KEY", SECRET)

@@ -2,23 +2,18 @@
 
 from __future__ import annotations
 
-import pytest
-
 from himemvln.eval.config import load_config
 from himemvln.serve.agents import SharedModels
 from scripted_server import Reply, ScriptedServer, json_answer
 
 
-def test_each_session_counts_its_own_llm_use_and_its_own_schema_call(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    monkeypatch.setenv("HIMEMVLN_SCHEMA_CACHE", "")  # every schema call reaches the server
+def test_each_session_counts_its_own_llm_use_and_its_own_schema_call() -> None:
     schema = '{"PrimaryDir": "left", "FinalTarget": "the lamp", "NavPattern": "lamp"}'
     with ScriptedServer(default=Reply(json_answer(0))) as server:
         server.push(Reply('{"ok": true}'))  # the template's negotiation probe, at load
         config = load_config(None, [
             "localer.enabled=false", "navigator.kind=llm", f"navigator.llm_url={server.url}",
-            "globaler.extractor=llm",
+            "globaler.extractor=llm", "globaler.schema_cache=''",  # every call reaches the server
         ])  # fmt: skip
         models = SharedModels.load(config)
         a, b = models.new_agent(), models.new_agent()

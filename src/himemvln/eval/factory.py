@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import os
 from pathlib import Path
 
 from himemvln.agent import AgentConfig, HiMemVLNAgent
@@ -204,7 +203,7 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
             enabled=glob.enabled,
             use_llm=glob.extractor == "llm",
             last_k=glob.last_k,
-            cache_path=os.environ.get("HIMEMVLN_SCHEMA_CACHE"),
+            cache_path=glob.schema_cache,
         ),
         extractor=navigator.llm if glob.extractor == "llm" else None,
     )
