@@ -104,6 +104,19 @@ class GlobalerSettings(_Section):
     enabled: bool = True
     extractor: Literal["rules", "llm"] = "rules"
     last_k: int = Field(5, ge=1, le=50)
+    # the file of the LLM's schema answers (extractor=llm); unset: the default one
+    # ($HIMEMVLN_CACHE/schema_cache.json, else ~/.cache/himemvln/), resolved here so that
+    # config.yaml names it; '' keeps no cache (every schema call reaches the server)
+    schema_cache: str | None = None
+
+    @field_validator("schema_cache")
+    @classmethod
+    def _resolve_schema_cache(cls, value: str | None, info: ValidationInfo) -> str | None:
+        if value is not None or info.data.get("extractor") != "llm":
+            return value
+        from himemvln.memory.globaler import default_cache_path
+
+        return str(default_cache_path())
 
 
 _LLM = LLMConfig()  # one set of LLM defaults: the client's
@@ -151,6 +164,8 @@ RESUMABLE_RUN_KEYS = (
     "limit", "workers", "protocol", "max_consecutive_errors", "retry_errors", "step_images",
 )  # fmt: skip
 RESUMABLE_NAVIGATOR_KEYS = ("llm_url", "api_key_env")
+# Where the schema answers are cached: a cached answer is the same model's answer.
+RESUMABLE_GLOBALER_KEYS = ("schema_cache",)
 
 
 class EvalConfig(_Section):
@@ -179,6 +194,8 @@ class EvalConfig(_Section):
             data["run"].pop(key)
         for key in RESUMABLE_NAVIGATOR_KEYS:
             data["navigator"].pop(key)
+        for key in RESUMABLE_GLOBALER_KEYS:
+            data["globaler"].pop(key)
         return data
 
     def fingerprint(self) -> str:
