@@ -22,6 +22,7 @@ from himemvln.core import Panorama, Pose
 from himemvln.serve.client import panorama_npz
 
 INSTRUCTION = "Walk through the doorway into the living room and stop next to the sofa."
+FAR_INSTRUCTION = "Walk down the long hallway and stop at the grand piano."
 NPZ = {"Content-Type": "application/x-npz"}
 TOKEN = "a-test-token-of-some-length-0123456789"
 BIG = 32 * 1024 * 1024
@@ -267,21 +268,32 @@ def test_concurrent_creates_never_exceed_max_episodes(serve: Any) -> None:
 
 # -- transactional steps ----------------------------------------------------------------------------
 def _steps(http: httpx.Client, eid: str, panoramas: list[Panorama], indices: range) -> list[Any]:
+    """The replies of these steps (fewer when the episode ends on the way)."""
     out = []
     for k in indices:
         body = panorama_npz(panoramas[k], step=k, pose=Pose((0.0, 0.0, -float(k)), 0.0))
         r = http.post(f"/v1/episodes/{eid}/step", content=body, headers=NPZ)
         assert r.status_code == 200, r.text
         out.append(_decision(r.json()))
+        if out[-1]["done"]:
+            break
     return out
+
+
+def _walk(http: httpx.Client) -> str:
+    """An episode whose goal is nowhere in the demo scene: the agent keeps moving."""
+    r = http.post("/v1/episodes", json={"instruction": FAR_INSTRUCTION})
+    assert r.status_code == 201, r.text
+    return str(r.json()["episode_id"])
 
 
 def test_a_failed_log_write_keeps_nothing_and_the_retry_decides_the_same(
     serve: Any, panoramas: list[Panorama], tmp_path: Any
 ) -> None:
     with serve() as url, httpx.Client(base_url=url, timeout=60) as http:
-        reference = _steps(http, _episode(http), panoramas, range(4))
-        eid = _episode(http)
+        reference = _steps(http, _walk(http), panoramas, range(4))
+        assert len(reference) == 4  # the walk goes on (the failure below is at step 2)
+        eid = _walk(http)
         assert _steps(http, eid, panoramas, range(2)) == reference[:2]
         log_file = tmp_path / "logs" / f"{eid}.jsonl"
         kept = log_file.read_bytes()
@@ -304,7 +316,7 @@ def test_a_report_whose_log_write_fails_is_not_kept(
     serve: Any, panoramas: list[Panorama], tmp_path: Any
 ) -> None:
     with serve() as url, httpx.Client(base_url=url, timeout=60) as http:
-        eid = _episode(http)
+        eid = _walk(http)
         first = _steps(http, eid, panoramas, range(1))[0]
         assert first["action"]["type"] == "move_to"  # a move awaits its report
         log_file = tmp_path / "logs" / f"{eid}.jsonl"
@@ -381,8 +393,9 @@ def test_an_agent_failure_mid_step_leaves_the_memory_unchanged(
 ) -> None:
     agents = _Agents(shared_models, lambda nav: _FailsOnce(nav, at=2))
     with serve(agents=agents) as url, httpx.Client(base_url=url, timeout=60) as http:
-        reference = _steps(http, _episode(http), panoramas, range(4))
-        eid = _episode(http)
+        reference = _steps(http, _walk(http), panoramas, range(4))
+        assert len(reference) == 4  # the walk goes on (the failure below is at step 2)
+        eid = _walk(http)
         assert _steps(http, eid, panoramas, range(2)) == reference[:2]
         body = panorama_npz(panoramas[2], step=2, pose=Pose((0.0, 0.0, -2.0), 0.0))
         failed = http.post(f"/v1/episodes/{eid}/step", content=body, headers=NPZ)
@@ -473,7 +486,7 @@ def test_concurrent_episodes_decide_as_alone(
     """With the Localer on (the image encoder shared): four episodes at once, each step's
     reply equal to the one it gets served alone."""
     instructions = [INSTRUCTION, "Turn around and stop at the fridge.",
-                    "Go past the plant and stop by the tv.", "Walk forward two metres."]  # fmt: skip
+                    "Go past the plant and stop by the tv.", FAR_INSTRUCTION]  # fmt: skip
 
     def play(url: str, i: int) -> list[Any]:
         with httpx.Client(base_url=url, timeout=120) as http:
@@ -497,6 +510,7 @@ def test_concurrent_episodes_decide_as_alone(
         for t in threads:
             t.join(300)
     assert all(r[0]["localer"]["enabled"] for r in alone)
+    assert sum(map(len, alone)) > 4  # not every episode stopped at once
     assert together == alone
 
 
