@@ -97,3 +97,32 @@ def test_the_schema_cache_file_is_in_the_config_not_in_the_environment(
     # where the answers are cached does not change the fingerprint (a resume may move it)
     moved = load_config(None, ["globaler.extractor=llm", "globaler.schema_cache=/elsewhere.json"])
     assert moved.fingerprint() == llm.fingerprint()
+
+
+def test_the_encoder_section_is_the_chosen_encoders_own_options(tmp_path: Path) -> None:
+    clip = load_config(None, ["encoder.name=openclip", "encoder.checkpoint=/w"]).encoder
+    assert clip.options() == {"model": "ViT-B-16-SigLIP", "checkpoint": "/w", "backend": "torch"}
+    lite = load_config(None, ["encoder.projection_dim=64"]).encoder
+    assert lite.name == "efficientnet-lite0" and set(lite.options()) == {"projection_dim",
+                                                                         "backend"}  # fmt: skip
+    # another encoder's option is refused by the section itself, naming the kind's options
+    with pytest.raises(ConfigError, match=r"--set encoder.projection_dim=8: 'encoder."
+                       r"projection_dim' is not an option of encoder.name=openclip; its "
+                       r"options: encoder.name, encoder.model"):  # fmt: skip
+        load_config(None, ["encoder.name=openclip", "encoder.projection_dim=8"])
+    path = tmp_path / "c.yaml"
+    path.write_text("encoder:\n  checkpoint: /w\n")
+    with pytest.raises(ConfigError, match=rf"{path}: 'encoder.checkpoint' is not an option of "
+                       r"encoder.name=efficientnet-lite0"):  # fmt: skip
+        load_config(path)
+
+
+def test_a_config_yaml_written_before_the_encoder_kinds_still_reads(tmp_path: Path) -> None:
+    # config.yaml listed every encoder key, the other kind's as null (a resumed run reads it)
+    path = tmp_path / "config.yaml"
+    path.write_text("encoder:\n  name: efficientnet-lite0\n  checkpoint: null\n  model: null\n"
+                    "  projection_dim: null\n  backend: onnxruntime\n")  # fmt: skip
+    old = load_config(path)
+    assert old.encoder == load_config(None, ["encoder.backend=onnxruntime"]).encoder
+    assert old.behaviour_dict() == load_config(None, ["encoder.backend=onnxruntime"]) \
+        .behaviour_dict()  # fmt: skip

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from himemvln.errors import ConfigError, MissingExtraError
-from himemvln.eval.config import EncoderSettings, load_config
+from himemvln.eval.config import EfficientNetSettings, load_config
 from himemvln.perception.encoders.efficientnet import DEFAULT_BACKEND, EfficientNetLiteEncoder
+from himemvln.perception.encoders.openclip import OpenClipEncoder
 from himemvln.perception.encoders.runtime import BACKENDS, RUNTIMES, cached_export
 
 INSTALLED = [b for b in RUNTIMES if importlib.util.find_spec(b) is not None]
@@ -85,7 +86,7 @@ def test_threads_follow_the_setting(backend):
 
 def test_default_backend_is_a_runtime_and_config_lists_every_backend() -> None:
     assert DEFAULT_BACKEND in RUNTIMES
-    field = EncoderSettings.model_fields["backend"].annotation
+    field = EfficientNetSettings.model_fields["backend"].annotation
     literal = next(a for a in typing.get_args(field) if a is not type(None))
     assert set(typing.get_args(literal)) == set(BACKENDS)
     assert load_config(None, ["encoder.backend=torch"]).encoder.backend == "torch"
@@ -108,11 +109,10 @@ def test_bad_backend_options_are_refused() -> None:
 
 
 def test_openclip_with_a_compiled_backend_is_refused() -> None:
-    from himemvln.eval.factory import build_agent
-
-    config = load_config(None, ["encoder.name=openclip", "encoder.backend=onnxruntime"])
+    with pytest.raises(ConfigError, match=r"encoder.backend=onnxruntime: encoder.backend: .*'torch'"):
+        load_config(None, ["encoder.name=openclip", "encoder.backend=onnxruntime"])
     with pytest.raises(ConfigError, match="open_clip encoders run on torch only"):
-        build_agent(config)
+        OpenClipEncoder(checkpoint="unused", backend="onnxruntime")
 
 
 @pytest.mark.skipif("openvino" in INSTALLED, reason="openvino is installed")

@@ -24,7 +24,7 @@ def encoder(request):
     """The contract below runs on every encoder backend."""
     from himemvln.perception.encoders.efficientnet import EfficientNetLiteEncoder
 
-    return EfficientNetLiteEncoder(project_to=512, backend=request.param)
+    return EfficientNetLiteEncoder(projection_dim=512, backend=request.param)
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
 from pydantic import (
@@ -23,6 +23,7 @@ from pydantic import (
     ValidationError,
     ValidationInfo,
     field_validator,
+    model_validator,
 )
 
 from himemvln.core import DEPTH_SIZE, MAX_DECISION_STEPS, RGB_SIZE
@@ -64,26 +65,61 @@ class WaypointSettings(_Section):
     back_weight: float | None = Field(None, ge=0.0, le=1.0)
 
 
-class EncoderSettings(_Section):
-    name: Literal["efficientnet-lite0", "openclip"] = "efficientnet-lite0"
-    checkpoint: str | None = None  # open_clip: local checkpoint file or directory
-    model: str | None = None  # open_clip architecture name, e.g. ViT-B-16-SigLIP
-    projection_dim: int | None = None
+class _EncoderSection(_Section):
+    """An encoder's options, named as its constructor names them: the factory passes them
+    as they are (``make_encoder(name, **options)``)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_other_kinds_nulls(cls, data: Any) -> Any:
+        # config.yaml before the union listed every encoder key, the other kind's as null
+        if not isinstance(data, dict):
+            return data
+        return {k: v for k, v in data.items()
+                if k in cls.model_fields or k not in ENCODER_KEYS or v is not None}  # fmt: skip
+
+    def options(self) -> dict[str, Any]:
+        return self.model_dump(exclude={"name"})
+
+
+class EfficientNetSettings(_EncoderSection):
+    """``encoder.name=efficientnet-lite0`` (perception.encoders.efficientnet)."""
+
+    name: Literal["efficientnet-lite0"] = "efficientnet-lite0"
+    projection_dim: int | None = Field(None, ge=1)  # a fixed orthogonal projection after pooling
     # where the network runs; unset: the encoder's default, resolved here so that the run's
-    # config.yaml names it (onnxruntime for efficientnet-lite0, torch for open_clip, which runs
-    # on torch only); see himemvln.perception.encoders.runtime
+    # config.yaml names it; see himemvln.perception.encoders.runtime
     backend: Literal["torch", "onnxruntime", "openvino"] | None = None
 
     @field_validator("backend")
     @classmethod
-    def _default_backend(cls, value: str | None, info: ValidationInfo) -> str:
+    def _default_backend(cls, value: str | None) -> str:
         if value is not None:
             return value
-        if info.data.get("name") == "openclip":
-            return "torch"
         from himemvln.perception.encoders.efficientnet import DEFAULT_BACKEND
 
         return DEFAULT_BACKEND
+
+
+def _openclip_default_model() -> str:
+    from himemvln.perception.encoders.openclip import DEFAULT_MODEL
+
+    return DEFAULT_MODEL
+
+
+class OpenClipSettings(_EncoderSection):
+    """``encoder.name=openclip`` (perception.encoders.openclip; the extra ``[clip]``)."""
+
+    name: Literal["openclip"]
+    model: str = Field(default_factory=_openclip_default_model)  # e.g. ViT-B-16-SigLIP
+    checkpoint: str | None = None  # local checkpoint file or directory (nothing downloads)
+    backend: Literal["torch"] = "torch"  # open_clip runs on torch only
+
+
+EncoderSettings = Annotated[EfficientNetSettings | OpenClipSettings, Field(discriminator="name")]
+ENCODER_KEYS = frozenset(EfficientNetSettings.model_fields) | frozenset(
+    OpenClipSettings.model_fields
+)
 
 
 class DescriberSettings(_Section):
@@ -172,12 +208,21 @@ class EvalConfig(_Section):
     run: RunSettings = RunSettings()
     env: EnvSettings = EnvSettings()
     waypoints: WaypointSettings = WaypointSettings()
-    encoder: EncoderSettings = EncoderSettings()
+    encoder: EncoderSettings = EfficientNetSettings()
     describer: DescriberSettings = DescriberSettings()
     localer: LocalerSettings = LocalerSettings()
     globaler: GlobalerSettings = GlobalerSettings()
     navigator: NavigatorSettings = NavigatorSettings()
     agent: AgentSettings = AgentSettings()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_encoder_kind(cls, data: Any) -> Any:
+        # options without encoder.name are the default encoder's
+        encoder = data.get("encoder") if isinstance(data, dict) else None
+        if isinstance(encoder, dict) and "name" not in encoder:
+            return {**data, "encoder": {"name": EfficientNetSettings().name, **encoder}}
+        return data
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
@@ -203,14 +248,21 @@ class EvalConfig(_Section):
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
+def _section_models(annotation: Any) -> list[type[BaseModel]]:
+    """The models a section may be: one, or each kind of a discriminated union."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [a for a in get_args(annotation) if isinstance(a, type) and issubclass(a, BaseModel)]
+
+
 def _describe_fields(model: type[BaseModel], prefix: str = "") -> list[str]:
     names = []
     for name, field in model.model_fields.items():
-        annotation = field.annotation
-        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-            names.extend(_describe_fields(annotation, f"{prefix}{name}."))
-        else:
+        models = _section_models(field.annotation)
+        if not models:
             names.append(f"{prefix}{name}")
+        for sub in models:
+            names.extend(k for k in _describe_fields(sub, f"{prefix}{name}.") if k not in names)
     return names
 
 
@@ -234,15 +286,23 @@ def _source_of(loc: tuple[Any, ...], sources: Mapping[str, str]) -> str:
         source = sources.get(".".join(parts[:end]))
         if source is not None:
             return source
-    return "the defaults"
+    below = sorted({v for k, v in sources.items() if k.startswith(".".join(parts) + ".")})
+    return ", ".join(below) if below else "the defaults"
 
 
 def _format_validation_error(exc: ValidationError, sources: Mapping[str, str]) -> str:
     lines = ["invalid configuration"]
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"])
-        origin = _source_of(err["loc"], sources)
-        if err["type"] == "extra_forbidden":
+        where, kind = _without_kind(tuple(err["loc"]))
+        loc = ".".join(str(p) for p in where)
+        origin = _source_of(where, sources)
+        if err["type"] == "extra_forbidden" and kind is not None:
+            section = str(where[0])
+            key, model = _kind_model(section, kind)
+            options = ", ".join(f"{section}.{k}" for k in model.model_fields)
+            lines.append(f"  {origin}: {loc!r} is not an option of {section}.{key}={kind}; "
+                         f"its options: {options}")  # fmt: skip
+        elif err["type"] == "extra_forbidden":
             section = loc.rsplit(".", 1)[0] if "." in loc else ""
             valid = [k for k in VALID_KEYS if k.startswith(section + ".")] if section else None
             if not valid:
@@ -266,9 +326,25 @@ def _unknown_key_hint(key: str) -> str:
 
 def _field_annotation(key: str) -> Any:
     section, name = key.split(".", 1)
-    model = EvalConfig.model_fields[section].annotation
-    assert isinstance(model, type) and issubclass(model, BaseModel)
-    return model.model_fields[name].annotation
+    models = _section_models(EvalConfig.model_fields[section].annotation)
+    return next(m.model_fields[name].annotation for m in models if name in m.model_fields)
+
+
+def _without_kind(loc: tuple[Any, ...]) -> tuple[tuple[Any, ...], str | None]:
+    """A union section's error location names the kind after the section: drop it."""
+    field = EvalConfig.model_fields.get(str(loc[0])) if loc else None
+    if field is not None and len(loc) >= 2 and len(_section_models(field.annotation)) > 1:
+        return (loc[0], *loc[2:]), str(loc[1])
+    return loc, None
+
+
+def _kind_model(section: str, kind: str) -> tuple[str, type[BaseModel]]:
+    """The discriminator key and the model of ``kind`` in a union section."""
+    for model in _section_models(EvalConfig.model_fields[section].annotation):
+        for name, field in model.model_fields.items():
+            if kind in get_args(field.annotation):
+                return name, model
+    raise KeyError(f"{section}: no kind {kind!r}")
 
 
 def _parse_value(key: str, text: str) -> Any:

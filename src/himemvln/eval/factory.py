@@ -159,22 +159,7 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
 
         enc = config.encoder
         # The runner sets one torch thread per worker process before building the agent.
-        enc_cfg: dict[str, object] = {"threads": torch.get_num_threads()}
-        if enc.name == "openclip":
-            if enc.backend not in (None, "torch"):
-                raise ConfigError(
-                    f"encoder.backend={enc.backend}: open_clip encoders run on torch only; "
-                    "drop encoder.backend or set it to torch"
-                )
-            if enc.model is not None:
-                enc_cfg["model"] = enc.model
-            enc_cfg["checkpoint"] = enc.checkpoint
-        else:
-            if enc.projection_dim is not None:
-                enc_cfg["project_to"] = enc.projection_dim
-            if enc.backend is not None:
-                enc_cfg["backend"] = enc.backend
-        encoder = make_encoder(enc.name, **enc_cfg)
+        encoder = make_encoder(enc.name, threads=torch.get_num_threads(), **enc.options())
 
     navigator = build_navigator(config)
     tagger = None

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from himemvln import __version__
-from himemvln.eval.config import EvalConfig
+from himemvln.eval.config import EfficientNetSettings, EvalConfig
 from himemvln.eval.dataset import EvalDataset
 
 HASH_CHUNK = 1 << 20
@@ -84,7 +84,7 @@ def _feature_space_file(config: EvalConfig) -> Path | None:
 
 def _encoder_files(config: EvalConfig) -> dict[str, Path]:
     encoder = config.encoder
-    if encoder.name == "efficientnet-lite0":
+    if isinstance(encoder, EfficientNetSettings):
         from himemvln.perception.encoders.efficientnet import default_weights_path
 
         return {"encoder.weights": default_weights_path()}
@@ -92,7 +92,7 @@ def _encoder_files(config: EvalConfig) -> dict[str, Path]:
         return {}
     from himemvln.perception.encoders.openclip import resolve_checkpoint
 
-    return {"encoder.weights": resolve_checkpoint(encoder.model or "", encoder.checkpoint)}
+    return {"encoder.weights": resolve_checkpoint(encoder.model, encoder.checkpoint)}
 
 
 def _heuristic_files() -> dict[str, Path]:

@@ -129,13 +129,13 @@ def pooled_module(model: Any) -> Any:
 
 
 class EfficientNetLiteEncoder:
-    """``encode`` -> [N, 1280] (or [N, project_to]) float32 unit vectors.
+    """``encode`` -> [N, 1280] (or [N, projection_dim]) float32 unit vectors.
 
     ``backend``: ``onnxruntime`` (default), ``openvino`` or ``torch``; the runtimes run an ONNX
     export of the same weights, made at first use and cached (``cache_dir``, default
     ``$HIMEMVLN_CACHE/encoders``). ``threads``: intra-op threads (default: the CPUs this
     process may use; the eval runner passes its per-worker setting). ``batch``: views per
-    runtime call (default: all of them in one call). ``project_to`` applies a fixed
+    runtime call (default: all of them in one call). ``projection_dim`` applies a fixed
     orthogonal projection seeded by ``seed`` after pooling. ``fuse`` folds the BatchNorms into
     the convolutions (the torch backend's option; exports are always folded).
     """
@@ -146,7 +146,7 @@ class EfficientNetLiteEncoder:
         self,
         weights: str | Path | None = None,
         *,
-        project_to: int | None = None,
+        projection_dim: int | None = None,
         seed: int = 0,
         threads: int | None = None,
         device: str = "cpu",
@@ -190,9 +190,9 @@ class EfficientNetLiteEncoder:
             )  # fmt: skip
             self._compiled = load_compiled(backend, onnx_path, self.threads)
         self._projection = (
-            orthogonal_projection(FEATURE_DIM, project_to, seed) if project_to else None
+            orthogonal_projection(FEATURE_DIM, projection_dim, seed) if projection_dim else None
         )
-        self.dim = project_to or FEATURE_DIM
+        self.dim = projection_dim or FEATURE_DIM
 
     def features(self, images: np.ndarray) -> np.ndarray:
         """Pooled 1280-d features before projection and normalisation."""

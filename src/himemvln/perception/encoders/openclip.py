@@ -68,7 +68,13 @@ class OpenClipEncoder:
         *,
         threads: int | None = None,
         device: str = "cpu",
+        backend: str = "torch",
     ) -> None:
+        if backend != "torch":
+            raise ConfigError(
+                f"encoder backend {backend!r}: open_clip encoders run on torch only; drop the "
+                "backend or set it to torch"
+            )
         weights = resolve_checkpoint(model, checkpoint)  # fail on paths before importing
         try:
             import open_clip
