@@ -31,7 +31,10 @@ from typing import Any
 import numpy as np
 
 from himemvln.core import (
+    DEPTH_SIZE,
     FORWARD_STEP,
+    MAX_DECISION_STEPS,
+    RGB_SIZE,
     Action,
     Episode,
     MoveTo,
@@ -101,7 +104,7 @@ class HabitatEnv:
         *,
         backend: HabitatBackend | None = None,
         rig: RigConfig | None = None,
-        max_decision_steps: int = 15,
+        max_decision_steps: int = MAX_DECISION_STEPS,
         allow_sliding: bool = True,
         gpu_device_id: int = 0,
         scene_dataset_config: str | None = None,
@@ -307,10 +310,10 @@ def make_backend(
 def make_habitat_env(
     scenes_dir: str | Path,
     *,
-    rgb_size: int = 224,
-    depth_size: int = 256,
+    rgb_size: int = RGB_SIZE,
+    depth_size: int = DEPTH_SIZE,
     semantic: bool = False,
-    max_decision_steps: int = 15,
+    max_decision_steps: int = MAX_DECISION_STEPS,
     allow_sliding: bool = True,
     gpu_device_id: int = 0,
     scene_dataset_config: str | None = None,
