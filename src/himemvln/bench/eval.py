@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 TARGET_SPEEDUP = 1.6
+TARGET_RAY_SLOWDOWN = 0.10  # --executor ray: within 10 % of the local executor's wall time
 
 
 def register(subparsers: Any) -> None:
@@ -38,9 +39,29 @@ def register(subparsers: Any) -> None:
     p.add_argument("--workers", type=int, default=2, help="W to compare with 1")
     p.add_argument("--backends", default=None, metavar="A,B",
                    help="encoder backends to compare at W workers, e.g. torch,onnxruntime")  # fmt: skip
+    p.add_argument("--executor", choices=("local", "ray"), default="local",
+                   help="ray: the same episodes at W workers on the local executor, then on Ray "
+                   "actors (a local Ray instance); target: Ray within 10 %% of local")  # fmt: skip
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
+
+
+def _compare_executors(args: argparse.Namespace, overrides: list[str], tmp: Path) -> dict:
+    local, scores_local = _measure(overrides, args.workers, tmp / "local")
+    ray_overrides = [*overrides, "executor.kind=ray", f"executor.workers={args.workers}"]
+    ray, scores_ray = _measure(ray_overrides, args.workers, tmp / "ray")
+    slowdown = ray["wall_s"] / local["wall_s"] - 1.0
+    return {
+        "split": args.split,
+        "mode": "executors",
+        "workers": args.workers,
+        "runs": [{"executor": "local", **local}, {"executor": "ray", **ray}],
+        "ray_slowdown": slowdown,  # Ray's start (several seconds) included
+        "target_slowdown": TARGET_RAY_SLOWDOWN,
+        "meets_target": slowdown <= TARGET_RAY_SLOWDOWN,
+        "metric_differences": metric_differences(scores_local, scores_ray),
+    }
 
 
 def _measure(overrides: list[str], workers: int, out: Path) -> tuple[dict[str, Any], dict]:
@@ -152,6 +173,20 @@ def run(args: argparse.Namespace) -> int:
             if backend != "torch":
                 EfficientNetLiteEncoder(backend=backend, threads=1)
     resolve_dataset(load_config(None, overrides).run)  # generate the split outside the timing
+    if args.executor == "ray":
+        with tempfile.TemporaryDirectory(prefix="himemvln-bench-eval-") as tmp:
+            result = _compare_executors(args, overrides, Path(tmp))
+        if args.json:
+            print(json.dumps(result, indent=2))
+            return 0
+        for r in result["runs"]:
+            print(f"{r['executor']:>5}: {r['episodes']} episodes, {args.workers} workers, "
+                  f"{r['wall_s']:.1f} s, {r['episodes_per_min']:.2f} episodes/min")
+        verdict = "met" if result["meets_target"] else "NOT met"
+        print(f"ray vs local: {100 * result['ray_slowdown']:+.1f} % wall (Ray's start included; "
+              f"target <= +{100 * TARGET_RAY_SLOWDOWN:.0f} %: {verdict}); "
+              f"{len(result['metric_differences'])} per-episode metric differences")
+        return 0
     if backends:
         with tempfile.TemporaryDirectory(prefix="himemvln-bench-eval-") as tmp:
             result = _compare_backends(args, overrides, Path(tmp))

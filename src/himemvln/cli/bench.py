@@ -18,6 +18,7 @@ BENCH_MODULES: tuple[str, ...] = (
     "himemvln.bench.render_mesh",
     "himemvln.bench.serve",
     "himemvln.bench.habitat",
+    "himemvln.bench.executor",
 )
 
 

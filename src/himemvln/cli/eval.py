@@ -32,8 +32,9 @@ def register(subparsers: Any) -> None:
     data.add_argument("--env", choices=("house", "habitat", "mesh"), help="environment")
     agent = p.add_argument_group("agent")
     agent.add_argument("--navigator", choices=("heuristic", "llm"))
-    agent.add_argument("--llm-url", help="OpenAI-compatible endpoint, e.g. "
-                       "http://127.0.0.1:8000/v1 (vLLM)")  # fmt: skip
+    agent.add_argument("--llm-url", action="append", help="OpenAI-compatible endpoint, e.g. "
+                       "http://127.0.0.1:8000/v1 (vLLM); give it again for more endpoints "
+                       "(--executor ray pins each worker to one)")  # fmt: skip
     agent.add_argument("--model", help="model name the server serves")
     agent.add_argument("--api-key-env", help="environment variable holding the API key")
     agent.add_argument("--vision", action="store_true", default=None,
@@ -43,7 +44,13 @@ def register(subparsers: Any) -> None:
     run = p.add_argument_group("run")
     run.add_argument("--protocol", choices=("vlnce", "opennav"),
                      help="success protocol of the printed table (both are in summary.json)")  # fmt: skip
-    run.add_argument("--workers", type=int, help="episodes in parallel processes (default 1)")
+    run.add_argument("--workers", type=int, help="episodes in parallel processes (default 1); "
+                     "with --executor ray: actors (default: what the cluster offers)")  # fmt: skip
+    run.add_argument("--executor", choices=("local", "ray"),
+                     help="local processes (default) or Ray actors (docs/cluster.md)")  # fmt: skip
+    run.add_argument("--ray-address", metavar="ADDR",
+                     help="Ray cluster to join: 'auto' (the running one) or host:port; "
+                     "default: start a local Ray instance")  # fmt: skip
     run.add_argument("--seed", type=int, help="run seed (per-episode seeds derive from it)")
     run.add_argument("--config", type=Path, help="YAML configuration file")
     run.add_argument("--set", dest="overrides", action="append", default=[],
@@ -72,7 +79,10 @@ def flag_settings(args: argparse.Namespace) -> list[Setting]:
         ("run.episodes", str(args.episodes) if args.episodes else None),
         ("run.gt", str(args.gt) if args.gt else None),
         ("run.limit", args.limit),
-        ("run.workers", args.workers),
+        ("run.workers", args.workers if args.executor != "ray" else None),
+        ("executor.workers", args.workers if args.executor == "ray" else None),
+        ("executor.kind", args.executor),
+        ("executor.ray_address", args.ray_address),
         ("run.seed", args.seed),
         ("run.protocol", args.protocol),
         ("run.max_consecutive_errors", args.max_consecutive_errors),
@@ -80,7 +90,7 @@ def flag_settings(args: argparse.Namespace) -> list[Setting]:
         ("env.kind", args.env),
         ("env.scenes_dir", args.scenes_dir),
         ("navigator.kind", args.navigator),
-        ("navigator.llm_url", args.llm_url),
+        ("navigator.llm_url", _urls(args.llm_url)),
         ("navigator.model", args.model),
         ("navigator.api_key_env", args.api_key_env),
         ("navigator.vision", args.vision),
@@ -95,8 +105,16 @@ def flag_settings(args: argparse.Namespace) -> list[Setting]:
 _FLAGS = {
     "run.retry_errors": "--no-retry-errors", "env.kind": "--env",
     "navigator.kind": "--navigator", "localer.enabled": "--no-localer",
-    "globaler.enabled": "--no-globaler",
+    "globaler.enabled": "--no-globaler", "executor.kind": "--executor",
+    "executor.workers": "--workers",
 }  # fmt: skip
+
+
+def _urls(urls: list[str] | None) -> str | list[str] | None:
+    """One --llm-url as itself, several as a list (the config's form)."""
+    if not urls:
+        return None
+    return urls[0] if len(urls) == 1 else list(urls)
 
 
 def run_eval(args: argparse.Namespace) -> int:

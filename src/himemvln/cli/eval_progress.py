@@ -30,6 +30,7 @@ class EvalProgress:
         self._sr: list[float] = []
         self._spl: list[float] = []
         self._errors = 0
+        self._nodes: Any = None  # the Ray executor's episodes per node
 
     def __enter__(self) -> EvalProgress:
         return self
@@ -40,6 +41,7 @@ class EvalProgress:
 
     def start(self, runner: Any, finished: list[dict[str, Any]], pending: list[Any]) -> None:
         self._protocol = runner.config.run.protocol
+        self._nodes = getattr(runner.executor, "node_counts", None)
         total = len(runner.selected_ids())
         done = total - len(pending)
         if done:
@@ -80,7 +82,10 @@ class EvalProgress:
             return "SR -  SPL -"
         n = len(self._sr)
         text = f"SR {100 * sum(self._sr) / n:5.1f}%  SPL {100 * sum(self._spl) / n:5.1f}%"
-        return text + (f"  errors {self._errors}" if self._errors else "")
+        text += f"  errors {self._errors}" if self._errors else ""
+        if self._nodes:
+            text += "  nodes " + " ".join(f"{host}:{c}" for host, c in sorted(self._nodes.items()))
+        return text
 
     def update(self, line: dict[str, Any]) -> None:
         self._account(line)

@@ -160,7 +160,8 @@ _LLM = LLMConfig()  # one set of LLM defaults: the client's
 
 class NavigatorSettings(_Section):
     kind: Literal["heuristic", "llm"] = "heuristic"
-    llm_url: str = _LLM.url
+    # one endpoint, or several: each worker is pinned to one (eval/executors/endpoints.py)
+    llm_url: str | list[str] = _LLM.url
     model: str = _LLM.model
     api_key_env: str = API_KEY_ENV
     vision: bool = _LLM.vision
@@ -195,6 +196,21 @@ class RunSettings(_Section):
     step_images: int = Field(64, ge=0, le=512)
 
 
+class ExecutorSettings(_Section):
+    """Where the episodes run (docs/cluster.md); none of it changes what an episode scores."""
+
+    kind: Literal["local", "ray"] = "local"  # local: run.workers processes on this machine
+    # ray: None starts a local Ray instance, "auto" joins the running cluster, or host:port
+    ray_address: str | None = None
+    workers: int | None = Field(None, ge=1)  # ray actors; None: what the cluster's CPUs offer
+    cpus_per_worker: float = Field(1.0, gt=0)
+    gpus_per_worker: float = Field(0.0, ge=0)
+    # a worker that dies mid-episode is replaced and the episode retried this many times
+    max_retries: int = Field(2, ge=0)
+    # paths every node must hold (checked at actor start, beside the run's scenes and data)
+    required_paths: list[str] = []
+
+
 # Keys that may change when a run is resumed: they do not change what an episode scores.
 RESUMABLE_RUN_KEYS = (
     "limit", "workers", "protocol", "max_consecutive_errors", "retry_errors", "step_images",
@@ -214,6 +230,7 @@ class EvalConfig(_Section):
     globaler: GlobalerSettings = GlobalerSettings()
     navigator: NavigatorSettings = NavigatorSettings()
     agent: AgentSettings = AgentSettings()
+    executor: ExecutorSettings = ExecutorSettings()
 
     @model_validator(mode="before")
     @classmethod
@@ -239,6 +256,7 @@ class EvalConfig(_Section):
             data["run"].pop(key)
         for key in RESUMABLE_NAVIGATOR_KEYS:
             data["navigator"].pop(key)
+        data.pop("executor")
         for key in RESUMABLE_GLOBALER_KEYS:
             data["globaler"].pop(key)
         return data

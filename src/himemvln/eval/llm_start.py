@@ -11,16 +11,26 @@ import dataclasses
 import logging
 from collections.abc import Callable
 
+from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig, NavigatorSettings
 from himemvln.navigator.llm_client import LLMConfig, Negotiation, negotiate
 
 log = logging.getLogger(__name__)
 
 
-def llm_config(nav: NavigatorSettings) -> LLMConfig:
-    """The client configuration of the evaluation's navigator settings (one mapping)."""
+def endpoints(nav: NavigatorSettings) -> list[str]:
+    """The run's LLM endpoints (``navigator.llm_url``: one URL or a list)."""
+    urls = [nav.llm_url] if isinstance(nav.llm_url, str) else list(dict.fromkeys(nav.llm_url))
+    if not urls:
+        raise ConfigError("navigator.llm_url: an empty list; give at least one endpoint URL")
+    return urls
+
+
+def llm_config(nav: NavigatorSettings, url: str | None = None) -> LLMConfig:
+    """The client configuration of the evaluation's navigator settings (one mapping), for
+    ``url`` or the first endpoint."""
     return LLMConfig(
-        url=nav.llm_url,
+        url=url or endpoints(nav)[0],
         model=nav.model,
         api_key_env=nav.api_key_env,
         vision=nav.vision,
@@ -59,17 +69,34 @@ def negotiate_run(
     """
     if config.navigator.kind != "llm":
         return None
-    cfg = llm_config(config.navigator)
-    negotiation = negotiate(cfg)
-    line = describe(negotiation, cfg.base_url())
-    log.info("%s", line)
     if echo is None:
         from rich.console import Console
 
-        Console(stderr=True, highlight=False).print(line)
-    else:
+        echo = Console(stderr=True, highlight=False).print
+    found: list[tuple[str, Negotiation]] = []
+    for url in endpoints(config.navigator):
+        cfg = llm_config(config.navigator, url)
+        negotiation = negotiate(cfg)
+        line = describe(negotiation, cfg.base_url())
+        log.info("%s", line)
         echo(line)
-    return negotiation
+        found.append((url, negotiation))
+    _check_same_server(found)
+    return found[0][1]
+
+
+def _check_same_server(found: list[tuple[str, Negotiation]]) -> None:
+    """Several endpoints must serve one model the same way, or a result would depend on
+    which worker ran the episode."""
+    first_url, first = found[0]
+    for url, other in found[1:]:
+        if (other.model_id, other.response_format) != (first.model_id, first.response_format):
+            raise ConfigError(
+                f"navigator.llm_url: {url} serves model {other.model_id!r} with response "
+                f"format {other.response_format}, {first_url} {first.model_id!r} with "
+                f"{first.response_format}; every endpoint must serve the same model the same "
+                "way (drop one --llm-url, or start them alike)"
+            )
 
 
 def with_negotiation(config: EvalConfig, negotiation: Negotiation | None) -> EvalConfig:

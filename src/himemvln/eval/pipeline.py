@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.factory import resolve_dataset
@@ -16,7 +17,7 @@ from himemvln.eval.plots import house_outline, plot_episode
 from himemvln.eval.predictions import write_predictions
 from himemvln.eval.provenance import build_provenance
 from himemvln.eval.report import write_report, write_vlnce_stats
-from himemvln.eval.runner import EvalRunner, ProgressCallback
+from himemvln.eval.runner import EvalRunner, Executor, ProgressCallback
 from himemvln.eval.summary import build_summary, score_lines
 from himemvln.eval.trajectories import ScoreReport
 
@@ -61,9 +62,11 @@ def evaluate(
     """
     start = time.perf_counter()
     dataset = dataset or resolve_dataset(config.run, config.env.scenes_dir)
+    _check_endpoints(config)
     config, negotiation = _negotiate(config)
     model_id = negotiation.model_id if negotiation is not None else None
-    runner = EvalRunner(config, dataset, out_dir, build_provenance(config, dataset, model_id))
+    provenance = build_provenance(config, dataset, model_id)
+    runner = EvalRunner(config, dataset, out_dir, provenance, executor=_executor(config, dataset))
     state = runner.prepare()
     todo = runner.pending(state)
     if on_start is not None:
@@ -114,6 +117,27 @@ def step_limit(config: EvalConfig) -> int:
     if config.agent.stop_protocol == "fixed":
         return min(config.agent.fixed_steps + 1, config.env.max_decision_steps)
     return config.env.max_decision_steps
+
+
+def _check_endpoints(config: EvalConfig) -> None:
+    from himemvln.eval.llm_start import endpoints
+
+    if config.navigator.kind != "llm" or config.executor.kind == "ray":
+        return
+    if len(endpoints(config.navigator)) > 1:
+        raise ConfigError(
+            "navigator.llm_url: several endpoints need --executor ray, which pins each worker "
+            "to one; with --executor local give one --llm-url"
+        )
+
+
+def _executor(config: EvalConfig, dataset: EvalDataset) -> Executor | None:
+    """The executor of ``executor.kind`` (None: the runner's own local processes)."""
+    if config.executor.kind == "local":
+        return None
+    from himemvln.eval.executors.ray_actors import RayExecutor
+
+    return RayExecutor(config, dataset)
 
 
 def _negotiate(config: EvalConfig) -> tuple[EvalConfig, Any]:

@@ -36,7 +36,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import yaml
 
@@ -166,6 +166,13 @@ def _raise_start_error(error: dict[str, Any]) -> None:
 ProgressCallback = Callable[[dict[str, Any]], None]
 
 
+class Executor(Protocol):
+    """Runs episodes elsewhere (``eval.executors``) and yields their lines as they end; the
+    runner stays the only writer. Closing the iterator stops the workers."""
+
+    def run(self, todo: list[Episode]) -> Iterator[dict[str, Any]]: ...
+
+
 @dataclass(frozen=True)
 class BreakerTrip:
     """Why the circuit breaker stopped a run (one line for the terminal and the summary)."""
@@ -183,8 +190,10 @@ class EvalRunner:
         dataset: EvalDataset,
         out_dir: Path,
         provenance: dict[str, Any] | None = None,
+        executor: Executor | None = None,
     ) -> None:
         self.config = config
+        self.executor = executor  # None: this module's local processes
         self.dataset = dataset
         self.out_dir = out_dir
         self.provenance = provenance
@@ -275,7 +284,7 @@ class EvalRunner:
         _setup_file_log(self.out_dir / "run.log")
         workers = min(self.config.run.workers, len(todo))
         in_a_row = 0
-        stream = self._execute(todo, workers)
+        stream = self.executor.run(todo) if self.executor else self._execute(todo, workers)
         try:
             with ResultWriter(self.results_path) as writer:
                 for line in stream:

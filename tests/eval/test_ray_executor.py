@@ -1,0 +1,165 @@
+"""The Ray executor on a local Ray instance (num_cpus=2): the same summary as the local
+executor, a killed actor's episode retried, a SIGKILLed driver resumed, and a dead LLM
+endpoint's workers moved to the other one. Ray is in the dev extra, so CI runs these."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from eval_helpers import eval_argv
+
+from himemvln.cli.main import main
+from himemvln.eval.results import RunLines, read_result_lines
+from scripted_server import ScriptedServer
+
+try:
+    import ray
+except ImportError:
+    if os.environ.get("CI"):
+        raise  # CI installs the dev extra, which has Ray: a missing Ray is a failure there
+    pytest.skip("Ray is not installed: pip install -e '.[ray]'", allow_module_level=True)
+
+RAY = ["--executor", "ray", "--workers", "2", "--no-plots"]
+LATENCY_KEYS = ("latency_s", "latency_per_step_s")
+
+
+def _summary(out: Path) -> dict[str, Any]:
+    return json.loads((out / "summary.json").read_text())
+
+
+def _deterministic(summary: dict[str, Any]) -> dict[str, Any]:
+    """A summary without its wall-clock parts (the only ones a rerun may change)."""
+    out = {k: v for k, v in summary.items() if k != "timing"}
+    out["llm"] = {k: v for k, v in summary["llm"].items() if k not in LATENCY_KEYS}
+    return out
+
+
+def _state(out: Path) -> RunLines:
+    return RunLines.of(read_result_lines(out / "episodes.jsonl"))
+
+
+@pytest.fixture
+def local_ray() -> Iterator[None]:
+    """A Ray instance the test can reach too (the executor joins it and leaves it up)."""
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def local_run(mini_split: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("local") / "run"
+    assert main(eval_argv(mini_split, out, "--workers", "1", "--no-plots")) == 0
+    return out
+
+
+def _busy_actor_pids() -> list[int]:
+    """Processes of Ray actors running an episode (Ray titles them ray::Class.method)."""
+    pids = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if cmdline.read_bytes().startswith(b"ray::EpisodeWorker.run"):
+                pids.append(int(cmdline.parent.name))
+        except OSError:
+            continue
+    return pids
+
+
+def test_two_actors_give_the_summary_of_one_local_worker(
+    local_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "ray"
+    assert main(eval_argv(mini_split, out, *RAY)) == 0  # starts and stops its own Ray
+    assert not ray.is_initialized()
+    assert _deterministic(_summary(out)) == _deterministic(_summary(local_run))
+    ray_lines = {line["episode_id"]: line for line in read_result_lines(out / "episodes.jsonl")}
+    for line in read_result_lines(local_run / "episodes.jsonl"):
+        assert ray_lines[line["episode_id"]]["positions"] == line["positions"]
+
+
+def test_an_actor_killed_mid_episode_is_replaced_and_its_episode_retried(
+    local_ray: None, local_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    killed: list[int] = []
+
+    def kill_one_busy_actor() -> None:
+        deadline = time.monotonic() + 300
+        while not killed and time.monotonic() < deadline:
+            busy = _busy_actor_pids()
+            if busy:
+                os.kill(busy[0], signal.SIGKILL)  # as the kernel's OOM killer would
+                killed.append(busy[0])
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_one_busy_actor, daemon=True)
+    killer.start()
+    out = tmp_path / "ray"
+    assert main(eval_argv(mini_split, out, *RAY)) == 0
+    killer.join(timeout=1)
+    assert killed, "no actor was caught running an episode"
+    assert sorted(_state(out).finished) == ["0", "1", "2", "3"] and not _state(out).errored
+    assert _deterministic(_summary(out)) == _deterministic(_summary(local_run))
+    assert "its actor died" in (out / "run.log").read_text()
+
+
+def test_a_sigkilled_driver_resumes(
+    local_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "ray"
+    argv = [sys.executable, "-m", "himemvln.cli.main", *eval_argv(mini_split, out, *RAY)]
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    results = out / "episodes.jsonl"
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            if results.exists() and results.read_text().count("\n") >= 1:
+                proc.send_signal(signal.SIGKILL)
+                break
+            time.sleep(0.05)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL, proc.stderr.read() if proc.stderr else ""
+    done_before = len(_state(out).finished)
+    assert 1 <= done_before < 4
+    assert main(eval_argv(mini_split, out, *RAY)) == 0
+    assert sorted(_state(out).finished) == ["0", "1", "2", "3"]
+    assert _deterministic(_summary(out)) == _deterministic(_summary(local_run))
+
+
+def test_a_dead_endpoint_moves_its_workers_to_the_other(
+    mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    llm = ["--navigator", "llm", "--model", "scripted-model", "--set", "run.max_consecutive_errors=1"]
+    # 4 chat requests: its negotiation probes and the first steps of an episode
+    dying = ScriptedServer(die_after=4).start()
+    alive = ScriptedServer().start()
+    out = tmp_path / "ray"
+    try:
+        argv = eval_argv(mini_split, out, *RAY, *llm, "--llm-url", dying.url,
+                         "--llm-url", alive.url)  # fmt: skip
+        assert main(argv) == 0
+    finally:
+        dying.stop()
+        alive.stop()
+    state = _state(out)
+    assert sorted(state.finished) == ["0", "1", "2", "3"] and not state.errored
+    log = (out / "run.log").read_text()
+    assert f"LLM endpoint {dying.url} is down" in log
+    assert f"on {alive.url}" in log  # the episode that errored there ran again on the other
+    assert len(dying.chat_requests()) == 4
+    summary = _summary(out)
+    assert summary["complete"] and summary["episodes_errored"] == 0
