@@ -54,7 +54,8 @@ def test_every_output_is_written_and_parseable(full_run: Path) -> None:
     assert summary["errors"]["count"] == 0
     assert {"vlnce", "opennav"} == set(summary["metrics"])
     report = (full_run / "report.md").read_text()
-    assert "| run | TL (m) | NE (m) | nDTW (%) | OSR (%) | SR (%) | SPL (%) |" in report
+    assert ("| protocol | TL (m) | NE (m) | nDTW (%) | OSR (%) | SR (%) | SPL (%) | SDTW (%) |"
+            in report)  # fmt: skip
     for name in ("stats_ep_mini.json", "stats_mini.json"):
         stats = json.loads((full_run / name).read_text())
         assert stats

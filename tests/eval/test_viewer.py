@@ -177,6 +177,37 @@ def test_llm_run_shows_prompt_answer_and_parse_status(llm_run: Path, tmp_path: P
         assert browser.console_errors == []
 
 
+# -- report.md and compare ------------------------------------------------------------------------
+def test_report_heads_protocols_shows_sdtw_and_how_each_episode_ended(house_run: Path) -> None:
+    report = (house_run / "report.md").read_text()
+    assert "| protocol | TL (m) |" in report and "| SDTW (%) |" in report
+    assert "| vlnce |" in report and "| run |" not in report.split("## Navigation amnesia")[0]
+    rows = {line.split("|")[1].strip(): line for line in report.splitlines()
+            if line.startswith("| ") and line.count("|") == 10}  # fmt: skip
+    for line in _lines(house_run):
+        row = rows[str(line["episode_id"])]
+        ended = row.rstrip(" |").rsplit("|", 1)[1].strip()
+        assert ended == ("STOP at step limit" if line["steps"] >= 8 else "STOP"
+                         if line["stopped"] else "step limit")  # fmt: skip
+        assert f"| {100 * line['metrics']['vlnce']['SDTW']:.2f} |" in row
+
+
+def test_compare_fits_80_columns(
+    house_run: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("COLUMNS", "80")
+    capsys.readouterr()
+    assert main(["compare", str(house_run), str(house_run), "--unpaired"]) == 0
+    out = capsys.readouterr().out
+    assert "…" not in out
+    assert max(len(line) for line in out.splitlines()) <= 80
+    metrics = json.loads((house_run / "summary.json").read_text())["metrics"]["vlnce"]
+    for key in ("TL", "NE"):
+        assert f"{metrics[key]:.2f}" in out
+    for key in ("nDTW", "SR", "SPL", "revisit_rate", "reversal_rate"):
+        assert f"{100 * metrics[key]:.2f}" in out
+
+
 # -- videos ---------------------------------------------------------------------------------------
 def test_view_video_has_a_frame_per_decision_step(house_run: Path, tmp_path: Path) -> None:
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra")

@@ -16,7 +16,7 @@ from himemvln.eval.factory import resolve_dataset
 from himemvln.eval.plots import house_outline, plot_episode
 from himemvln.eval.predictions import write_predictions
 from himemvln.eval.provenance import build_provenance
-from himemvln.eval.report import write_report, write_vlnce_stats
+from himemvln.eval.report import step_limit, write_report, write_vlnce_stats
 from himemvln.eval.runner import EvalRunner, Executor, ProgressCallback
 from himemvln.eval.summary import build_summary, score_lines
 from himemvln.eval.trajectories import ScoreReport
@@ -104,19 +104,12 @@ def evaluate(
         if plots:
             write_episode_plots(out_dir / "plots", lines, dataset, config, report)
     if video:  # one MP4 per finished episode (eval/video.py), scored or not
-        from himemvln.eval.video import write_run_videos
+        from himemvln.eval.viewer.site import write_run_videos
 
         write_run_videos(out_dir, lines, dataset, config)
     elif not summary["scored"] and summary["complete"]:
         predictions = write_predictions(out_dir / PREDICTIONS_FILE, lines, dataset.episodes)
     return EvalOutcome(out_dir, summary, report, runner.ran, wall, stopped_by, predictions)
-
-
-def step_limit(config: EvalConfig) -> int:
-    """The decision steps an episode may take: the env's limit, or Open-Nav's fixed count."""
-    if config.agent.stop_protocol == "fixed":
-        return min(config.agent.fixed_steps + 1, config.env.max_decision_steps)
-    return config.env.max_decision_steps
 
 
 def _check_endpoints(config: EvalConfig) -> None:

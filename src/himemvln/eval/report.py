@@ -6,9 +6,12 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from himemvln.eval.trajectories import ScoreReport
+
+if TYPE_CHECKING:
+    from himemvln.eval.config import EvalConfig
 
 # VLN-CE's measure names (habitat_extensions/measures.py) for the files its scripts read.
 VLNCE_NAMES = {
@@ -46,6 +49,13 @@ def metrics_table_md(
             f"{_pct(m['OSR'])} | {_pct(m['SR'])} | {_pct(m['SPL'])} | {_pct(m.get('SDTW'))} |"
         )
     return "\n".join(out)
+
+
+def step_limit(config: EvalConfig) -> int:
+    """The decision steps an episode may take: the env's limit, or Open-Nav's fixed count."""
+    if config.agent.stop_protocol == "fixed":
+        return min(config.agent.fixed_steps + 1, config.env.max_decision_steps)
+    return config.env.max_decision_steps
 
 
 def how_it_ended(line: Mapping[str, Any], step_limit: int | None = None) -> str:

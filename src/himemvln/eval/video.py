@@ -27,7 +27,7 @@ FPS = 2
 FRAME_SIZE = (2 * PANE, PANE + CAPTION)  # (width, height), multiples of 16 for H.264
 
 
-def _ffmpeg_writer() -> Any:
+def ffmpeg_module() -> Any:
     try:
         import imageio_ffmpeg
     except ImportError:
@@ -38,6 +38,12 @@ def _ffmpeg_writer() -> Any:
     return imageio_ffmpeg
 
 
+def turn_words(angle: float) -> str:
+    """A counter-clockwise angle in words: 'turn 84° left', or past 180° 'turn 87° right'."""
+    deg = math.degrees(angle) % 360.0
+    return f"turn {360.0 - deg:.0f}° right" if deg > 180.0 else f"turn {deg:.0f}° left"
+
+
 def step_caption(step: dict[str, Any]) -> str:
     """'step 3: candidate 0, turn 84° left, 2.75 m (ok)' or 'step 14: STOP'."""
     action = step.get("action") or {}
@@ -45,8 +51,7 @@ def step_caption(step: dict[str, Any]) -> str:
     if action.get("type") == "stop":
         text = "STOP"
     elif action.get("type") == "move_to":
-        text = (f"candidate {step.get('choice')}, turn {math.degrees(action['angle']):.0f}° "
-                f"left, {action['distance']:.2f} m")  # fmt: skip
+        text = f"candidate {step.get('choice')}, {turn_words(action['angle'])}, {action['distance']:.2f} m"
     else:
         text = "-"
     suffix = f" ({status})" if status and status != "no_llm" else ""
@@ -88,7 +93,7 @@ def write_episode_video(
     recorded no view strips for it (``run.step_images`` was 0)."""
     from PIL import Image
 
-    imageio_ffmpeg = _ffmpeg_writer()
+    imageio_ffmpeg = ffmpeg_module()
     steps = data["steps"]
     if not steps or not all(s.get("view_strip") for s in steps):
         log.warning("episode %s: no view images recorded (run.step_images=0?): no video",
@@ -111,35 +116,3 @@ def write_episode_video(
         writer.close()
     return path
 
-
-def write_run_videos(run_dir: Path, lines: list[dict[str, Any]], dataset: Any, config: Any) -> list[Path]:
-    """``eval --video``: ``videos/episode_<id>.mp4`` in the run folder for each finished
-    episode that has none yet (a resumed run adds the new ones)."""
-    import tempfile
-
-    from himemvln.eval.pipeline import step_limit
-    from himemvln.eval.plots import draw_episode_map
-    from himemvln.eval.step_images import episode_frames_dir
-    from himemvln.eval.viewer.site import episode_data, index_entry, outline_provider
-
-    _ffmpeg_writer()  # the missing extra is an error before any work
-    by_id = {e.episode_id: e for e in dataset.episodes}
-    outline_of = outline_provider(config, dataset)
-    written = []
-    with tempfile.TemporaryDirectory(prefix="himemvln-video-") as tmp:
-        for line in lines:
-            eid = str(line["episode_id"])
-            path = run_dir / "videos" / f"{episode_frames_dir(Path(), eid).name}.mp4"
-            if path.exists():
-                continue
-            episode = by_id[eid]
-            png = Path(tmp) / "map.png"
-            metrics = (line.get("metrics") or {}).get("vlnce")
-            frame = draw_episode_map(png, line, episode, dataset.gt.get(eid),
-                                     outline_of(episode), metrics)  # fmt: skip
-            entry = index_entry(line, episode.instruction.text, eid, step_limit(config))
-            steps = list((line.get("log") or {}).get("steps") or [])
-            data = episode_data(line, entry, frame, steps)
-            if write_episode_video(path, run_dir, data, png, frame) is not None:
-                written.append(path)
-    return written

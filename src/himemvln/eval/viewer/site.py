@@ -29,9 +29,8 @@ from himemvln.core.jsonable import json_default
 from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig
 from himemvln.eval.dataset import EvalDataset
-from himemvln.eval.pipeline import step_limit
 from himemvln.eval.plots import MapFrame, draw_episode_map, house_outline
-from himemvln.eval.report import how_it_ended
+from himemvln.eval.report import how_it_ended, step_limit
 from himemvln.eval.results import RunLines, read_result_lines
 from himemvln.eval.step_images import FRAMES_DIR
 
@@ -247,3 +246,36 @@ def _write_js(path: Path, call: str, data: Any) -> None:
     # a JS literal (NaN allowed); "</" escaped so no string can close the <script> element
     text = json.dumps(data, default=json_default).replace("</", "<\\/")
     path.write_text(f"HIMEM.{call}({text});\n", encoding="utf-8")
+
+
+def write_run_videos(
+    run_dir: Path, lines: list[dict[str, Any]], dataset: EvalDataset, config: EvalConfig
+) -> list[Path]:
+    """``eval --video``: ``videos/episode_<id>.mp4`` in the run folder for each finished
+    episode that has none yet (a resumed run adds the new ones)."""
+    import tempfile
+
+    from himemvln.eval.step_images import episode_frames_dir
+    from himemvln.eval.video import ffmpeg_module, write_episode_video
+
+    ffmpeg_module()  # the missing extra is an error before any work
+    by_id = {e.episode_id: e for e in dataset.episodes}
+    outline_of = outline_provider(config, dataset)
+    written = []
+    with tempfile.TemporaryDirectory(prefix="himemvln-video-") as tmp:
+        for line in lines:
+            eid = str(line["episode_id"])
+            path = run_dir / "videos" / f"{episode_frames_dir(Path(), eid).name}.mp4"
+            if path.exists():
+                continue
+            episode = by_id[eid]
+            png = Path(tmp) / "map.png"
+            metrics = (line.get("metrics") or {}).get("vlnce")
+            frame = draw_episode_map(png, line, episode, dataset.gt.get(eid),
+                                     outline_of(episode), metrics)  # fmt: skip
+            entry = index_entry(line, episode.instruction.text, eid, step_limit(config))
+            steps = list((line.get("log") or {}).get("steps") or [])
+            data = episode_data(line, entry, frame, steps)
+            if write_episode_video(path, run_dir, data, png, frame) is not None:
+                written.append(path)
+    return written

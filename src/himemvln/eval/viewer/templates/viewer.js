@@ -217,12 +217,18 @@ const HIMEM = (() => {
     return strip;
   }
 
+  function turnWords(rad) {
+    // angles are counter-clockwise (left) in [0, 2π); past 180° left is a turn right
+    const deg = ((((rad * 180) / Math.PI) % 360) + 360) % 360;
+    return deg > 180 ? `${(360 - deg).toFixed(0)}° right` : `${deg.toFixed(0)}° left`;
+  }
+
   function actionText(step) {
     const a = step.action || {};
     if (a.type === "stop") return "STOP";
     if (a.type === "move_to") {
       const back = a.distance === 0 ? " (turn only)" : "";
-      return `move to candidate ${step.choice} — turn ${((a.angle * 180) / Math.PI).toFixed(0)}° left, ${num(a.distance)} m${back}`;
+      return `move to candidate ${step.choice} — turn ${turnWords(a.angle)}, ${num(a.distance)} m${back}`;
     }
     return "-";
   }
