@@ -143,3 +143,48 @@ def test_deterministic(minilm, r2r_episodes_path):
 def test_from_options(similarity):
     nav = HeuristicNavigator.from_options(similarity=similarity, stop_distance=1.5)
     assert nav.config.stop_distance == 1.5 and nav.llm is None
+
+
+def test_no_stop_at_the_target_outside_the_last_room(minilm):
+    # a plant in the hallway is not the plant of "enter the bedroom ... stop by the plant"
+    nav = nav_for("Enter the bedroom. Stop by the plant.", minilm)
+    nav._sub = len(nav.parsed.subs) - 1  # the route is done; only the room is wrong
+    near = (("plant", 1.0),)
+    d = nav.decide(step_context(0, three_ways(), visible_objects=near, current_room="hallway"))
+    assert not d.is_stop, d.reasoning.thought
+    d = nav.decide(step_context(1, three_ways(), visible_objects=near, current_room="bedroom"))
+    assert d.is_stop, d.reasoning.thought
+    # an env without rooms, or the gate off: the old rule
+    for kw, cfg in (({}, HeuristicConfig()), ({"current_room": "hallway"},
+                                             HeuristicConfig(room_gate=False))):  # fmt: skip
+        free = HeuristicNavigator(minilm, cfg)
+        free.reset(EpisodeContext("t", "Enter the bedroom. Stop by the plant.", None))
+        free._sub = len(free.parsed.subs) - 1
+        assert free.decide(step_context(0, three_ways(), visible_objects=near, **kw)).is_stop
+
+
+def test_room_synonyms_are_the_same_room(minilm):
+    # MiniLM alone puts lounge / living room at 0.36: the room table says they are one kind
+    nav = nav_for("Walk into the lounge and stop by the plant.", minilm)
+    nav._sub = len(nav.parsed.subs) - 1
+    d = nav.decide(step_context(0, three_ways(), visible_objects=(("plant", 1.0),),
+                                current_room="living room"))  # fmt: skip
+    assert d.is_stop, d.reasoning.thought
+
+
+def test_stops_after_moving_up_to_a_target_it_then_cannot_see(minilm):
+    cands = three_ways(front=(("plant", 3.5),), distance=2.5)
+    for approach, expected in ((True, True), (False, False)):
+        nav = HeuristicNavigator(minilm, HeuristicConfig(approach_stop=approach))
+        nav.reset(EpisodeContext("t", "Walk to the plant and stop there.", None))
+        nav._sub = len(nav.parsed.subs) - 1
+        first = nav.decide(step_context(0, cands))
+        assert first.choice == 0  # towards the plant, 3.5 m ahead: ends ~1 m from it
+        # the plant is now beside it, out of every view's list
+        second = nav.decide(step_context(1, three_ways()))
+        assert second.is_stop is expected, second.reasoning.thought
+    # a target far beyond the move is no approach
+    nav = nav_for("Walk to the plant and stop there.", minilm)
+    nav._sub = len(nav.parsed.subs) - 1
+    nav.decide(step_context(0, three_ways(front=(("plant", 6.0),), distance=2.5)))
+    assert not nav.decide(step_context(1, three_ways())).is_stop

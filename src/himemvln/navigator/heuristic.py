@@ -27,6 +27,7 @@ from himemvln.core import angle_difference
 from himemvln.errors import ConfigError
 from himemvln.language import ParsedInstruction, SubInstruction, landmarks_of, parse_instruction
 from himemvln.language.lexicon import ADJECTIVES
+from himemvln.language.rooms import room_kind
 from himemvln.navigator.base import (
     CandidateInfo,
     ChatModel,
@@ -69,6 +70,10 @@ class HeuristicConfig:
     w_consistency: float = 0.3
     w_back: float = 0.6
     w_distance: float = 0.3  # x the share of a 3 m move: house-train SR 35 -> 40 %, SPL 20 -> 23 %
+    # Stop near the target only in the instruction's last room, when the env names rooms.
+    room_gate: bool = True
+    # Stop after a move towards a visible final target that ends within stop_distance of it.
+    approach_stop: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.match_low < self.match_high <= 1.0:
@@ -93,6 +98,17 @@ def stop_targets(parsed: ParsedInstruction) -> tuple[str, ...]:
     return parsed.stop_terms
 
 
+def goal_rooms(parsed: ParsedInstruction) -> tuple[str, ...]:
+    """The last room the route goes into ("enter the bedroom", "into the kitchen"): its
+    landmarks, or () when no step enters a room."""
+    for sub in reversed(parsed.subs):
+        if sub.landmarks and not sub.is_stop and (
+            sub.verb == "enter" or sub.relation in ROOM_RELATIONS
+        ):
+            return sub.landmarks
+    return ()
+
+
 def landmark_variants(landmark: str) -> tuple[str, ...]:
     """The phrase, and without leading adjectives ("white double doors" -> "doors")."""
     words = landmark.split()
@@ -114,6 +130,8 @@ class HeuristicNavigator:
         self.config = config or HeuristicConfig()
         self.parsed = ParsedInstruction("")
         self._final_targets: tuple[str, ...] = ()
+        self._goal_rooms: tuple[str, ...] = ()
+        self._approached: str | None = None
         self._sub = 0
         self._steps_on_sub = 0
         self._last_angle: float | None = None
@@ -145,6 +163,8 @@ class HeuristicNavigator:
             if key.lower().replace("_", "") == "finaltarget" and value:
                 targets.extend(t for t in landmarks_of(value) if t not in targets)
         self._final_targets = tuple(targets)
+        self._goal_rooms = goal_rooms(self.parsed)
+        self._approached = None
         self._sub, self._steps_on_sub, self._last_angle = 0, 0, None
 
     # ------------------------------------------------------------------ decide
@@ -161,6 +181,7 @@ class HeuristicNavigator:
             range(len(scores)), key=lambda k: (round(scores[k][0], 9), -step.candidates[k].id)
         )
         chosen = step.candidates[best]
+        self._approached = self._target_ahead(chosen)
         self._last_angle = chosen.angle
         self._steps_on_sub += 1
         parts = ", ".join(f"{k} {v:.2f}" for k, v in scores[best][1].items() if v)
@@ -245,6 +266,10 @@ class HeuristicNavigator:
     def _in_room(self, landmarks: tuple[str, ...], step: StepContext) -> bool:
         if not step.current_room:
             return False
+        here = room_kind(step.current_room)
+        kinds = {room_kind(lm) for lm in landmarks} - {None}
+        if here is not None and kinds:  # MiniLM puts lounge/living room at 0.36, study/office 0.30
+            return here in kinds
         queries = [v for lm in landmarks for v in landmark_variants(lm)]
         sim = float(self.similarity.matrix(queries, [step.current_room]).max())
         return sim >= self.config.reach_similarity
@@ -272,10 +297,34 @@ class HeuristicNavigator:
         last = self.parsed.subs[-1]
         if not self._final_targets:
             return None
+        if not self._in_goal_room(step):
+            return None
         use_room = last.relation in ROOM_RELATIONS or last.verb == "enter"
         if self._landmark_near(self._final_targets, step, self.config.stop_distance, use_room):
             return f"final target {self._final_targets[0]!r} is close"
+        if self.config.approach_stop and self._approached is not None:
+            return f"moved up to the final target {self._approached!r}"
         return None
+
+    def _in_goal_room(self, step: StepContext) -> bool:
+        """In the instruction's last room, or rooms unknown (env or instruction names none)."""
+        if not self.config.room_gate or not self._goal_rooms or not step.current_room:
+            return True
+        return self._in_room(self._goal_rooms, step)
+
+    def _target_ahead(self, c: CandidateInfo) -> str | None:
+        """A final target seen towards ``c`` that a move of ``c.distance`` brings within
+        stop_distance, so the next decision stands by it even if it is then out of view."""
+        if not self._final_targets or self._sub < len(self.parsed.subs) - 1:
+            return None
+        reach = c.distance + self.config.stop_distance
+        near = [label for label, dist in c.objects if dist <= reach]
+        if not near:
+            return None
+        queries = [v for lm in self._final_targets for v in landmark_variants(lm)]
+        sims = self.similarity.matrix(queries, near)
+        k = int(np.argmax(np.max(sims, axis=0)))
+        return near[k] if float(np.max(sims)) >= self.config.reach_similarity else None
 
     # ------------------------------------------------------------------ scoring
 
