@@ -8,6 +8,11 @@
   poses; target <= 170 ms on a 1.3 M triangle mesh (what Embree gives on two cores);
 - geodesic field: fast marching over the level to a fresh goal.
 
+The up axis is the mesh env's detection (:func:`~himemvln.envs.mesh.axis.choose_up_axis`: the
+larger up-facing area; ``--up-axis`` forces it), printed with the up-facing area of both
+readings and a warning when the one used puts the agent on a wall. ``--lighting`` is the mesh
+env's ``env.lighting``.
+
 With ``--scene FILE`` the scene is that mesh; without it a large synthetic one is made: a
 house of the house world exported to .glb and its triangles subdivided to the nearest
 multiple of four of ``--faces`` there is (a Matterport3D scene has 0.5-1.5 M). Times are medians of
@@ -43,10 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--up-axis",
-        choices=("y", "z"),
-        default="y",
-        help="the mesh's up axis (Matterport's raw .obj/.ply are z-up)",
+        choices=("auto", "y", "z"),
+        default="auto",
+        help="the mesh's up axis (default auto: detected; Matterport's raw .obj/.ply are z-up)",
     )
+    parser.add_argument("--lighting", choices=("auto", "lambert", "textured", "flat"),
+                        default="auto", help="env.lighting of the mesh env (docs/mesh.md)")
     parser.add_argument("--faces", type=int, default=1_300_000,
                         help="triangles of the synthetic scene (default 1.3 M)")  # fmt: skip
 
@@ -117,16 +124,24 @@ def _timed(fn: Any) -> tuple[Any, float]:
 
 
 def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int = 10,
-            threads: int = 0, up_axis: str = "y", seed: int = 7) -> dict[str, Any]:  # fmt: skip
+            threads: int = 0, up_axis: str = "auto", lighting: str = "auto",
+            seed: int = 7) -> dict[str, Any]:  # fmt: skip
     """The figures as a dict (see the module doc)."""
+    from himemvln.envs.mesh.axis import choose_up_axis
+    from himemvln.envs.mesh.env import scene_renderer
     from himemvln.envs.mesh.floors import FloorSettings, floor_layers, level_grid
-    from himemvln.envs.mesh.loader import load_surface_mesh
-    from himemvln.envs.raycast import CameraConfig, MeshRenderer, RayCaster
+    from himemvln.envs.mesh.loader import load_surface_mesh, z_up_to_y_up
+    from himemvln.envs.raycast import CameraConfig, RayCaster, SurfaceMesh
 
     with tempfile.TemporaryDirectory() as tmp:
         made = scene is None
         path = synthetic_scene(Path(tmp), faces, seed) if scene is None else Path(scene)
-        mesh, load_ms = _timed(lambda: load_surface_mesh(path, up_axis=up_axis))  # type: ignore[arg-type]
+        mesh, load_ms = _timed(lambda: load_surface_mesh(path, up_axis="y"))
+    axis = choose_up_axis(mesh, up_axis, where=path.name)  # type: ignore[arg-type]
+    if axis.axis == "z":
+        mesh = SurfaceMesh(z_up_to_y_up(mesh.vertices).astype("float32"), mesh.faces,
+                           mesh.face_colours, mesh.instance_ids, mesh.labels, mesh.uvs,
+                           mesh.texture_ids, mesh.textures, mesh.name)  # fmt: skip
     caster, embree_ms = _timed(lambda: RayCaster(mesh.vertices, mesh.faces))
     settings = FloorSettings()
     layers, floors_ms = _timed(lambda: floor_layers(mesh, settings, caster=caster))
@@ -152,13 +167,16 @@ def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int =
                   "size_m": [round(float(hi[0] - lo[0]), 2), round(float(hi[2] - lo[2]), 2)],
                   "grid_cells": list(f.shape), "floor_nodes": int(len(layers.cells)),
                   "navigable_m2": round(grid.navigable_area(), 2)},
+        "up_axis": axis.to_json(),
         "cpu_count": os.cpu_count(),
         "load_average": [round(v, 2) for v in os.getloadavg()],
         "once_ms": {"load": round(load_ms, 1), "embree_scene": round(embree_ms, 1),
                     "floors": round(floors_ms, 1), "level": round(level_ms, 1)},
     }  # fmt: skip
     results = []
-    with MeshRenderer(mesh, CameraConfig(threads=threads), caster=caster) as renderer:
+    renderer = scene_renderer(mesh, CameraConfig(threads=threads), lighting,  # type: ignore[arg-type]
+                              where=path.name, caster=caster)  # fmt: skip
+    with renderer:
         out["render_threads"] = renderer.threads
         out["lighting"] = renderer.lighting
         k = iter(range(10**9))
@@ -199,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{scene}: no such scene mesh file (--scene)")
     with Console(stderr=True).status("timing the mesh scene"):
         data = measure(scene, faces=args.faces, repeats=repeats, threads=args.threads,
-                       up_axis=args.up_axis)  # fmt: skip
+                       up_axis=args.up_axis, lighting=args.lighting)  # fmt: skip
     if getattr(args, "json", False):
         print_json({"bench": "render-mesh", **data})
         return 0
@@ -222,4 +240,11 @@ def run(args: argparse.Namespace) -> int:
         table.add_row(r["figure"], f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}",
                       f"{r['cpu_ms']:.0f}", target, ok)  # fmt: skip
     Console().print(table)
+    axis = data["up_axis"]
+    areas = axis["up_area_m2"]
+    line = (f"up axis {axis['axis']} ({axis['reason']}; up-facing area y {areas['y']} m^2, "
+            f"z {areas['z']} m^2); navigable {s['navigable_m2']} m^2")
+    if not axis["plausible"]:
+        line = f"WARNING: {line}: the floor is probably a wall (try --up-axis)"
+    Console(stderr=not axis["plausible"]).print(line)
     return 0

@@ -1,4 +1,12 @@
-"""``himemvln render``: look at the house world — one panorama, tiled into a PNG.
+"""``himemvln render``: look at a scene — one panorama tiled into a PNG, or a mesh scene's
+navigable floor from above.
+
+``--house``/``--split``: the house world. ``--scene FILE``: any scene mesh (.glb, .ply, .obj)
+through the mesh env (its up-axis detection, ``--up-axis`` to force it; ``--lighting`` is
+``env.lighting``); ``--topdown MAP.png`` writes the level under the position from above
+(:func:`himemvln.envs.mesh.topdown.floor_map`, ``--cell-px`` pixels per 5 cm grid cell).
+
+A panorama PNG is ``12 * size`` pixels wide and ``3 * size`` high (2 rows without semantics).
 
 Rows: the 12 RGB views, depth colour-mapped (turbo: near red, far blue, no reading black),
 semantics colour-coded by instance id. Columns: view 0 (straight ahead) to view 11; view k looks
@@ -25,6 +33,7 @@ def register(subparsers: Any) -> None:
     )  # fmt: skip
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--house", metavar="SPEC.json", help="a house spec file")
+    src.add_argument("--scene", metavar="FILE", help="a scene mesh (.glb, .gltf, .ply, .obj)")
     src.add_argument("--split", metavar="NAME|FILE",
                      help="a built-in split (house-train, house-val, house-test) or an "
                      "episodes .json.gz whose house specs are in houses/ beside it")  # fmt: skip
@@ -47,7 +56,15 @@ def register(subparsers: Any) -> None:
         metavar="N",
         help="view size in pixels for all three rows (default 224)",
     )
-    parser.add_argument("--out", required=True, metavar="PANO.png", help="output PNG")
+    parser.add_argument("--out", metavar="PANO.png", help="output PNG of the panorama")
+    parser.add_argument("--topdown", metavar="MAP.png",
+                        help="with --scene: the navigable floor of the level from above")  # fmt: skip
+    parser.add_argument("--cell-px", type=int, default=2, metavar="N",
+                        help="--topdown: pixels per 5 cm grid cell (default 2)")  # fmt: skip
+    parser.add_argument("--up-axis", choices=("auto", "y", "z"), default="auto",
+                        help="with --scene: the mesh's up axis (default auto: detected)")  # fmt: skip
+    parser.add_argument("--lighting", choices=("auto", "lambert", "textured", "flat"),
+                        default="auto", help="with --scene: env.lighting (docs/mesh.md)")  # fmt: skip
     parser.set_defaults(func=run)
 
 
@@ -127,6 +144,67 @@ def tile_panorama(pano: Any, size: int) -> Any:
     return out
 
 
+def render_scene(args: argparse.Namespace) -> int:
+    """``--scene FILE``: a panorama and/or the top-down floor map of a mesh scene."""
+    from PIL import Image
+
+    from himemvln.envs.mesh.axis import choose_up_axis
+    from himemvln.envs.mesh.env import MeshEnvConfig, MeshScene
+    from himemvln.envs.mesh.loader import load_surface_mesh
+    from himemvln.envs.mesh.topdown import floor_map
+    from himemvln.errors import ConfigError
+
+    if args.cell_px < 1:
+        raise ConfigError(f"--cell-px must be at least 1, got {args.cell_px}")
+    path = Path(args.scene)
+    position = _parse_position(args.position) if args.position else None
+    heading = math.radians(args.heading) if args.heading is not None else 0.0
+    config = MeshEnvConfig(rgb_size=args.size, depth_size=args.size, lighting=args.lighting)
+    raw = load_surface_mesh(path, up_axis="y")
+    scenes: dict[str, MeshScene] = {}
+
+    def read(axis: str) -> MeshScene:
+        if axis not in scenes:
+            scenes[axis] = MeshScene(path, config, axis, mesh=raw)  # type: ignore[arg-type]
+        return scenes[axis]
+
+    fits = None if position is None else (lambda axis: read(axis).has_floor(position))
+    choice = choose_up_axis(raw, args.up_axis, floor_under_start=fits, where=path.name)
+    scene = read(choice.axis)
+    if position is None:
+        position = scene.largest_level_point()
+    grid = scene.level(position)
+    x, _, z = position
+    y = grid.floor_height((x, z))
+    print(f"{path.name}: {choice.axis}-up ({choice.reason}; up-facing area y "
+          f"{choice.up_area_m2['y']:.1f}, z {choice.up_area_m2['z']:.1f} m^2), lighting "
+          f"{scene.renderer.lighting}, level navigable {grid.navigable_area():.2f} m^2")  # fmt: skip
+    if not choice.plausible:
+        print(f"WARNING: {path.name} read {choice.axis}-up puts the agent on a wall? "
+              "pass --up-axis")  # fmt: skip
+    if args.out:
+        pano = scene.renderer.render((x, y, z), heading)
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tile_panorama(pano, args.size).save(out)
+        print(f"wrote {out}: ({x:.2f}, {y:.2f}, {z:.2f}), heading {math.degrees(heading):.1f} "
+              "deg; rows RGB / depth / semantics, views 0-11 turning left")  # fmt: skip
+    if args.topdown:
+        image, _ = floor_map(grid)
+        k = args.cell_px
+        im = Image.fromarray(image).resize((image.shape[1] * k, image.shape[0] * k),
+                                           Image.NEAREST)  # fmt: skip
+        out = Path(args.topdown)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        im.save(out)
+        print(f"wrote {out}: {im.width} x {im.height} px, {k} px per {grid.cell:.2f} m cell, "
+              "x to the right, z down; green navigable (lighter higher), grey floor too close "
+              "to a wall or ledge, dark no floor")  # fmt: skip
+    for s in scenes.values():
+        s.close()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from himemvln.core import heading_from_quaternion
     from himemvln.envs.house.env import house_id_of, house_spec_provider
@@ -139,6 +217,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.size < 8:
         raise ConfigError(f"--size must be at least 8 pixels, got {args.size}")
+    if args.topdown and not args.scene:
+        raise ConfigError("--topdown needs --scene FILE (a mesh scene); house maps come with eval")
+    if not args.out and not args.topdown:
+        raise ConfigError("nothing to write: pass --out PANO.png (and/or --topdown MAP.png)")
+    if args.scene:
+        return render_scene(args)
     position = _parse_position(args.position) if args.position else None
     heading = math.radians(args.heading) if args.heading is not None else None
     if args.house:

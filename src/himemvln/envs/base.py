@@ -6,6 +6,7 @@ The agent never imports an environment; the runner (or the robot server) joins t
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 from himemvln.core import Action, Episode, Observation, StepResult, TrajectoryRecord
@@ -30,3 +31,12 @@ class NavEnv(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class NavigabilityQuery(Protocol):
+    """What an environment may add to :class:`NavEnv` (optional; house, mesh and Habitat's
+    ``is_navigable`` have it): whether the agent may stand at a world point of the current
+    episode, ``(x, y, z)`` or ``(x, z)``, e.g. to keep waypoint candidates on the floor."""
+
+    def is_navigable(self, point: Sequence[float]) -> bool: ...

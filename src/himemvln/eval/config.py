@@ -44,6 +44,8 @@ class EnvSettings(_Section):
     allow_sliding: bool = True
     scenes_dir: str | None = None  # habitat / mesh scenes
     up_axis: Literal["auto", "y", "z"] = "auto"  # mesh scenes: Matterport's raw meshes are z-up
+    # mesh scenes (docs/mesh.md): auto shows real textures unlit, shades untextured meshes
+    lighting: Literal["auto", "lambert", "textured", "flat"] = "auto"
     # habitat-sim >= 0.2: the scenes' dataset config (Matterport: mp3d.scene_dataset_config.json)
     scene_dataset_config: str | None = None
     # habitat-sim in its own Python (docs/habitat.md): start a sidecar per worker with this

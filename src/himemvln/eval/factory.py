@@ -104,6 +104,8 @@ def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
         max_decision_steps=env.max_decision_steps,
         allow_sliding=env.allow_sliding,
         up_axis=env.up_axis,
+        lighting=env.lighting,
+        render_threads=1,  # one worker per core, as the house env: the runner parallelises
     )
 
 

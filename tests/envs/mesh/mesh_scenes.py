@@ -46,3 +46,49 @@ def stairs_scene(rise: float = 0.17, steps: int = 10, run: float = 0.3) -> list[
         parts.append(box((2 + run * (k - 1), 0, 0), (2 + run * k, rise * k, 1.2)))
     parts.append(box((x_top, top - 0.1, -1), (9, top, 2.2)))
     return parts
+
+
+def open_sided_room(backdrop: bool = True) -> list[trimesh.Trimesh]:
+    """A 6 x 4 m floor (x in [0, 6], z in [0, 4]) with walls on three sides and a table; the
+    z = 4 side is open: the floor ends there over nothing. ``backdrop``: a low wall 12 m past
+    the edge (beyond the 10 m depth range), as the far side of a scan shows through an opening."""
+    parts = [box((0, -0.1, 0), (6, 0, 4)), box((-0.1, 0, -0.1), (6.1, 2.6, 0)),
+             box((-0.1, 0, 0), (0, 2.6, 4)), box((6, 0, 0), (6.1, 2.6, 4)),
+             box((2.5, 0, 1.5), (3.5, 0.75, 2.2))]  # fmt: skip
+    if backdrop:
+        parts.append(box((-3, 0, 16), (9, 1.0, 16.2)))
+    return parts
+
+
+def two_storey_house(rise: float = 0.17, steps: int = 18, run: float = 0.28) -> list[trimesh.Trimesh]:
+    """Two storeys joined by a straight flight. Ground storey: x in [0, X], z in [0, 4], walled,
+    with X = steps * run; the flight climbs along +x in z in [3, 4] from x = 0 to X. Upper
+    storey at ``steps * rise``: a wing x in [X, X + 5] (over nothing) and a balcony x in [0, X],
+    z in [0, 1.5] right above the ground floor."""
+    top = steps * rise
+    x_end = steps * run
+    slab = top - 0.1
+    parts = [box((0, -0.1, 0), (x_end, 0, 4))]
+    for k in range(1, steps + 1):
+        parts.append(box((run * (k - 1), 0, 3), (run * k, rise * k, 4)))
+    parts += walls_around(0, 0, x_end, 4, height=slab)
+    parts.append(box((x_end, slab, 0), (x_end + 5, top, 4)))  # the wing
+    parts.append(box((0, slab, 0), (x_end, top, 1.5)))  # the balcony over the ground floor
+    return parts
+
+
+def uv_room(image: np.ndarray | None = None) -> trimesh.Trimesh:
+    """A closed room (4 x 4 x 2.6 m, a table) as one mesh with per-vertex UVs and, with
+    ``image``, that texture (without one, written as PLY, trimesh makes up a 2 x 2 grey)."""
+    parts = [box((-2, -0.1, -2), (2, 0, 2)), *walls_around(-2, -2, 2, 2),
+             box((-2, 2.6, -2), (2, 2.7, 2)), box((-0.5, 0, -0.5), (0.5, 0.75, 0.5))]  # fmt: skip
+    mesh = trimesh.util.concatenate(parts)
+    v = np.asarray(mesh.vertices)
+    uv = np.stack([(v[:, 0] + v[:, 1]) / 2.0, (v[:, 2] + v[:, 1]) / 2.0], axis=1)
+    if image is None:
+        mesh.visual = trimesh.visual.TextureVisuals(uv=uv)
+    else:
+        from PIL import Image
+
+        mesh.visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(image))
+    return mesh

@@ -361,6 +361,13 @@ class HouseEnv:
             raise EnvError(f"episode {self._episode.episode_id} has no goal (an unscored split)")
         return self._field.distance_at(position)
 
+    def is_navigable(self, point: tuple[float, ...]) -> bool:
+        """Whether the agent may stand at a world point ``(x, y, z)`` or ``(x, z)`` of the
+        current episode's house (the grid its walks use)."""
+        if self._scene is None:
+            raise EnvError("HouseEnv.is_navigable before reset: call reset(episode) first")
+        return bool(self._scene.grid.is_navigable(point))
+
     def close(self) -> None:
         for scene in self._scenes.values():
             scene.close()

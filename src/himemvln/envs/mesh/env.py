@@ -9,8 +9,16 @@ the floor under its start position, stairs included.
 Motion is the house world's (:func:`himemvln.envs.grid.walk`): ``MoveTo(angle, distance)``
 turns in place to ``heading + angle``, then takes ``floor(distance / 0.25)`` forward sub-steps
 checked on the grid, sliding along obstacles (``allow_sliding``); slid and blocked sub-steps
-count as collisions. Each position is recorded on the floor (y is the floor height there)
-with its geodesic distance to the goal.
+count as collisions. Each position is recorded in the episode's own height convention: the
+floor height there plus the offset of the episode's start above the floor under it (episodes
+made on a Habitat navmesh sit ~0.18 m above a scan's floor; nDTW is 3-D), with its geodesic
+distance to the goal. The offset is logged and kept as ``height_offset``.
+
+Lighting (``lighting``): ``auto`` shows real textures unlit (scans have their light baked in)
+and shades untextured meshes with lambert light on the faces' normals; ``textured`` insists on
+the textures (an error for a mesh without one), ``lambert`` lights whatever the mesh shows,
+``flat`` shows per-face colours unlit (textures dropped). A one-colour texture (trimesh's
+placeholder for UVs without an image) is no texture (:mod:`.loader`).
 
 Scenes: ``make_mesh_env(path)`` with a mesh file runs every episode in it; with a folder, an
 episode's ``scene_id`` names its file under the folder (VLN-CE's ``mp3d/{scan}/{scan}.glb``;
@@ -20,7 +28,8 @@ Up axis: episodes are in Habitat's y-up frame, but habitat-sim loads a ``.glb`` 
 z-up by default (Matterport3D's are, and it turns them), while glTF and the house world's
 exports are y-up. ``up_axis="auto"`` (the default) reads the mesh as y-up and, when no floor
 lies under the first episode's start that way, as z-up turned to y-up; ``"y"``/``"z"`` force
-it.
+it (:func:`~himemvln.envs.mesh.axis.choose_up_axis`: the same detection as the benches and
+``himemvln render``, with a warning when the axis puts the agent on a wall).
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -56,6 +65,7 @@ from himemvln.core import (
 )
 from himemvln.envs.grid import GeodesicField, NavigableGrid, walk
 from himemvln.envs.habitat.labels import CategoryMapping
+from himemvln.envs.mesh.axis import choose_up_axis
 from himemvln.envs.mesh.floors import (
     FloorLayers,
     FloorSettings,
@@ -70,6 +80,8 @@ from himemvln.envs.recording import EpisodeRecorder
 from himemvln.errors import EnvError
 
 logger = logging.getLogger(__name__)
+
+SceneLighting = Literal["auto", "lambert", "textured", "flat"]
 
 
 @dataclass(frozen=True)
@@ -92,7 +104,7 @@ class MeshEnvConfig:
     max_slope_deg: float = 45.0
     grid_cell: float = 0.05
     up_axis: UpAxis | Literal["auto"] = "auto"
-    lighting: Lighting = "auto"
+    lighting: SceneLighting = "auto"
     category_mapping: CategoryMapping = "mpcat40"
     start_snap: float = 0.3  # a start this close to the navigable area is moved onto it
     render_threads: int = 0
@@ -103,6 +115,9 @@ class MeshEnvConfig:
             raise ValueError(f"max_decision_steps must be >= 1, got {self.max_decision_steps}")
         if self.forward_step <= 0:
             raise ValueError(f"forward_step must be positive, got {self.forward_step}")
+        if self.lighting not in get_args(SceneLighting):
+            raise ValueError(f"lighting must be one of {', '.join(get_args(SceneLighting))}, "
+                             f"got {self.lighting!r}")  # fmt: skip
 
     def camera(self) -> CameraConfig:
         return CameraConfig(self.rgb_size, self.depth_size, self.semantic, self.hfov_deg,
@@ -115,6 +130,31 @@ class MeshEnvConfig:
 
 
 NOTHING = ObjectLabel("nothing")  # id 0: no surface, or one no annotation covers
+
+
+def untextured(mesh: SurfaceMesh) -> SurfaceMesh:
+    """The mesh with its textures dropped (per-face colours only)."""
+    return SurfaceMesh(mesh.vertices, mesh.faces, mesh.face_colours, mesh.instance_ids,
+                       mesh.labels, name=mesh.name, normals=mesh.normals)  # fmt: skip
+
+
+def scene_renderer(mesh: SurfaceMesh, camera: CameraConfig, lighting: SceneLighting, *,
+                   where: str = "", caster: RayCaster | None = None) -> MeshRenderer:  # fmt: skip
+    """The renderer of a scene mesh under one of the scene lightings (see the module doc)."""
+    mode: Lighting
+    if lighting == "textured":
+        if not mesh.textured:
+            raise EnvError(f"{where or mesh.name}: lighting 'textured' but the mesh has no "
+                           "texture image (UVs without an image, or one colour): use "
+                           "env.lighting auto, lambert or flat")  # fmt: skip
+        mode = "flat"
+    elif lighting == "flat":
+        mesh, mode = untextured(mesh), "flat"
+    elif lighting == "lambert":
+        mode = "lambert"
+    else:
+        mode = "flat" if mesh.textured else "lambert"
+    return MeshRenderer(mesh, camera, lighting=mode, caster=caster)
 
 
 def with_semantics(mesh: SurfaceMesh, path: Path, mapping: CategoryMapping) -> SurfaceMesh:
@@ -151,11 +191,11 @@ class MeshScene:
             mesh = with_semantics(mesh, path, config.category_mapping)
         self.mesh = mesh
         self.caster = RayCaster(mesh.vertices, mesh.faces)
-        self.renderer = MeshRenderer(mesh, config.camera(), lighting=config.lighting,
-                                     caster=self.caster)  # fmt: skip
+        self.renderer = scene_renderer(mesh, config.camera(), config.lighting, where=path.name,
+                                       caster=self.caster)  # fmt: skip
         self._settings = config.floors()
         self._layers: FloorLayers | None = None
-        self._levels: dict[int, NavigableGrid] = {}
+        self._levels: dict[tuple[int, int], NavigableGrid] = {}
 
     @property
     def labels(self) -> dict[int, ObjectLabel]:
@@ -175,14 +215,32 @@ class MeshScene:
             return False
         return True
 
+    def largest_level_point(self) -> tuple[float, float, float]:
+        """A floor point of the largest step-connected level (a default view point)."""
+        layers = self.layers
+        if not len(layers.cells):
+            raise EnvError(f"{self.path.name}: no walkable floor found (is the up axis right? "
+                           "--up-axis / env.up_axis)")  # fmt: skip
+        counts = np.bincount(layers.component)
+        nodes = np.flatnonzero(layers.component == int(np.argmax(counts)))
+        node = int(nodes[len(nodes) // 2])
+        row, col = divmod(int(layers.cells[node]), layers.frame.shape[1])
+        x, z = layers.frame.to_world(row, col)
+        grid = self.level((x, float(layers.heights[node]), z))
+        near = grid.nearest_navigable((x, z)) or (x, z)
+        return (near[0], grid.floor_height(near), near[1])
+
     def level(self, position: tuple[float, float, float]) -> NavigableGrid:
         """The navigable grid of the level under ``position`` (cached per level)."""
         layers = self.layers
-        comp = int(layers.component[start_node(layers, position)])
-        grid = self._levels.get(comp)
+        node = start_node(layers, position)
+        # storeys of one component (joined by stairs) overlap: the grid keeps the floor nearest
+        # the start's height where they do, so it is cached per component and height band
+        key = (int(layers.component[node]), int(math.floor(layers.heights[node] / 0.5)))
+        grid = self._levels.get(key)
         if grid is None:
             grid = level_grid(layers, position, name=self.path.name)
-            self._levels[comp] = grid
+            self._levels[key] = grid
         return grid
 
     def close(self) -> None:
@@ -223,6 +281,7 @@ class MeshEnv:
         self._episode: Episode | None = None
         self._recorder: EpisodeRecorder | None = None
         self._obs: Observation | None = None
+        self.height_offset = 0.0  # the current episode's start above the floor under it
 
     def scene_path(self, scene_id: str) -> Path:
         return self.root if self.root.is_file() else resolve_scene_file(self.root, scene_id)
@@ -243,20 +302,22 @@ class MeshEnv:
         return scene
 
     def _load(self, path: Path, start: tuple[float, float, float] | None) -> MeshScene:
-        axis = self.config.up_axis
-        if axis != "auto":
-            return MeshScene(path, self.config, axis)
         raw = load_surface_mesh(path, up_axis="y")
-        first = MeshScene(path, self.config, "y", mesh=raw)
-        if start is None or first.has_floor(start):
-            return first
-        turned = MeshScene(path, self.config, "z", mesh=raw)
-        if turned.has_floor(start):
-            logger.info("%s: z-up (a floor lies under the start only that way)", path.name)
-            first.close()
-            return turned
-        turned.close()
-        return first  # neither fits: reset reports the start is off every floor
+        tried: dict[str, MeshScene] = {}
+
+        def read(axis: UpAxis) -> MeshScene:
+            if axis not in tried:
+                tried[axis] = MeshScene(path, self.config, axis, mesh=raw)
+            return tried[axis]
+
+        fits = None if start is None else (lambda axis: read(axis).has_floor(start))
+        choice = choose_up_axis(raw, self.config.up_axis, floor_under_start=fits,
+                                where=path.name)  # fmt: skip
+        scene = read(choice.axis)
+        for axis, other in tried.items():
+            if axis != choice.axis:
+                other.close()
+        return scene  # no floor under the start either way: reset reports it
 
     # -- NavEnv -----------------------------------------------------------------------------
 
@@ -272,6 +333,11 @@ class MeshEnv:
         x, z = self._start_on_grid(grid, episode, where)
         field, d0 = self._goal_field(grid, episode, where, x, z)
         self._scene, self._grid, self._field, self._episode = scene, grid, field, episode
+        # the episode's height convention: its start's height above the floor under it
+        self.height_offset = float(episode.start_position[1]) - grid.floor_height((x, z))
+        if abs(self.height_offset) > 0.01:
+            logger.info("%s: positions recorded %.3f m above the mesh floor (the start's "
+                        "height)", where, self.height_offset)  # fmt: skip
         self._heading = heading_from_quaternion(episode.start_rotation)
         self._recorder = EpisodeRecorder(episode.episode_id, self._position(x, z), d0,
                                          self._heading, self.max_decision_steps)  # fmt: skip
@@ -311,14 +377,15 @@ class MeshEnv:
         return near
 
     def _position(self, x: float, z: float) -> tuple[float, float, float]:
-        """A recorded position: on the floor of the current level."""
+        """A recorded position: the floor of the current level, plus the episode's offset."""
         assert self._grid is not None
-        return (x, self._grid.floor_height((x, z)), z)
+        return (x, self._grid.floor_height((x, z)) + self.height_offset, z)
 
     def _observe(self) -> Observation:
         assert self._scene is not None and self._recorder is not None and self._episode is not None
         pos = self._recorder.position
-        pano = self._scene.renderer.render(pos, self._heading)
+        floor = (pos[0], pos[1] - self.height_offset, pos[2])  # the camera stands on the mesh
+        pano = self._scene.renderer.render(floor, self._heading)
         return Observation(panorama=pano, instruction=self._episode.instruction.text,
                            pose=Pose(pos, self._heading), step=self._recorder.steps)  # fmt: skip
 
@@ -362,6 +429,14 @@ class MeshEnv:
         """The navigable grid of the current episode's level."""
         return self._grid
 
+    def is_navigable(self, point: tuple[float, ...]) -> bool:
+        """Whether the agent may stand at a world point ``(x, y, z)`` or ``(x, z)`` of the
+        current episode's level (the grid walks use; y is not checked)."""
+        if self._grid is None:
+            raise EnvError("MeshEnv.is_navigable before reset: call reset(episode) first")
+        x, z = (point[0], point[2]) if len(point) == 3 else (point[0], point[1])
+        return bool(self._grid.is_navigable((float(x), float(z))))
+
     def close(self) -> None:
         for scene in self._scenes.values():
             scene.close()
@@ -381,12 +456,16 @@ def make_mesh_env(
     allow_sliding: bool = True,
     up_axis: UpAxis | Literal["auto"] = "auto",
     agent_radius: float = 0.1,
+    lighting: SceneLighting = "auto",
+    render_threads: int = 0,
 ) -> MeshEnv:
     """The env ``himemvln eval --env mesh --scenes-dir PATH`` runs episodes in."""
     cfg = MeshEnvConfig(rgb_size=rgb_size, depth_size=depth_size, semantic=semantic,
                         max_decision_steps=max_decision_steps, allow_sliding=allow_sliding,
-                        up_axis=up_axis, agent_radius=agent_radius)  # fmt: skip
+                        up_axis=up_axis, agent_radius=agent_radius, lighting=lighting,
+                        render_threads=render_threads)  # fmt: skip
     return MeshEnv(scene_path_or_dir, cfg)
 
 
-__all__ = ["MeshEnv", "MeshEnvConfig", "MeshScene", "make_mesh_env", "resolve_scene_file"]
+__all__ = ["MeshEnv", "MeshEnvConfig", "MeshScene", "SceneLighting", "make_mesh_env",
+           "resolve_scene_file", "scene_renderer", "untextured"]  # fmt: skip

@@ -4,6 +4,11 @@ Everything trimesh reads: the scene graph is flattened (each node's transform ap
 each geometry's look is kept: a texture with its UVs and base colour factor (glTF PBR or OBJ
 materials), vertex colours (averaged per face), face colours, or a plain grey.
 
+A texture must be one: an image of one colour (trimesh fills in a 2 x 2 grey placeholder for a
+file with UVs but no image, e.g. a PLY with ``s, t`` columns) becomes that colour on the faces,
+so the mesh counts as untextured and automatic lighting shades its geometry (see
+:func:`is_constant_image`).
+
 Axes: the world is y-up (Habitat's frame, the R2R-CE coordinates', and glTF's). Some files
 are z-up: habitat-sim loads a ``.glb`` stage as z-up unless told otherwise (Matterport3D's
 Habitat ``.glb`` files are, and it turns them), as are the raw Matterport ``.obj``/``.ply`` and
@@ -83,23 +88,44 @@ def _factor_rgb(material: Any, textured: bool) -> np.ndarray:
     return np.ones(3, np.float32)
 
 
+def is_constant_image(image: np.ndarray, tolerance: int = 2) -> bool:
+    """Whether an RGB image is one colour (every channel within ``tolerance`` levels): a
+    placeholder, not a texture (it carries no structure a view could show)."""
+    flat = image.reshape(-1, image.shape[-1]).astype(np.int16)
+    return bool((flat.max(axis=0) - flat.min(axis=0) <= tolerance).all())
+
+
 class _Textures:
-    """Texture images shared between geometries (by identity), indexed in load order."""
+    """Texture images shared between geometries (by identity), indexed in load order;
+    one-colour images are not kept (``constant`` holds their colour instead)."""
 
     def __init__(self) -> None:
         self.images: list[np.ndarray] = []
         self._index: dict[int, int] = {}
+        self.constant: dict[int, np.ndarray] = {}  # image id -> its colour (0..1)
+        self.placeholders = 0
 
     def add(self, image: Any) -> int:
+        """The image's texture index; -1 when unreadable or of one colour (see ``colour``)."""
         key = id(image)
         if key in self._index:
             return self._index[key]
+        if key in self.constant:
+            return -1
         arr = _as_rgb_image(image)
         if arr is None:
+            return -1
+        if is_constant_image(arr):
+            self.constant[key] = arr.reshape(-1, 3).mean(axis=0).astype(np.float32) / 255.0
+            self.placeholders += 1
             return -1
         self._index[key] = len(self.images)
         self.images.append(arr)
         return self._index[key]
+
+    def colour(self, image: Any) -> np.ndarray | None:
+        """The colour of a one-colour image added before (None for any other)."""
+        return self.constant.get(id(image))
 
 
 def _geometry_look(geom: Any, textures: _Textures) -> tuple[np.ndarray, np.ndarray | None, int]:
@@ -116,6 +142,9 @@ def _geometry_look(geom: Any, textures: _Textures) -> tuple[np.ndarray, np.ndarr
             tex = textures.add(image)
         uvs = np.asarray(uv, np.float32) if tex >= 0 else None
         factor = _factor_rgb(material, tex >= 0)
+        constant = textures.colour(image) if image is not None else None
+        if constant is not None:  # a placeholder: its colour, times glTF's base colour factor
+            factor = _factor_rgb(material, True) * constant
         if uvs is not None:
             # trimesh flips glTF's V on load (v' = 1 - v, OpenGL convention); undo it so
             # row = v * height with row 0 at the image's top
@@ -196,9 +225,13 @@ def load_surface_mesh(path: str | Path, *, up_axis: UpAxis = "y") -> SurfaceMesh
         textures=tuple(textures.images),
         name=path.name,
     )
+    if textures.placeholders:
+        logger.warning("%s: %d one-colour texture image(s) (a placeholder where the file has "
+                       "UVs but no image) used as plain colours: the mesh renders untextured",
+                       path.name, textures.placeholders)  # fmt: skip
     logger.info("%s: %d faces, %d textures, %d labels", path.name, mesh.num_faces,
                 len(mesh.textures), len(labels))  # fmt: skip
     return mesh
 
 
-__all__ = ["MESH_SUFFIXES", "UpAxis", "load_surface_mesh", "z_up_to_y_up"]
+__all__ = ["MESH_SUFFIXES", "UpAxis", "is_constant_image", "load_surface_mesh", "z_up_to_y_up"]

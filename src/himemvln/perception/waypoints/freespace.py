@@ -9,7 +9,12 @@ an *obstacle* when its height lies between ``min_obstacle_height`` and ``max_obs
 
 so a direction is never called clear further than the floor was actually seen, and a low
 obstacle in front of a visible floor still counts. Pixels at the sensor's max range are seen
-free space, not obstacles; pixels with no reading (0) are ignored. The cameras never see the
+free space, not obstacles; pixels with no reading (0) are ignored, except below the horizon
+where the floor should have been hit short of the max range: there "no return" (0, or the max
+reading) is a *drop* (an open edge of a scan, a stairwell) and blocks the direction short of
+where the row below it meets the floor (a drop in the lowest row: short of that row's own
+floor point; a direction where every column's lowest row is a drop is blocked at 0: the
+edge is in the blind zone). Closed floors never show one. The cameras never see the
 floor within ~1.25 m (the lowest row looks 45 degrees down), so a low obstacle whose top is
 all they see there has its near edge estimated (:func:`_occluded_near`).
 """
@@ -39,6 +44,7 @@ class FreeSpaceConfig:
     flat_tolerance: float = 0.05  # metres of height difference that still count as flat
     occluded_fraction: float = 0.7  # 0: a hidden near edge may touch the agent; 1: ignore
     fine_bins: int = FINE_BINS
+    no_return_drops: bool = True  # no return below the horizon is a drop (False: ignored)
 
 
 @lru_cache(maxsize=8)
@@ -80,12 +86,26 @@ def free_range_profile(
     np.subtract(config.camera_height, h, out=h)
     near = valid & ~far
     obstacle = near & (((h > m) & (h < config.max_obstacle_height)) | (h < -m))
-    seen_free = valid & (far | ((h <= m) & (h >= -m)))  # |h| <= m
+    # z-depth at which each row meets the floor (inf at and above the horizon)
+    with np.errstate(divide="ignore"):
+        floor_z = np.where(v_over_f > 0, config.camera_height / v_over_f, np.inf)
+    drop = (~valid | far) & (floor_z < 0.99 * max_depth)[None, :, None]
+    if not config.no_return_drops:
+        drop[:] = False
+    seen_free = valid & ~drop & (far | ((h <= m) & (h >= -m)))  # |h| <= m
     # A column's min/max of z * inv_cos is its min/max of z times inv_cos (> 0): rounding is
     # monotonic, so the range image itself is never needed.
     nearest = np.min(z, axis=1, where=obstacle, initial=np.inf) * inv_cos[None, :]
     hidden = _occluded_near(obstacle, h, z, inv_cos, v_over_f, config)
-    obstacle_min = np.minimum(nearest, hidden).ravel()
+    obstacle_min = np.minimum(nearest, hidden)
+    if drop.any():
+        # the edge lies short of the floor point of the sampled row below the drop's (that row
+        # saw floor, or would have); a drop in the lowest row bounds it by that row's own
+        edge_z = np.append(floor_z[1:], floor_z[-1])
+        drop_z = np.min(np.broadcast_to(edge_z[None, :, None], drop.shape), axis=1,
+                        where=drop, initial=np.inf)  # fmt: skip
+        obstacle_min = np.minimum(obstacle_min, drop_z * inv_cos[None, :])
+    obstacle_min = obstacle_min.ravel()
     floor_max = (np.max(z, axis=1, where=seen_free, initial=-np.inf) * inv_cos[None, :]).ravel()
     flat_bins = bins.ravel()
     obs = np.full(config.fine_bins, np.inf)
@@ -93,6 +113,12 @@ def free_range_profile(
     seen = np.full(config.fine_bins, -np.inf)
     np.maximum.at(seen, flat_bins, floor_max)
     free = np.minimum(obs, np.where(np.isfinite(seen), seen, np.inf))
+    if drop.any():  # every column's lowest row a drop: the edge is in the blind zone
+        columns = np.zeros(config.fine_bins, np.int64)
+        np.add.at(columns, flat_bins, 1)
+        blind = np.zeros(config.fine_bins, np.int64)
+        np.add.at(blind, flat_bins, drop[:, -1, :].ravel().astype(np.int64))
+        free = np.where((columns > 0) & (blind == columns), 0.0, free)
     free = np.where(np.isfinite(free), free, 0.0)
     sampled = np.zeros(config.fine_bins, bool)
     sampled[flat_bins] = True

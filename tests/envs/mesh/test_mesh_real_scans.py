@@ -1,0 +1,219 @@
+"""What a real scan brings: UVs without an image, a z-up file, an open side, heights from a
+navmesh, two storeys; the render and top-down commands (issue #22)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from mesh_scenes import open_sided_room, two_storey_house, uv_room, write_glb
+from PIL import Image
+
+from himemvln.bench.render_mesh import measure
+from himemvln.cli.main import main
+from himemvln.core import Episode, Goal, Instruction, MoveTo, quaternion_from_heading
+from himemvln.envs.base import NavigabilityQuery
+from himemvln.envs.mesh import MeshEnv, MeshEnvConfig, floor_layers, load_surface_mesh
+from himemvln.envs.mesh.axis import choose_up_axis
+from himemvln.envs.mesh.env import MeshScene, scene_renderer
+from himemvln.envs.mesh.floors import start_node
+from himemvln.envs.raycast import CameraConfig
+from himemvln.errors import EnvError
+from himemvln.perception.waypoints.depth import DepthWaypointConfig, DepthWaypointPredictor
+from himemvln.perception.waypoints.freespace import FreeSpaceConfig
+
+CAMERA = CameraConfig(rgb_size=64, depth_size=64, semantic=False)
+TEXTURE = np.random.default_rng(0).integers(0, 256, (16, 16, 3)).astype(np.uint8)
+
+
+def _episode(start, goal, heading=0.0, scene_id="scene"):
+    return Episode("1", 1, scene_id, start, quaternion_from_heading(heading),
+                   (Goal(goal, 3.0),), Instruction("go"), 0.0)  # fmt: skip
+
+
+def _view_std(mesh, lighting):
+    with scene_renderer(mesh, CAMERA, lighting) as r:
+        pano = r.render((1.2, 0.0, 1.2), 0.7)
+    return float(pano.rgb.reshape(-1, 3).astype(np.float64).std(axis=0).mean())
+
+
+# -- textures that aren't --------------------------------------------------------------------
+
+
+def test_uvs_without_an_image_are_no_texture_and_render_with_structure(tmp_path):
+    path = tmp_path / "room.ply"
+    path.write_bytes(uv_room().export(file_type="ply"))
+    mesh = load_surface_mesh(path)
+    assert not mesh.textured  # trimesh's 2 x 2 grey placeholder is not a texture
+    with scene_renderer(mesh, CAMERA, "auto") as r:
+        assert r.lighting == "lambert"
+    assert _view_std(mesh, "auto") > 8.0  # walls, floor and table tell apart
+    assert _view_std(mesh, "flat") < 1.0  # what the placeholder gave: one flat grey
+    with pytest.raises(EnvError, match="no texture image"):
+        scene_renderer(mesh, CAMERA, "textured")
+
+
+def test_the_same_geometry_with_a_real_texture_renders_textured(tmp_path):
+    mesh = load_surface_mesh(write_glb([uv_room(TEXTURE)], tmp_path / "room.glb"))
+    assert mesh.textured and len(mesh.textures) == 1
+    with scene_renderer(mesh, CAMERA, "auto") as r:
+        assert r.lighting == "flat"
+        pano = r.render((1.2, 0.0, 1.2), 0.7)
+    colours = {tuple(c) for c in pano.rgb.reshape(-1, 3).tolist()}
+    assert len(colours) > 100  # the texture's random texels (times glTF's colour factor)
+    assert _view_std(mesh, "auto") > 20.0
+    assert _view_std(mesh, "flat") < 1.0  # flat: per-face colours, the texture dropped
+
+
+def test_env_lighting_is_checked():
+    with pytest.raises(ValueError, match="lighting must be one of"):
+        MeshEnvConfig(lighting="shiny")  # type: ignore[arg-type]
+
+
+# -- up axes ---------------------------------------------------------------------------------
+
+
+def _z_up(parts):
+    """The y-up parts as a z-up file stores them: (x, y, z) -> (x, -z, y)."""
+    out = []
+    for p in parts:
+        q = p.copy()
+        v = np.asarray(q.vertices)
+        q.vertices = np.stack([v[:, 0], -v[:, 2], v[:, 1]], axis=1)
+        out.append(q)
+    return out
+
+
+def test_a_z_up_scene_in_bench_render_mesh_is_detected(tmp_path):
+    parts = open_sided_room(backdrop=False)
+    zup = write_glb(_z_up(parts), tmp_path / "zup.glb")
+    auto = measure(zup, repeats=1)
+    forced = measure(zup, repeats=1, up_axis="z")
+    assert auto["up_axis"]["axis"] == "z" and auto["up_axis"]["plausible"]
+    assert auto["scene"]["navigable_m2"] == forced["scene"]["navigable_m2"]
+    yup = measure(write_glb(parts, tmp_path / "yup.glb"), repeats=1)
+    assert yup["scene"]["navigable_m2"] == auto["scene"]["navigable_m2"]
+    wrong = measure(zup, repeats=1, up_axis="y")  # the agent on a wall: flagged
+    assert not wrong["up_axis"]["plausible"]
+
+
+def test_the_env_reads_a_z_up_scene_from_its_start_and_warns_on_a_forced_wrong_axis(
+        tmp_path, caplog):  # fmt: skip
+    zup = write_glb(_z_up(open_sided_room(backdrop=False)), tmp_path / "zup.glb")
+    env = MeshEnv(zup, MeshEnvConfig(rgb_size=16, depth_size=16, semantic=False))
+    env.reset(_episode((1.0, 0.0, 1.0), (5.0, 0.0, 1.0)))
+    assert env.scene("scene").up_axis == "z"
+    env.close()
+    raw = load_surface_mesh(zup)
+    with caplog.at_level("WARNING"):
+        choice = choose_up_axis(raw, "y", where="zup.glb")
+    assert not choice.plausible and "probably a wall" in caplog.text
+
+
+# -- open edges ------------------------------------------------------------------------------
+
+
+LURE = (3.0, 7.0)  # beyond the open side: a route that heads out of the opening
+
+
+def _walk_towards_the_opening(env, predictor, starts, steps=8):
+    """Take, at each step, the candidate landing nearest LURE; (collisions per episode,
+    candidates off the navigable floor, candidates)."""
+    collisions, off, total = [], 0, 0
+    for sx, sz, heading in starts:
+        obs = env.reset(_episode((sx, 0.0, sz), (3.0, 0.0, 2.8), heading))
+        came = None
+        for _ in range(steps):
+            x, _, z = obs.pose.position
+            best, best_d = None, math.inf
+            for w in predictor.predict(obs.panorama, came_from=came):
+                a = obs.pose.heading + w.angle
+                p = (x - math.sin(a) * w.distance, z - math.cos(a) * w.distance)
+                total += 1
+                off += not env.is_navigable(p)
+                d = math.dist(p, LURE)
+                if d < best_d:
+                    best, best_d = w, d
+            if best is None:
+                break
+            obs = env.step(MoveTo(best.angle, best.distance)).observation
+            came = math.pi
+        collisions.append(env.trajectory().collisions)
+    return float(np.mean(collisions)), off, total
+
+
+def test_an_open_side_gets_no_candidate_beyond_the_edge_and_collisions_fall(tmp_path):
+    env = MeshEnv(write_glb(open_sided_room(), tmp_path / "open.glb"),
+                  MeshEnvConfig(rgb_size=16, semantic=False))  # fmt: skip
+    assert isinstance(env, NavigabilityQuery)
+    with pytest.raises(EnvError, match="before reset"):
+        env.is_navigable((1.0, 0.0, 1.0))
+    starts = [(1.0, 1.0, 0.0), (4.5, 2.8, 3.0)]
+    with_drops = _walk_towards_the_opening(env, DepthWaypointPredictor(), starts)
+    blind = DepthWaypointPredictor(DepthWaypointConfig(
+        free_space=FreeSpaceConfig(no_return_drops=False)))  # fmt: skip
+    without = _walk_towards_the_opening(env, blind, starts)
+    env.close()
+    assert with_drops[1] == 0 and with_drops[2] > 40  # no candidate off the floor
+    assert without[1] > 10  # before: candidates over the edge
+    assert with_drops[0] < 0.25 * without[0]  # and the agent no longer slides along it
+
+
+# -- heights ---------------------------------------------------------------------------------
+
+
+def test_positions_follow_the_episode_height_convention(tmp_path):
+    path = write_glb(open_sided_room(backdrop=False), tmp_path / "open.glb")
+    env = MeshEnv(path, MeshEnvConfig(rgb_size=16, depth_size=16, semantic=False))
+    obs_floor = env.reset(_episode((1.0, 0.0, 1.0), (5.0, 0.0, 1.0)))
+    obs_navmesh = env.reset(_episode((1.0, 0.18, 1.0), (5.0, 0.18, 1.0)))  # a navmesh's height
+    assert env.height_offset == pytest.approx(0.18, abs=1e-4)
+    # the camera stands on the mesh either way
+    assert np.array_equal(obs_floor.panorama.depth, obs_navmesh.panorama.depth)
+    env.step(MoveTo(-math.pi / 2, 1.0))
+    ys = [p[1] for p in env.trajectory().positions]
+    assert len(ys) == 5 and ys == pytest.approx([0.18] * 5, abs=1e-4)
+    env.close()
+
+
+# -- render and top-down commands ------------------------------------------------------------
+
+
+def test_render_and_topdown_commands_write_images_of_the_documented_size(tmp_path, capsys):
+    path = write_glb(open_sided_room(backdrop=False), tmp_path / "open.glb")
+    pano, top = tmp_path / "pano.png", tmp_path / "top.png"
+    args = ["render", "--scene", str(path), "--position", "2,0,2", "--heading", "90",
+            "--size", "32", "--out", str(pano), "--topdown", str(top), "--cell-px", "3"]
+    assert main(args) == 0
+    assert Image.open(pano).size == (12 * 32, 3 * 32)  # RGB, depth, semantics rows
+    grid = MeshScene(path, MeshEnvConfig()).level((2.0, 0.0, 2.0))
+    rows, cols = grid.navigable.shape
+    assert Image.open(top).size == (3 * cols, 3 * rows)
+    image = np.asarray(Image.open(top))
+    assert len({tuple(c) for c in image.reshape(-1, 3).tolist()}) >= 3  # floor, rim, no floor
+    assert "y-up" in capsys.readouterr().out
+    assert main(["render", "--scene", str(path)]) != 0  # nothing to write
+    assert "nothing to write" in capsys.readouterr().err
+
+
+# -- two storeys -----------------------------------------------------------------------------
+
+
+def test_two_storeys_joined_by_stairs(tmp_path):
+    top = 18 * 0.17
+    path = write_glb(two_storey_house(), tmp_path / "house.glb")
+    layers = floor_layers(load_surface_mesh(path))
+    ground = start_node(layers, (2.5, 0.0, 0.7))
+    balcony = start_node(layers, (2.5, top, 0.7))  # right above it
+    assert layers.heights[ground] == pytest.approx(0.0, abs=1e-3)
+    assert layers.heights[balcony] == pytest.approx(top, abs=1e-3)  # the start's floor
+    assert layers.component[ground] == layers.component[balcony]  # the stairs join them
+    scene = MeshScene(path, MeshEnvConfig(semantic=False))
+    for y in (0.0, top):  # the level grid under each start holds that start's floor
+        assert scene.level((2.5, y, 0.7)).floor_height((2.5, 0.7)) == pytest.approx(y, abs=1e-3)
+    env = MeshEnv(path, MeshEnvConfig(rgb_size=16, depth_size=16, semantic=False))
+    env.reset(_episode((2.0, 0.0, 2.2), (7.5, top, 2.0)))  # up the stairs to the wing
+    d0 = env.trajectory().geodesic_distances[0]
+    assert math.isfinite(d0) and d0 > math.dist((2.0, 2.2), (7.5, 2.0)) + 1.0  # via the flight
+    env.close()
