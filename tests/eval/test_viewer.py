@@ -7,6 +7,7 @@ import io
 import json
 import os
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +104,29 @@ def test_view_writes_a_self_contained_site(house_run: Path, tmp_path: Path) -> N
         assert data["graph"]["nodes"] and data["localizations"]
     for name in ("index.html", "viewer.js", "viewer.css"):
         assert (site / name).is_file()
+
+
+def test_an_errored_episode_is_listed_with_its_error(
+    house_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    from himemvln.datasets.r2r import load_episodes
+
+    run = tmp_path / "run"
+    shutil.copytree(house_run, run, ignore=shutil.ignore_patterns("viewer", "videos"))
+    third = load_episodes(mini_split["episodes"])[2]
+    error = {"type": "EnvError", "message": "the simulator crashed", "fatal": False,
+             "traceback_digest": "abc", "traceback": "Traceback: the simulator crashed"}
+    line = {"episode_id": third.episode_id, "status": "error", "error": error,
+            "walked": None, "seed": 1, "wall_s": 0.1, "log": {}}  # fmt: skip
+    with (run / "episodes.jsonl").open("a") as handle:
+        handle.write(json.dumps(line) + "\n")
+    site = tmp_path / "site"
+    assert main(["view", str(run), "--out", str(site)]) == 0
+    entries = {e["id"]: e for e in _js_data(site / "data" / "index.js")["episodes"]}
+    assert entries[third.episode_id]["ended"] == "error"
+    assert entries[third.episode_id]["error"] == "the simulator crashed"
+    data = _js_data(site / "data" / f"{entries[third.episode_id]['slug']}.js")
+    assert data["steps"] == [] and data["traceback"].startswith("Traceback")
 
 
 def test_view_of_a_folder_without_episodes_names_the_file(tmp_path: Path, capsys) -> None:
