@@ -126,3 +126,21 @@ def test_a_config_yaml_written_before_the_encoder_kinds_still_reads(tmp_path: Pa
     assert old.encoder == load_config(None, ["encoder.backend=onnxruntime"]).encoder
     assert old.behaviour_dict() == load_config(None, ["encoder.backend=onnxruntime"]) \
         .behaviour_dict()  # fmt: skip
+
+
+def test_the_waypoints_section_is_the_chosen_predictors_own_options() -> None:
+    depth = load_config(None, ["waypoints.back_weight=1"]).waypoints
+    assert depth.options() == {"max_candidates": 5, "back_weight": 1.0}  # unset: its default
+    cwp = load_config(None, ["waypoints.predictor=cwp", "waypoints.checkpoint=/w.pth"]).waypoints
+    assert cwp.options() == {"max_candidates": 5, "checkpoint": "/w.pth"}
+    with pytest.raises(ConfigError, match=r"--set waypoints.predictor=cwp: waypoints.checkpoint "
+                       r"is required here"):  # fmt: skip
+        load_config(None, ["waypoints.predictor=cwp"])
+    with pytest.raises(ConfigError, match=r"'waypoints.checkpoint' is not an option of "
+                       r"waypoints.predictor=depth"):  # fmt: skip
+        load_config(None, ["waypoints.checkpoint=/w.pth"])
+    # config.yaml before the kinds: every key, the other kind's null
+    old = EvalConfig.model_validate({"waypoints": {"predictor": "depth", "max_candidates": 5,
+                                     "checkpoint": None, "forward_bonus": None,
+                                     "back_weight": None}})  # fmt: skip
+    assert old.behaviour_dict() == EvalConfig().behaviour_dict()

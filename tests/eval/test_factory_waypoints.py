@@ -21,8 +21,8 @@ def test_max_candidates_can_be_set() -> None:
 # (setting, the predictor option it sets, that option's default, a value to set, one out of
 # range)
 DEPTH_SETTINGS = [
-    ("forward_bonus", "w_forward", 0.0, 0.75, -1),
-    ("back_weight", "w_back", 0.0, 1.0, 2),
+    ("forward_bonus", "forward_bonus", 0.0, 0.75, -1),
+    ("back_weight", "back_weight", 0.0, 1.0, 2),
 ]
 
 

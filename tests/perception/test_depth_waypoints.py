@@ -82,7 +82,7 @@ def test_forward_bonus_offers_keep_going_and_still_covers_the_sides() -> None:
     # spreads the other picks round the room.
     scene = wall_ahead(2.2)
     _, _, plain = _predict(scene, (0.0, 0.0))
-    _, _, ahead = _predict(scene, (0.0, 0.0), w_forward=0.75)
+    _, _, ahead = _predict(scene, (0.0, 0.0), forward_bonus=0.75)
     first_plain, first = (angle_difference(w[0].angle, 0.0) for w in (plain, ahead))
     assert first_plain > math.radians(60)
     assert first < first_plain
@@ -113,11 +113,11 @@ def _near(wps, direction: float, deg: float = 60.0) -> int:
 def test_after_a_move_one_candidate_goes_back_the_rest_cover_the_ways_on(came_from) -> None:
     # Open all round. With the way back worth nothing (the default), one pick keeps turning
     # round possible and the other four cover the other 240 degrees. Spread evenly (always at
-    # the start, or with w_back=1), the 120 degrees round the way back take 2 of the picks.
+    # the start, or with back_weight=1), the 120 degrees round the way back take 2 of the picks.
     scene = _open_room()
     _, _, wps = _predict(scene, (0.0, 0.0), came_from=came_from)
     _, _, start = _predict(scene, (0.0, 0.0))
-    _, _, even = _predict(scene, (0.0, 0.0), came_from=came_from, w_back=1.0)
+    _, _, even = _predict(scene, (0.0, 0.0), came_from=came_from, back_weight=1.0)
     assert len(wps) == len(start) == len(even) == 5
     assert _near(wps, came_from) == 1
     assert _near(start, came_from) >= 2 and _near(even, came_from) >= 2

@@ -161,9 +161,9 @@ def measure(
     env = HouseEnv(house_spec_provider(files.houses_dir), config)
     cfg: dict[str, Any] = {"agent_radius": config.agent_radius} if predictor_name == "depth" else {}
     if forward_bonus is not None:
-        cfg["w_forward"] = forward_bonus
+        cfg["forward_bonus"] = forward_bonus
     if back_weight is not None:
-        cfg["w_back"] = back_weight
+        cfg["back_weight"] = back_weight
     predictor = make_waypoint_predictor(predictor_name, **cfg)
     total = Tally()
     per_episode = []

@@ -12,7 +12,7 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import Annotated, Any, ClassVar, Literal, get_args
 
 import yaml
 from pydantic import (
@@ -55,33 +55,66 @@ class EnvSettings(_Section):
     habitat_server: str | None = None
 
 
-class WaypointSettings(_Section):
-    predictor: Literal["depth", "cwp"] = "depth"
-    max_candidates: int = Field(5, ge=1, le=12)
-    checkpoint: str | None = None  # CWP predictor weights
-    # depth predictor: the bonus of the directions ahead (None: its default, 0 = off); see
-    # DepthWaypointConfig.w_forward for what it buys and costs
-    forward_bonus: float | None = Field(None, ge=0.0)
-    # depth predictor: worth of covering the way back after a move, relative to the other
-    # directions (None: its default, 0; 1 spreads them evenly); see DepthWaypointConfig.w_back
-    back_weight: float | None = Field(None, ge=0.0, le=1.0)
+class _KindSection(_Section):
+    """One kind of a component (a discriminated union on ``_kind_key``): its options, named
+    as the component's constructor names them, so the factory passes them as they are; an
+    unset (None) option takes the component's own default."""
 
-
-class _EncoderSection(_Section):
-    """An encoder's options, named as its constructor names them: the factory passes them
-    as they are (``make_encoder(name, **options)``)."""
+    _kind_key: ClassVar[str]
+    _union_keys: ClassVar[frozenset[str]] = frozenset()  # every kind's keys (set below)
 
     @model_validator(mode="before")
     @classmethod
     def _drop_other_kinds_nulls(cls, data: Any) -> Any:
-        # config.yaml before the union listed every encoder key, the other kind's as null
+        # config.yaml before the union listed every key of the section, other kinds' as null
         if not isinstance(data, dict):
             return data
         return {k: v for k, v in data.items()
-                if k in cls.model_fields or k not in ENCODER_KEYS or v is not None}  # fmt: skip
+                if k in cls.model_fields or k not in cls._union_keys or v is not None}  # fmt: skip
 
     def options(self) -> dict[str, Any]:
-        return self.model_dump(exclude={"name"})
+        return self.model_dump(exclude={self._kind_key}, exclude_none=True)
+
+
+def _close_union(*kinds: type[_KindSection]) -> None:
+    keys = frozenset().union(*(k.model_fields for k in kinds))
+    for kind in kinds:
+        kind._union_keys = keys
+
+
+class _WaypointSection(_KindSection):
+    _kind_key = "predictor"
+
+
+class DepthWaypointSettings(_WaypointSection):
+    """``waypoints.predictor=depth`` (perception.waypoints.depth, DepthWaypointConfig)."""
+
+    predictor: Literal["depth"] = "depth"
+    max_candidates: int = Field(5, ge=1, le=12)
+    # the bonus of the directions ahead (None: the predictor's, 0 = off); see
+    # DepthWaypointConfig.forward_bonus for what it buys and costs
+    forward_bonus: float | None = Field(None, ge=0.0)
+    # worth of covering the way back after a move, relative to the other directions (None:
+    # the predictor's, 0; 1 spreads them evenly); see DepthWaypointConfig.back_weight
+    back_weight: float | None = Field(None, ge=0.0, le=1.0)
+
+
+class CwpWaypointSettings(_WaypointSection):
+    """``waypoints.predictor=cwp`` (perception.waypoints.cwp; the published weights)."""
+
+    predictor: Literal["cwp"]
+    max_candidates: int = Field(5, ge=1, le=12)
+    checkpoint: str  # the CWP predictor's weights
+
+
+_close_union(DepthWaypointSettings, CwpWaypointSettings)
+WaypointSettings = Annotated[
+    DepthWaypointSettings | CwpWaypointSettings, Field(discriminator="predictor")
+]
+
+
+class _EncoderSection(_KindSection):
+    _kind_key = "name"
 
 
 class EfficientNetSettings(_EncoderSection):
@@ -118,10 +151,12 @@ class OpenClipSettings(_EncoderSection):
     backend: Literal["torch"] = "torch"  # open_clip runs on torch only
 
 
+_close_union(EfficientNetSettings, OpenClipSettings)
 EncoderSettings = Annotated[EfficientNetSettings | OpenClipSettings, Field(discriminator="name")]
-ENCODER_KEYS = frozenset(EfficientNetSettings.model_fields) | frozenset(
-    OpenClipSettings.model_fields
-)
+# a union section without its kind key is the default kind's
+_DEFAULT_KINDS: dict[str, type[_KindSection]] = {
+    "waypoints": DepthWaypointSettings, "encoder": EfficientNetSettings,
+}  # fmt: skip
 
 
 class DescriberSettings(_Section):
@@ -225,7 +260,7 @@ RESUMABLE_GLOBALER_KEYS = ("schema_cache",)
 class EvalConfig(_Section):
     run: RunSettings = RunSettings()
     env: EnvSettings = EnvSettings()
-    waypoints: WaypointSettings = WaypointSettings()
+    waypoints: WaypointSettings = DepthWaypointSettings()
     encoder: EncoderSettings = EfficientNetSettings()
     describer: DescriberSettings = DescriberSettings()
     localer: LocalerSettings = LocalerSettings()
@@ -236,12 +271,17 @@ class EvalConfig(_Section):
 
     @model_validator(mode="before")
     @classmethod
-    def _default_encoder_kind(cls, data: Any) -> Any:
-        # options without encoder.name are the default encoder's
-        encoder = data.get("encoder") if isinstance(data, dict) else None
-        if isinstance(encoder, dict) and "name" not in encoder:
-            return {**data, "encoder": {"name": EfficientNetSettings().name, **encoder}}
-        return data
+    def _default_kinds(cls, data: Any) -> Any:
+        # options without their section's kind key are the default kind's
+        if not isinstance(data, dict):
+            return data
+        out = dict(data)
+        for section, kind in _DEFAULT_KINDS.items():
+            options = out.get(section)
+            if isinstance(options, dict) and kind._kind_key not in options:
+                key = kind._kind_key
+                out[section] = {key: kind.model_fields[key].default, **options}
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
@@ -258,9 +298,9 @@ class EvalConfig(_Section):
             data["run"].pop(key)
         for key in RESUMABLE_NAVIGATOR_KEYS:
             data["navigator"].pop(key)
-        data.pop("executor")
         for key in RESUMABLE_GLOBALER_KEYS:
             data["globaler"].pop(key)
+        data.pop("executor")
         return data
 
     def fingerprint(self) -> str:
@@ -306,8 +346,12 @@ def _source_of(loc: tuple[Any, ...], sources: Mapping[str, str]) -> str:
         source = sources.get(".".join(parts[:end]))
         if source is not None:
             return source
-    below = sorted({v for k, v in sources.items() if k.startswith(".".join(parts) + ".")})
-    return ", ".join(below) if below else "the defaults"
+    # a section's own error (a missing key): blame what set the keys under it, or beside it
+    for prefix in (".".join(parts) + ".", ".".join(parts[:-1]) + "."):
+        near = sorted({v for k, v in sources.items() if prefix != "." and k.startswith(prefix)})
+        if near:
+            return ", ".join(near)
+    return "the defaults"
 
 
 def _format_validation_error(exc: ValidationError, sources: Mapping[str, str]) -> str:
@@ -322,6 +366,8 @@ def _format_validation_error(exc: ValidationError, sources: Mapping[str, str]) -
             options = ", ".join(f"{section}.{k}" for k in model.model_fields)
             lines.append(f"  {origin}: {loc!r} is not an option of {section}.{key}={kind}; "
                          f"its options: {options}")  # fmt: skip
+        elif err["type"] == "missing":
+            lines.append(f"  {origin}: {loc} is required here: --set {loc}=...")
         elif err["type"] == "extra_forbidden":
             section = loc.rsplit(".", 1)[0] if "." in loc else ""
             valid = [k for k in VALID_KEYS if k.startswith(section + ".")] if section else None

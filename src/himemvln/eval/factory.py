@@ -137,23 +137,7 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
     from himemvln.memory import Globaler, GlobalerConfig, Localer, LocalerConfig
     from himemvln.perception import make_encoder, make_tagger, make_waypoint_predictor
 
-    wp = config.waypoints
-    predictor_cfg: dict[str, object] = {"max_candidates": wp.max_candidates}
-    if wp.predictor == "cwp":
-        if wp.checkpoint is None:
-            raise ConfigError("waypoints.predictor=cwp needs waypoints.checkpoint=PATH")
-        predictor_cfg["checkpoint"] = wp.checkpoint
-    for setting, option in (("forward_bonus", "w_forward"), ("back_weight", "w_back")):
-        value = getattr(wp, setting)
-        if value is None:
-            continue
-        if wp.predictor != "depth":
-            raise ConfigError(
-                f"waypoints.{setting} is an option of the depth predictor, not of "
-                f"waypoints.predictor={wp.predictor}; drop it"
-            )
-        predictor_cfg[option] = value
-    predictor = make_waypoint_predictor(wp.predictor, **predictor_cfg)
+    predictor = make_waypoint_predictor(config.waypoints.predictor, **config.waypoints.options())
 
     encoder = None
     if config.localer.enabled:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from himemvln import __version__
-from himemvln.eval.config import EfficientNetSettings, EvalConfig
+from himemvln.eval.config import CwpWaypointSettings, EfficientNetSettings, EvalConfig
 from himemvln.eval.dataset import EvalDataset
 
 HASH_CHUNK = 1 << 20
@@ -58,7 +58,7 @@ def data_files(config: EvalConfig, dataset: EvalDataset) -> dict[str, Path]:
         space = _feature_space_file(config)
         if space is not None:
             files["localer.feature_space"] = space
-    if config.waypoints.predictor == "cwp" and config.waypoints.checkpoint:
+    if isinstance(config.waypoints, CwpWaypointSettings):
         files["waypoints.checkpoint"] = Path(config.waypoints.checkpoint)
     if config.navigator.kind == "llm":
         for path in _package_files("himemvln.navigator", "prompts", "*.txt"):

@@ -23,7 +23,7 @@ from typing import Any
 
 from himemvln.core import Episode
 from himemvln.errors import ConfigError
-from himemvln.eval.config import EvalConfig, OpenClipSettings
+from himemvln.eval.config import CwpWaypointSettings, EvalConfig, OpenClipSettings
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.executors.endpoints import EndpointPool
 from himemvln.eval.llm_start import endpoints
@@ -81,7 +81,7 @@ def required_paths(config: EvalConfig, dataset: EvalDataset) -> list[str]:
         str(dataset.scenes_dir) if dataset.scenes_dir is not None else None,
         config.env.scenes_dir,
         config.env.scene_dataset_config,
-        config.waypoints.checkpoint,
+        config.waypoints.checkpoint if isinstance(config.waypoints, CwpWaypointSettings) else None,
         config.encoder.checkpoint if isinstance(config.encoder, OpenClipSettings) else None,
         config.localer.feature_space if config.localer.feature_space != "none" else None,
         *config.executor.required_paths,

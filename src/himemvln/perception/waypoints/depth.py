@@ -8,11 +8,11 @@ the continuation of a corridor) and longer moves. NMS with a wide angular window
 the K picks over distinct directions, because a navigator needs choices, not five variants of
 the same one: each pick is the direction whose neighbourhood (30 degrees either side) holds
 the most not-yet-covered open space, plus its heatmap score (and, optionally, a bonus for
-lying ahead: ``w_forward``).
+lying ahead: ``forward_bonus``).
 
 When the caller says where the agent came from (``came_from``; after a move the agent faces
 the way it moved, so the way back is behind it), the directions within ``back_deg`` of the
-way back are worth less to cover (``w_back``, 0 by default): gt routes never turn back after
+way back are worth less to cover (``back_weight``, 0 by default): gt routes never turn back after
 the start, yet spread evenly 1.7 of the 5 picks went there. The last pick goes back only if no
 other did (``keep_back``), so turning round stays possible. At the start the heading says
 nothing about the route (a third of the ``house-val`` routes begin behind the agent), so with
@@ -64,9 +64,9 @@ class DepthWaypointConfig:
     w_heat: float = 0.25  # weight of the heatmap score against the coverage gain
     min_separation_deg: float = 15.0  # no two candidates closer than this
     back_deg: float = 60.0  # directions within this of the way the agent came are "back"
-    w_back: float = 0.0  # worth of the way back (1: even): house-train ref. recall .850 -> .879
-    keep_back: bool = True  # with w_back < 1 the last pick still goes back when none did
-    w_forward: float = 0.0  # w*cos(angle)**power bonus ahead: ref. recall +4 pt, SR 33 -> 27 %
+    back_weight: float = 0.0  # worth of the way back (1: even): house-train ref. recall .850 -> .879
+    keep_back: bool = True  # with back_weight < 1 the last pick still goes back when none did
+    forward_bonus: float = 0.0  # w*cos(angle)**power bonus ahead: ref. recall +4 pt, SR 33 -> 27 %
     forward_power: float = 0.5
     max_candidates: int = MAX_CANDIDATES
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
@@ -103,7 +103,7 @@ class DepthWaypointPredictor:
         self.max_candidates = base.max_candidates
         self._angles = np.arange(NUM_ANGLES) * ANGLE_BIN
         # The same every step: the bonus of each heatmap direction for lying ahead.
-        self._ahead = base.w_forward * np.clip(np.cos(self._angles), 0.0, 1.0) ** base.forward_power
+        self._ahead = base.forward_bonus * np.clip(np.cos(self._angles), 0.0, 1.0) ** base.forward_power
 
     def free_space(self, panorama: Panorama) -> np.ndarray:
         """Free range per half-degree direction (CCW from the heading), metres."""
@@ -185,12 +185,12 @@ class DepthWaypointPredictor:
         window = (np.arange(NUM_ANGLES)[:, None] + cover[None, :]) % NUM_ANGLES  # [120, C]
         base = c.w_heat * heat_norm + self._ahead  # what a pick scores besides its coverage
         back = self._back(came_from)
-        worth = np.where(back, a.weights * c.w_back, a.weights)
+        worth = np.where(back, a.weights * c.back_weight, a.weights)
         picks: list[Waypoint] = []
         any_back = False
         for n in range(self.max_candidates):
             allowed, value = open_mask, worth
-            if c.keep_back and c.w_back < 1.0 and not any_back and n == self.max_candidates - 1:
+            if c.keep_back and c.back_weight < 1.0 and not any_back and n == self.max_candidates - 1:
                 if (open_mask & back).any():
                     # The way back, valued as if back were worth as much as the rest: at the
                     # reduced worth, the edge of the sector (whose window reaches out) won.
