@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -29,6 +30,7 @@ except ImportError:
         raise  # CI installs the dev extra, which has Ray: a missing Ray is a failure there
     pytest.skip("Ray is not installed: pip install -e '.[ray]'", allow_module_level=True)
 
+EXIT_INCOMPLETE = 3
 RAY = ["--executor", "ray", "--workers", "2", "--no-plots"]
 LATENCY_KEYS = ("latency_s", "latency_per_step_s")
 
@@ -89,12 +91,8 @@ def test_two_actors_give_the_summary_of_one_local_worker(
         assert ray_lines[line["episode_id"]]["positions"] == line["positions"]
 
 
-def test_an_actor_killed_mid_episode_is_replaced_and_its_episode_retried(
-    local_ray: None, local_run: Path, mini_split: dict[str, Path], tmp_path: Path
-) -> None:
-    killed: list[int] = []
-
-    def kill_one_busy_actor() -> None:
+def _kill_one_busy_actor(killed: list[int]) -> threading.Thread:
+    def kill() -> None:
         deadline = time.monotonic() + 300
         while not killed and time.monotonic() < deadline:
             busy = _busy_actor_pids()
@@ -103,8 +101,16 @@ def test_an_actor_killed_mid_episode_is_replaced_and_its_episode_retried(
                 killed.append(busy[0])
             time.sleep(0.05)
 
-    killer = threading.Thread(target=kill_one_busy_actor, daemon=True)
+    killer = threading.Thread(target=kill, daemon=True)
     killer.start()
+    return killer
+
+
+def test_an_actor_killed_mid_episode_is_replaced_and_its_episode_retried(
+    local_ray: None, local_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    killed: list[int] = []
+    killer = _kill_one_busy_actor(killed)
     out = tmp_path / "ray"
     assert main(eval_argv(mini_split, out, *RAY)) == 0
     killer.join(timeout=1)
@@ -112,6 +118,35 @@ def test_an_actor_killed_mid_episode_is_replaced_and_its_episode_retried(
     assert sorted(_state(out).finished) == ["0", "1", "2", "3"] and not _state(out).errored
     assert _deterministic(_summary(out)) == _deterministic(_summary(local_run))
     assert "its actor died" in (out / "run.log").read_text()
+
+
+def test_with_no_retries_left_the_killed_actors_episode_is_a_worker_died_error(
+    local_ray: None, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
+    killed: list[int] = []
+    killer = _kill_one_busy_actor(killed)
+    out = tmp_path / "ray"
+    argv = eval_argv(mini_split, out, *RAY, "--set", "executor.max_retries=0")
+    assert main(argv) == EXIT_INCOMPLETE
+    killer.join(timeout=1)
+    assert killed
+    state = _state(out)
+    assert state.errored and len(state.finished) + len(state.errored) == 4  # the rest ran on
+    for line in state.errored.values():
+        assert line["error"]["type"] == "WorkerDied" and "retried 0 times" in line["error"]["message"]
+    assert _summary(out)["episodes_errored"] == len(state.errored)
+
+
+def test_a_path_missing_on_a_node_stops_the_run_before_any_episode(
+    local_ray: None, mini_split: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    missing = tmp_path / "not-on-this-node"
+    argv = eval_argv(mini_split, tmp_path / "ray", *RAY, "--set",
+                     f"executor.required_paths=[{missing}]")  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"node {socket.gethostname()}: {missing} does not exist there" in err
+    assert not _state(tmp_path / "ray").finished
 
 
 def test_a_sigkilled_driver_resumes(
