@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
-from mesh_scenes import open_sided_room, two_storey_house, uv_room, write_glb
+from mesh_scenes import open_sided_room, stairs_scene, two_storey_house, uv_room, write_glb
 from PIL import Image
 
 from himemvln.bench.render_mesh import measure
 from himemvln.cli.main import main
-from himemvln.core import Episode, Goal, Instruction, MoveTo, quaternion_from_heading
+from himemvln.core import Episode, Goal, Instruction, MoveTo, Waypoint, quaternion_from_heading
 from himemvln.envs.base import NavigabilityQuery
 from himemvln.envs.mesh import MeshEnv, MeshEnvConfig, floor_layers, load_surface_mesh
 from himemvln.envs.mesh.axis import choose_up_axis
@@ -20,6 +20,7 @@ from himemvln.envs.mesh.env import MeshScene, scene_renderer
 from himemvln.envs.mesh.floors import start_node
 from himemvln.envs.raycast import CameraConfig
 from himemvln.errors import EnvError
+from himemvln.perception.describe import describe_candidates
 from himemvln.perception.waypoints.depth import DepthWaypointConfig, DepthWaypointPredictor
 from himemvln.perception.waypoints.freespace import FreeSpaceConfig
 
@@ -217,3 +218,21 @@ def test_two_storeys_joined_by_stairs(tmp_path):
     d0 = env.trajectory().geodesic_distances[0]
     assert math.isfinite(d0) and d0 > math.dist((2.0, 2.2), (7.5, 2.0)) + 1.0  # via the flight
     env.close()
+
+
+# -- descriptions without labels -------------------------------------------------------------
+
+
+def test_without_labels_candidates_are_described_by_geometry(tmp_path):
+    scene = MeshScene(write_glb(stairs_scene(), tmp_path / "stairs.glb"), MeshEnvConfig())
+    ahead, back = Waypoint(0.0, 1.5, 1.0), Waypoint(math.pi, 1.5, 1.0)
+    foot = scene.renderer.render((0.5, 0.0, 0.6), -math.pi / 2)  # facing the flight (+x)
+    assert set(foot.labels) == {0}  # no annotation files: only "nothing"
+    up, away = describe_candidates(foot, [ahead, back])
+    assert up.geometry[0] == "stairs up" and "stairs" not in " ".join(away.geometry)
+    assert up.text().startswith("[0] front 0°, 1.50 m: stairs up; open floor")
+    top = scene.renderer.render((5.8, 1.7, 0.6), math.pi / 2)  # at the top, facing down
+    assert describe_candidates(top, [ahead])[0].geometry[0] == "stairs or a step down"
+    edge = MeshScene(write_glb(open_sided_room(), tmp_path / "open.glb"), MeshEnvConfig())
+    pano = edge.renderer.render((3.0, 0.0, 3.2), math.pi)  # 0.8 m from the open side
+    assert describe_candidates(pano, [Waypoint(0.0, 0.5, 1.0)])[0].geometry[0] == "drop-off"

@@ -8,6 +8,11 @@ on, i.e. it rounds up: a waypoint 3 degrees to the left is shown through the vie
 repeated for every candidate at every step:
 
     [2] front-left 30°, 2.25 m: kitchen; fridge 3.1 m ahead, counter 2.4 m left
+
+A panorama that names nothing (a scan without annotation files) gets geometry instead
+(:mod:`.geometry`), where the tagger found neither objects nor a room:
+
+    [2] front-left 30°, 2.25 m: open floor 4.1 m; doorway-like opening 0.9 m wide 3.0 m ahead
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from himemvln.core import Panorama, Waypoint, direction_word, wrap_angle
+from himemvln.perception.describe.geometry import GeometryDescriber, has_labels
 from himemvln.perception.describe.taggers import Tagger, ViewTags, VisibleObject
 
 
@@ -35,6 +41,7 @@ class CandidateDescription:
     objects: tuple[VisibleObject, ...] = ()
     room: str | None = None
     score: float = 1.0
+    geometry: tuple[str, ...] = ()  # facts from depth, for scenes without labels
 
     @property
     def waypoint(self) -> Waypoint:
@@ -51,6 +58,8 @@ class CandidateDescription:
         objs = [_object_text(o) for o in self.objects[:max_objects]]
         if objs:
             parts.append(", ".join(objs))
+        if not parts:
+            parts.extend(self.geometry)
         return head + (": " + "; ".join(parts) if parts else "")
 
 
@@ -72,12 +81,18 @@ def describe_candidates(
 ) -> list[CandidateDescription]:
     """One description per waypoint, ids ``first_id, first_id + 1, ...`` in input order.
 
-    Without a tagger, descriptions carry geometry and the view image only.
+    Without a tagger, descriptions carry geometry and the view image only; a panorama without
+    labels gets geometry facts for the candidates the tagger found nothing at.
     """
     out = []
+    geometry = None if has_labels(panorama) else GeometryDescriber()
+    free = geometry.profile(panorama) if geometry is not None else None
     for i, wp in enumerate(waypoints):
         view = wp.view_index()
         tags = tagger.tag(panorama, view, wp) if tagger is not None else ViewTags()
+        facts: tuple[str, ...] = ()
+        if geometry is not None and not tags.objects and not tags.room:
+            facts = geometry.facts(panorama, wp, free)
         out.append(
             CandidateDescription(
                 id=first_id + i,
@@ -89,6 +104,7 @@ def describe_candidates(
                 objects=tags.objects,
                 room=tags.room,
                 score=wp.score,
+                geometry=facts,
             )
         )
     return out
