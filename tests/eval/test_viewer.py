@@ -81,6 +81,11 @@ def test_episodes_score_the_same_with_images_off(
     off_summary = json.loads((off / "summary.json").read_text())
     assert on["config_fingerprint"] == off_summary["config_fingerprint"]
     assert main(argv[:-2] + ["--set", "run.step_images=32"]) == 0  # resumes: nothing to run
+    # a run without images (switched off, or from before they were recorded) still views
+    assert main(["view", str(off)]) == 0
+    entry = _js_data(off / "viewer" / "data" / "index.js")["episodes"][0]
+    steps = _js_data(off / "viewer" / "data" / f"{entry['slug']}.js")["steps"]
+    assert steps and all(step["view_strip"] is None for step in steps)
 
 
 # -- the site -------------------------------------------------------------------------------------
