@@ -260,3 +260,14 @@ def test_eval_video_on_a_finished_run_adds_the_videos(
     assert main(eval_argv(mini_split, house_run, "--limit", "2", "--no-plots", "--video")) == 0
     for line in _lines(house_run):
         assert (house_run / "videos" / f"{line['episode_id']}.mp4").stat().st_size > 1000
+
+
+def test_eval_video_without_step_images_is_refused_before_running(
+    mini_split: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra")
+    out = tmp_path / "run"
+    argv = eval_argv(mini_split, out, "--limit", "1", "--video", "--set", "run.step_images=0")
+    assert main(argv) == 2
+    assert "--video needs the per-step images: run.step_images is 0" in capsys.readouterr().err
+    assert not (out / "episodes.jsonl").exists()

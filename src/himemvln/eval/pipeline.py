@@ -61,6 +61,8 @@ def evaluate(
     a failed start leaves nothing behind that would refuse the fixed command.
     """
     start = time.perf_counter()
+    if video:
+        _check_video(config)
     dataset = dataset or resolve_dataset(config.run, config.env.scenes_dir)
     _check_endpoints(config)
     config, negotiation = _negotiate(config)
@@ -131,6 +133,18 @@ def _executor(config: EvalConfig, dataset: EvalDataset) -> Executor | None:
     from himemvln.eval.executors.ray_actors import RayExecutor
 
     return RayExecutor(config, dataset)
+
+
+def _check_video(config: EvalConfig) -> None:
+    """--video fails before any episode runs, not after: the encoder and the images."""
+    from himemvln.eval.video import ffmpeg_module
+
+    ffmpeg_module()
+    if config.run.step_images == 0:
+        raise ConfigError(
+            "--video needs the per-step images: run.step_images is 0; leave it at its default "
+            "(64) or set it to the px per view you want"
+        )
 
 
 def _negotiate(config: EvalConfig) -> tuple[EvalConfig, Any]:
