@@ -13,7 +13,7 @@ from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.factory import resolve_dataset
-from himemvln.eval.plots import house_outline, plot_episode
+from himemvln.eval.plots import house_outline, image_outline, plot_episode
 from himemvln.eval.predictions import write_predictions
 from himemvln.eval.provenance import build_provenance
 from himemvln.eval.report import step_limit, write_report, write_vlnce_stats
@@ -160,6 +160,19 @@ def _negotiate(config: EvalConfig) -> tuple[EvalConfig, Any]:
     return with_negotiation(config, negotiation), negotiation
 
 
+def _mesh_map_env(config: EvalConfig, dataset: EvalDataset) -> Any:
+    """A MeshEnv that only loads scenes (their floor maps) for the plots of a mesh run."""
+    if config.env.kind != "mesh":
+        return None
+    from himemvln.envs.mesh import MeshEnv, MeshEnvConfig
+
+    where = config.env.scenes_dir or dataset.scenes_dir
+    if where is None or not Path(where).exists():
+        return None
+    cfg = MeshEnvConfig(rgb_size=16, depth_size=16, semantic=False, up_axis=config.env.up_axis)
+    return MeshEnv(where, cfg)
+
+
 def write_episode_plots(
     plot_dir: Path,
     lines: list[dict[str, Any]],
@@ -174,6 +187,7 @@ def write_episode_plots(
         from himemvln.envs.house.env import house_id_of, house_spec_provider
 
         provider = house_spec_provider(dataset.scenes_dir)
+    mesh_env = _mesh_map_env(config, dataset)
     for line in lines:
         eid = str(line["episode_id"])
         path = plot_dir / f"episode_{eid}.png"
@@ -186,5 +200,14 @@ def write_episode_plots(
                 outline = house_outline(provider(house_id_of(episode.scene_id)))
             except Exception as exc:  # noqa: BLE001 - a map without walls beats no map
                 log.warning("episode %s: no house outline (%s)", eid, exc)
+        if mesh_env is not None:
+            from himemvln.envs.mesh.topdown import episode_floor_map
+
+            try:
+                outline = image_outline(*episode_floor_map(mesh_env, episode))
+            except Exception as exc:  # noqa: BLE001 - a map without a floor beats no map
+                log.warning("episode %s: no floor map (%s)", eid, exc)
         metrics = report.per_episode[eid].as_dict() if eid in report.per_episode else None
         plot_episode(path, line, episode, dataset.gt.get(eid), outline, metrics)
+    if mesh_env is not None:
+        mesh_env.close()

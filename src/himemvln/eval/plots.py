@@ -95,6 +95,16 @@ def house_outline(spec: Any) -> OutlineDrawer:
     return draw
 
 
+def image_outline(image: Any, extent: tuple[float, float, float, float]) -> OutlineDrawer:
+    """A top-down image (e.g. a mesh scene's navigable floor, envs/mesh/topdown.py) as the
+    map's background; ``extent`` is imshow's (x_min, x_max, z_max, z_min)."""
+
+    def draw(ax: Any) -> None:
+        ax.imshow(image, extent=extent, origin="upper", interpolation="nearest", zorder=0)
+
+    return draw
+
+
 @dataclass(frozen=True)
 class MapFrame:
     """Where the floor plane lies in a saved map image: pixel = offset + scale * metres.

@@ -18,8 +18,10 @@ from himemvln.envs.mesh import MeshEnv, MeshEnvConfig, floor_layers, load_surfac
 from himemvln.envs.mesh.axis import choose_up_axis
 from himemvln.envs.mesh.env import MeshScene, scene_renderer
 from himemvln.envs.mesh.floors import start_node
+from himemvln.envs.mesh.topdown import episode_floor_map
 from himemvln.envs.raycast import CameraConfig
 from himemvln.errors import EnvError
+from himemvln.eval.plots import image_outline, plot_episode
 from himemvln.perception.describe import describe_candidates
 from himemvln.perception.waypoints.depth import DepthWaypointConfig, DepthWaypointPredictor
 from himemvln.perception.waypoints.freespace import FreeSpaceConfig
@@ -236,3 +238,23 @@ def test_without_labels_candidates_are_described_by_geometry(tmp_path):
     edge = MeshScene(write_glb(open_sided_room(), tmp_path / "open.glb"), MeshEnvConfig())
     pano = edge.renderer.render((3.0, 0.0, 3.2), math.pi)  # 0.8 m from the open side
     assert describe_candidates(pano, [Waypoint(0.0, 0.5, 1.0)])[0].geometry[0] == "drop-off"
+
+
+def test_eval_maps_of_a_mesh_scene_draw_its_floor(tmp_path):
+    path = write_glb(open_sided_room(backdrop=False), tmp_path / "open.glb")
+    env = MeshEnv(path, MeshEnvConfig(rgb_size=16, depth_size=16, semantic=False))
+    episode = _episode((1.0, 0.0, 1.0), (5.0, 0.0, 3.0))
+    env.reset(episode)
+    env.step(MoveTo(-math.pi / 2, 2.0))
+    rec = env.trajectory()
+    line = {"positions": [list(p) for p in rec.positions], "decision_indices": [0, 8]}
+    image, extent = episode_floor_map(env, episode)
+    assert image.shape[:2] == env.grid.navigable.shape and extent[0] < 0.0 < 6.0 < extent[1]
+    out = plot_episode(tmp_path / "map.png", line, episode, None, image_outline(image, extent))
+    pixels = np.asarray(Image.open(out).convert("RGB")).reshape(-1, 3)
+    floor = (pixels == image[env.grid.navigable][0]).all(axis=1)  # a navigable floor's colour
+    assert floor.mean() > 0.05
+    blank = plot_episode(tmp_path / "blank.png", line, episode, None, None)
+    assert (np.asarray(Image.open(blank).convert("RGB")).reshape(-1, 3)
+            == image[env.grid.navigable][0]).all(axis=1).mean() == 0.0  # fmt: skip
+    env.close()

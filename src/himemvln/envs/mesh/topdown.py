@@ -8,9 +8,15 @@ agent's disc cannot stand on (the rim by walls and ledges) grey, no floor dark.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from himemvln.core import Episode
 from himemvln.envs.grid import NavigableGrid
+
+if TYPE_CHECKING:
+    from himemvln.envs.mesh.env import MeshEnv
 
 NAVIGABLE_LOW = np.array([150, 190, 150], np.float32)  # lowest navigable floor
 NAVIGABLE_HIGH = np.array([225, 245, 215], np.float32)  # highest navigable floor
@@ -43,4 +49,13 @@ def floor_map(grid: NavigableGrid) -> tuple[np.ndarray, tuple[float, float, floa
     return image, extent
 
 
-__all__ = ["floor_map"]
+def episode_floor_map(env: MeshEnv, episode: Episode) -> tuple[np.ndarray,
+                                                                tuple[float, float, float, float]]:  # fmt: skip
+    """:func:`floor_map` of the level under an episode's start (its scene loaded by ``env``,
+    the up axis told as in ``reset``)."""
+    start = tuple(float(v) for v in episode.start_position)
+    scene = env.scene(episode.scene_id, start)  # type: ignore[arg-type]
+    return floor_map(scene.level(start))  # type: ignore[arg-type]
+
+
+__all__ = ["episode_floor_map", "floor_map"]
