@@ -226,8 +226,9 @@ def test_compare_fits_80_columns(
 ) -> None:
     monkeypatch.setenv("COLUMNS", "80")
     capsys.readouterr()
-    assert main(["compare", str(house_run), str(house_run), "--unpaired"]) == 0
+    assert main(["compare", str(house_run), str(house_run)]) == 0  # with the paired table
     out = capsys.readouterr().out
+    assert "paired differences" in out
     assert "…" not in out
     assert max(len(line) for line in out.splitlines()) <= 80
     metrics = json.loads((house_run / "summary.json").read_text())["metrics"]["vlnce"]

@@ -29,14 +29,15 @@ def register(subparsers: Any) -> None:
 
 
 def _paired_table(comparison: Any) -> Any:
+    from rich import box
     from rich.table import Table
 
     from himemvln.eval.paired import PAIRED_HEADERS, paired_cells
 
     table = Table(title=f"paired differences against {comparison.paired[0].base} "
-                  "(95 % bootstrap interval; * excludes 0)")  # fmt: skip
-    for col in PAIRED_HEADERS:
-        table.add_column(col, justify="left" if col == "run" else "right")
+                  "(95 % bootstrap interval; * excludes 0)", box=box.SIMPLE_HEAD)  # fmt: skip
+    for col in PAIRED_HEADERS:  # at 80 columns the cells wrap; nothing is cut to '…'
+        table.add_column(col, justify="left" if col == "run" else "right", overflow="fold")
     for row in comparison.paired:
         table.add_row(*paired_cells(row))
     return table
