@@ -198,3 +198,14 @@ def test_a_dead_endpoint_moves_its_workers_to_the_other(
     assert len(dying.chat_requests()) == 4
     summary = _summary(out)
     assert summary["complete"] and summary["episodes_errored"] == 0
+
+
+def test_without_ray_installed_the_run_stops_naming_the_extra(
+    mini_split: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if the extra were not installed
+    out = tmp_path / "ray"
+    assert main(eval_argv(mini_split, out, *RAY)) == 2
+    assert "pip install -e '.[ray]'" in capsys.readouterr().err
+    assert not out.exists()  # refused before the run folder is touched

@@ -14,6 +14,7 @@ re-pinned. A killed driver leaves nothing half-written: the rerun resumes from e
 from __future__ import annotations
 
 import collections
+import importlib.util
 import logging
 import socket
 from collections.abc import Iterator
@@ -105,6 +106,8 @@ class RayExecutor:
         self.config = config
         self.dataset = dataset
         self.worker_body = worker_body  # bench executor's stand-in replaces it
+        if importlib.util.find_spec("ray") is None:  # before the run folder is touched
+            raise ConfigError(INSTALL_HINT)
         self.node_counts: collections.Counter[str] = collections.Counter()
         self.retried: collections.Counter[str] = collections.Counter()
         urls = endpoints(config.navigator) if config.navigator.kind == "llm" else []
