@@ -8,6 +8,9 @@ import json
 import os
 import re
 import shutil
+import subprocess
+import sys
+import urllib.request
 from pathlib import Path
 from typing import Any
 
@@ -132,6 +135,31 @@ def test_an_errored_episode_is_listed_with_its_error(
     assert entries[third.episode_id]["error"] == "the simulator crashed"
     data = _js_data(site / "data" / f"{entries[third.episode_id]['slug']}.js")
     assert data["steps"] == [] and data["traceback"].startswith("Traceback")
+
+
+def test_view_serve_serves_the_site_on_loopback(house_run: Path, tmp_path: Path) -> None:
+    site = tmp_path / "site"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "himemvln.cli.main", "view", str(house_run), "--out", str(site),
+         "--serve", "--port", "0"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        url = None
+        for text in proc.stdout:
+            m = re.search(r"at (http://127\.0\.0\.1:\d+/)", text)
+            if m:
+                url = m.group(1)
+                break
+        assert url, proc.stderr.read() if proc.stderr else "no serving line"
+        with urllib.request.urlopen(url + "index.html", timeout=30) as reply:
+            assert b'<script src="data/index.js">' in reply.read()
+        with urllib.request.urlopen(url + "data/index.js", timeout=30) as reply:
+            assert reply.read().startswith(b"HIMEM.index(")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
 
 
 def test_view_of_a_folder_without_episodes_names_the_file(tmp_path: Path, capsys) -> None:

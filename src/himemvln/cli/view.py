@@ -24,7 +24,8 @@ def register(subparsers: Any) -> None:
                    help="also one MP4 per episode (needs the 'video' extra)")  # fmt: skip
     p.add_argument("--serve", action="store_true",
                    help="serve the site on http://127.0.0.1:PORT until Ctrl-C")  # fmt: skip
-    p.add_argument("--port", type=int, default=8765, help="port for --serve (default 8765)")
+    p.add_argument("--port", type=int, default=8765,
+                   help="port for --serve (default 8765; 0 picks a free one)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -46,5 +47,6 @@ def serve(folder: Path, port: int) -> None:
 
     handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(folder))
     with http.server.ThreadingHTTPServer(("127.0.0.1", port), handler) as server:
-        print(f"serving {folder} at http://127.0.0.1:{port}/ (Ctrl-C stops)")
+        bound = server.server_address[1]
+        print(f"serving {folder} at http://127.0.0.1:{bound}/ (Ctrl-C stops)", flush=True)
         server.serve_forever()
