@@ -144,3 +144,13 @@ def test_the_waypoints_section_is_the_chosen_predictors_own_options() -> None:
                                      "checkpoint": None, "forward_bonus": None,
                                      "back_weight": None}})  # fmt: skip
     assert old.behaviour_dict() == EvalConfig().behaviour_dict()
+
+
+def test_a_missing_data_file_is_a_config_error_naming_its_key(tmp_path: Path) -> None:
+    from himemvln.eval.factory import resolve_dataset
+    from himemvln.eval.provenance import build_provenance
+
+    config = load_config(None, ["waypoints.predictor=cwp",
+                                f"waypoints.checkpoint={tmp_path / 'cwp.pth'}"])  # fmt: skip
+    with pytest.raises(ConfigError, match=r"waypoints.checkpoint: .*cwp.pth not found"):
+        build_provenance(config, resolve_dataset(config.run))

@@ -139,14 +139,14 @@ def test_a_folder_resumed_with_another_feature_space_file_is_refused(
 def test_workers_report_a_start_up_error_as_one_worker_does(
     mini_split: dict[str, Path], tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
-    # cwp without a checkpoint is refused when the agent is built, i.e. inside the workers
-    bad = ["--limit", "2", "--set", "waypoints.predictor=cwp"]
+    # a VLM tagger without an LLM navigator is refused when the agent is built, in the workers
+    bad = ["--limit", "2", "--set", "describer.tagger=vlm"]
     assert main(eval_argv(mini_split, tmp_path / "w1", *bad)) == 2
     one = capfd.readouterr().err.strip().splitlines()
     assert main(eval_argv(mini_split, tmp_path / "w2", *bad, "--workers", "2")) == 2
     two = capfd.readouterr().err.strip().splitlines()
     assert one == two and len(one) == 1 and one[0].startswith("error: ")
-    assert "waypoints.checkpoint" in one[0]
+    assert "describer.tagger=vlm needs navigator.kind=llm" in one[0]
 
 
 def test_a_missing_shipped_data_file_is_an_error_naming_the_file_and_the_fix(

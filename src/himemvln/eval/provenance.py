@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from himemvln import __version__
+from himemvln.errors import ConfigError
 from himemvln.eval.config import CwpWaypointSettings, EfficientNetSettings, EvalConfig
 from himemvln.eval.dataset import EvalDataset
 
@@ -110,6 +111,8 @@ def build_provenance(
     """``{"himemvln": version, "files": {role: {"path", "sha256"}}, "llm_model_id"}``."""
     files = {}
     for role, path in sorted(data_files(config, dataset).items()):
+        if not Path(path).is_file():
+            raise ConfigError(f"{role}: {path} not found (the run reads it): fix the path")
         files[role] = {"path": str(path), "sha256": file_hash(path)}
     return {"himemvln": __version__, "files": files, "llm_model_id": llm_model_id}
 
