@@ -54,6 +54,7 @@ from himemvln.perception import (
     WaypointPredictor,
     describe_candidates,
 )
+from himemvln.perception.waypoints.base import FloorQuery, on_floor
 
 StopProtocol = Literal["navigator", "fixed"]
 
@@ -73,6 +74,9 @@ class AgentConfig:
     max_objects_per_candidate: int = 4
     # With no candidate at all (a dead end) the agent turns around instead of stopping.
     dead_end_turn: float = math.pi
+    # drop candidates whose landing point the environment's is_navigable rejects (where the
+    # runner hands one over: set_navigability); off by default, it changes house candidates
+    navigable_candidates: bool = False
 
 
 @dataclass
@@ -112,6 +116,12 @@ class HiMemVLNAgent:
         self.navigator = navigator
         self.config = config or AgentConfig()
         self._state = _EpisodeState()
+        self._navigable: FloorQuery | None = None
+
+    def set_navigability(self, query: FloorQuery | None) -> None:
+        """The environment's floor test (``NavigabilityQuery.is_navigable``), used when
+        ``config.navigable_candidates``; None: none (a robot)."""
+        self._navigable = query
 
     # -- episode ----------------------------------------------------------------------------------
     def reset(self, episode: Episode, *, seed: int = 0) -> None:
@@ -138,6 +148,8 @@ class HiMemVLNAgent:
         pano = observation.panorama
         t0 = time.perf_counter()
         waypoints = self.waypoints.predict(pano, came_from=state.came_from)
+        if self.config.navigable_candidates and self._navigable is not None:
+            waypoints = on_floor(waypoints, observation.pose, self._navigable)
         timings["waypoints_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()

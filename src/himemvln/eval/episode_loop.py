@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 from himemvln.agent.records import EpisodeLog
 from himemvln.core import Action, Episode, MoveTo, Observation, StepResult, Stop, TrajectoryRecord
-from himemvln.envs.base import NavEnv
+from himemvln.envs.base import NavEnv, NavigabilityQuery
 
 
 class EpisodeAgent(Protocol):
@@ -97,6 +97,8 @@ def run_episode(
         observation = env.reset(episode, seed=seed)
         reset_done = True
         agent.reset(episode, seed=seed)
+        if hasattr(agent, "set_navigability"):  # the env's floor test, where it has one
+            agent.set_navigability(env.is_navigable if isinstance(env, NavigabilityQuery) else None)
         while True:
             if observer is not None:
                 observer.record(observation)

@@ -189,6 +189,7 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
             stop_protocol=config.agent.stop_protocol,
             fixed_steps=config.agent.fixed_steps,
             max_decision_steps=config.env.max_decision_steps,
+            navigable_candidates=config.agent.navigable_candidates,
         ),
     )
 

@@ -258,3 +258,36 @@ def test_eval_maps_of_a_mesh_scene_draw_its_floor(tmp_path):
     assert (np.asarray(Image.open(blank).convert("RGB")).reshape(-1, 3)
             == image[env.grid.navigable][0]).all(axis=1).mean() == 0.0  # fmt: skip
     env.close()
+
+
+def test_with_navigable_only_the_agent_keeps_candidates_on_the_floor(tmp_path):
+    """waypoints.navigable_only: the runner hands the env's is_navigable to the agent, which
+    drops candidates landing off the floor (here: the predictor blind to drops, so some do)."""
+    from himemvln.agent import AgentConfig, HiMemVLNAgent
+    from himemvln.eval.episode_loop import run_episode
+    from himemvln.navigator import make_navigator
+
+    env = MeshEnv(write_glb(open_sided_room(), tmp_path / "open.glb"),
+                  MeshEnvConfig(rgb_size=16, semantic=False, max_decision_steps=6))  # fmt: skip
+    blind = DepthWaypointPredictor(DepthWaypointConfig(
+        free_space=FreeSpaceConfig(no_return_drops=False)))  # fmt: skip
+    episode = _episode((3.0, 0.0, 2.6), (3.0, 0.0, 3.5), heading=math.pi)  # facing the edge
+    off_floor = {}
+    for on in (False, True):
+        agent = HiMemVLNAgent(blind, None, None, None, None, make_navigator("heuristic"),
+                              AgentConfig(navigable_candidates=on, max_decision_steps=6))  # fmt: skip
+        outcome = run_episode(env, agent, episode, seed=0)
+        assert outcome.error is None
+        env.reset(episode)  # the floor test of the episode's level
+        off_floor[on] = sum(
+            not env.is_navigable(_landing(step.pose, c.angle, c.distance))
+            for step in outcome.log.steps for c in step.candidates
+        )  # fmt: skip
+    env.close()
+    assert off_floor[False] > 0 and off_floor[True] == 0
+
+
+def _landing(pose, angle, distance):
+    x, y, z = pose.position
+    a = pose.heading + angle
+    return (x - math.sin(a) * distance, y, z - math.cos(a) * distance)

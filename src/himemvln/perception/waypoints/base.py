@@ -9,11 +9,12 @@ candidates are interchangeable downstream.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from himemvln.core import Panorama, Waypoint
+from himemvln.core import Panorama, Pose, Waypoint, forward_vector
 
 NUM_ANGLES = 120  # 3 degrees per bin
 NUM_DISTANCES = 12  # 0.25 m .. 3.0 m
@@ -37,3 +38,18 @@ class WaypointPredictor(Protocol):
         (the episode start) or it is unknown. A predictor may use it or ignore it.
         """
         ...
+
+
+FloorQuery = Callable[[tuple[float, float, float]], bool]  # an env's is_navigable(point)
+
+
+def on_floor(waypoints: Sequence[Waypoint], pose: Pose, navigable: FloorQuery) -> list[Waypoint]:
+    """The waypoints whose landing point (``distance`` along ``pose.heading + angle``) the
+    environment says the agent may stand on."""
+    x, y, z = pose.position
+    kept = []
+    for w in waypoints:
+        dx, dz = forward_vector(pose.heading + w.angle)
+        if navigable((x + dx * w.distance, y, z + dz * w.distance)):
+            kept.append(w)
+    return kept
