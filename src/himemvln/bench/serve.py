@@ -33,9 +33,12 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from himemvln.agent.records import AgentStep, EpisodeLog
 
 TARGET_MS = 30.0
 FORMS = ("npz-uint16", "npz-uint16-zip", "npz-float32-semantic", "images")
@@ -110,42 +113,55 @@ class StubAgent:
     """Decides instantly (the first of 5 fixed candidates), with a realistic record."""
 
     def __init__(self) -> None:
-        self._steps: list[dict[str, Any]] = []
+        self._steps: list[AgentStep] = []
 
     def start(self, episode_id: str, instruction: str, *, seed: int = 0) -> None:
         self._steps = []
 
     def act(self, observation: Any) -> Any:
-        from himemvln.core import MoveTo
+        from himemvln.agent.records import AgentStep, CandidateRecord
+        from himemvln.core import MoveTo, Pose
+        from himemvln.memory.localer import Localization
+        from himemvln.navigator.base import Decision, Reasoning, StepRecord
 
-        cands = [
-            {"id": i, "angle": round(i * 1.2, 4), "distance": 1.5 + 0.25 * i,
-             "text": f"[{i}] front-left {30 * i}°, {1.5 + 0.25 * i:.2f} m: kitchen; fridge 2.1 m "
-             "ahead, counter 2.4 m left, stove 3.0 m right", "novelty": 0.8, "priority": 0.7,
-             "points_back": False}
+        cands = tuple(
+            CandidateRecord(
+                i, round(i * 1.2, 4), 1.5 + 0.25 * i,
+                f"[{i}] front-left {30 * i}°, {1.5 + 0.25 * i:.2f} m: kitchen; fridge 2.1 m "
+                "ahead, counter 2.4 m left, stove 3.0 m right", 0.8, 0.7, False,
+            )
             for i in range(5)
-        ]  # fmt: skip
-        self._steps.append({
-            "step": len(self._steps), "candidates": cands,
-            "localization": {"step": len(self._steps), "node": 0, "is_revisit": False,
-                             "similarity": 0.4, "best_node": None, "threshold": 0.85,
-                             "visit_count": 1, "num_nodes": 1},
-            "localer_text": "Visual memory: 1 places explored. " * 8,
-            "globaler_text": "Review of the route so far: " * 8,
-            "decision": {"decision": 0, "reasoning": {"subgoals": ["go to the kitchen"] * 3,
-                         "current_subgoal": 0, "progress": 0.2, "thought": "the fridge " * 20},
-                         "record": {"parse_status": "ok", "llm_calls": 1}},
-            "timings": {"waypoints_s": 0.0, "navigator_s": 0.0},
-        })  # fmt: skip
-        return MoveTo(cands[0]["angle"], cands[0]["distance"])
+        )  # fmt: skip
+        step = len(self._steps)
+        action = MoveTo(cands[0].angle, cands[0].distance)
+        self._steps.append(AgentStep(
+            step=step, pose=Pose((0.0, 0.0, 0.0), 0.0), candidates=cands,
+            localization=Localization(step, 0, False, 0.4, None, 0.85, 1, 1),
+            localer_text="Visual memory: 1 places explored. " * 8,
+            globaler_text="Review of the route so far: " * 8,
+            decision=Decision(0, Reasoning(("go to the kitchen",) * 3, 0, 0.2, "the fridge " * 20),
+                              StepRecord(parse_status="ok", llm_calls=1)),
+            action=action, timings={"waypoints_s": 0.0, "navigator_s": 0.0},
+        ))  # fmt: skip
+        return action
 
     def report_executed(self, turned: float, travelled: float) -> None:
         pass
 
-    def episode_log(self) -> dict[str, Any]:
-        return {"steps": self._steps, "counters": {}, "localer": {"revisits": 0},
-                "globaler": {"schema": {"final_target": "fridge"}, "came_from": None,
-                             "origin": {"direction": "back", "distance": 1.0}, "moves": 1}}  # fmt: skip
+    def episode_log(self) -> EpisodeLog:
+        from himemvln.agent.records import (
+            EpisodeCounters,
+            EpisodeLog,
+            GlobalerState,
+            LocalerState,
+            Origin,
+        )
+
+        return EpisodeLog(
+            "", "", tuple(self._steps), EpisodeCounters(), None,
+            LocalerState(True, 0, {"nodes": []}, ()),
+            GlobalerState(True, {"final_target": "fridge"}, None, Origin("back", 1.0, 0.0), (), 1),
+        )  # fmt: skip
 
 
 # -- measurements ---------------------------------------------------------------------------------
@@ -182,7 +198,7 @@ def measure_reply(repeats: int) -> dict[str, float]:
     log = agent.episode_log()
 
     def reply() -> None:
-        r = build_step_response("0" * 32, 0, MoveTo(0.5, 1.5), log["steps"][-1], log,
+        r = build_step_response("0" * 32, 0, MoveTo(0.5, 1.5), log.steps[-1], log,
                                 semantics=False, end_reason=None)  # fmt: skip
         r.model_dump_json()
 

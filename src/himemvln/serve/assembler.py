@@ -39,11 +39,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from himemvln.core import HFOV_DEG, MAX_DEPTH, NUM_VIEWS, VIEW_SPACING, Panorama, wrap_angle
+from himemvln.core import (
+    DEPTH_SIZE,
+    HFOV_DEG,
+    MAX_DEPTH,
+    NUM_VIEWS,
+    RGB_SIZE,
+    VIEW_SPACING,
+    Panorama,
+    wrap_angle,
+)
 from himemvln.errors import HiMemVLNError
 
 D435I_COLOR_HFOV_DEG = 69.4
-D435I_DEPTH_HFOV_DEG = 87.0
 
 
 class MissingViewsError(HiMemVLNError, RuntimeError):
@@ -121,8 +129,8 @@ class PanoramaAssembler:
         depth_hfov_deg: float = D435I_COLOR_HFOV_DEG,
         rgb_intrinsics: Intrinsics | None = None,
         depth_intrinsics: Intrinsics | None = None,
-        rgb_size: int = 224,
-        depth_size: int = 256,
+        rgb_size: int = RGB_SIZE,
+        depth_size: int = DEPTH_SIZE,
         min_coverage: float = 0.9,
         max_gap_deg: float = 6.0,
         max_depth: float = MAX_DEPTH,

@@ -23,12 +23,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import json
 import logging
 import math
-import os
 import threading
 import time
 import uuid
@@ -37,12 +35,11 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Protocol
 
 from himemvln.core import (
     FORWARD_STEP,
+    MAX_DECISION_STEPS,
     Action,
     MoveTo,
     Observation,
@@ -52,6 +49,7 @@ from himemvln.core import (
     direction_word,
 )
 from himemvln.errors import HiMemVLNError
+from himemvln.eval.results import append_durably
 from himemvln.serve.models import (
     ActionModel,
     CandidateModel,
@@ -71,6 +69,10 @@ from himemvln.serve.models import (
     StepTimings,
 )
 
+if TYPE_CHECKING:
+    from himemvln.agent.records import AgentStep, EpisodeLog
+    from himemvln.memory.localer import Localization
+
 log = logging.getLogger(__name__)
 
 
@@ -83,7 +85,7 @@ class ServedAgent(Protocol):
 
     def report_executed(self, turned: float, travelled: float) -> None: ...
 
-    def episode_log(self) -> Any: ...  # a dict, or a typed log with to_json()
+    def episode_log(self) -> EpisodeLog: ...
 
 
 AgentFactory = Callable[[], ServedAgent]
@@ -153,18 +155,8 @@ class AgentFailed(SessionError):
 
 
 # -- the log ------------------------------------------------------------------------------------
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
-
-
-class EpisodeLog:
-    """An append-only JSONL file; each line is flushed and fsynced before ``append`` returns."""
+class EventLog:
+    """An episode's append-only JSONL file of events (start, step, executed, end)."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
@@ -172,20 +164,7 @@ class EpisodeLog:
     def append(self, *records: Mapping[str, Any]) -> None:
         """Write ``records`` in one fsynced write; on failure the file is cut back to its
         length before, so the log holds all of them or none."""
-        text = "".join(
-            json.dumps(r, default=_json_default, ensure_ascii=False) + "\n" for r in records
-        )
-        size = self.path.stat().st_size if self.path.is_file() else 0
-        try:
-            with self.path.open("a", encoding="utf-8") as handle:
-                handle.write(text)
-                handle.flush()
-                os.fsync(handle.fileno())
-        except BaseException:
-            with contextlib.suppress(OSError):
-                if self.path.is_file() and self.path.stat().st_size > size:
-                    os.truncate(self.path, size)
-            raise
+        append_durably(self.path, records, compact=False)
 
     def read(self) -> list[dict[str, Any]]:
         """Every complete record; a torn last line (a crash mid-write) is skipped."""
@@ -207,7 +186,7 @@ class SessionConfig:
     log_dir: Path
     idle_timeout_s: float = 900.0
     max_episodes: int = 8
-    max_decision_steps: int = 15
+    max_decision_steps: int = MAX_DECISION_STEPS
     keep_ended: int = 256  # ended sessions kept in RAM (for retried final steps)
     max_concurrent_steps: int = 2  # steps decoded and decided at once; others queue
 
@@ -218,7 +197,7 @@ class Session:
     instruction: str
     settings: EpisodeSettings
     created_at: float
-    log: EpisodeLog
+    log: EventLog
     agent: ServedAgent | None
     last_active: float = 0.0
     status: EpisodeStatus = "active"
@@ -322,7 +301,7 @@ class SessionManager:
             episode_id = uuid.uuid4().hex
             agent.start(episode_id, instruction, seed=settings.seed)
             now = time.time()
-            session = Session(episode_id, instruction, settings, now, EpisodeLog(
+            session = Session(episode_id, instruction, settings, now, EventLog(
                 self.log_path(episode_id)), agent, last_active=now)  # fmt: skip
             try:
                 session.log.append({
@@ -375,7 +354,7 @@ class SessionManager:
 
     def _decide(
         self, session: Session, agent: ServedAgent, data: StepInput
-    ) -> tuple[StepResponse, Action, EpisodeStatus | None, dict[str, Any], float]:
+    ) -> tuple[StepResponse, Action, EpisodeStatus | None, EpisodeLog, float]:
         """The step's decision and its log lines, written; changes only ``agent``."""
         lines: list[dict[str, Any]] = []
         if session.pending is not None:
@@ -394,9 +373,8 @@ class SessionManager:
             raise _agent_failure(session, exc) from exc
         agent_s, agent_cpu_s = time.perf_counter() - t0, time.thread_time() - cpu0
         queue_s = data.queue_s
-        episode_log = _log_json(agent)
-        steps = episode_log.get("steps") or [{}]
-        record = steps[-1]
+        episode_log = agent.episode_log()
+        record = episode_log.steps[-1]
         index = session.steps
         end: EpisodeStatus | None = None
         if isinstance(action, Stop):
@@ -414,12 +392,12 @@ class SessionManager:
             total_ms=_ms(total_s), server_cpu_ms=_ms(
                 time.thread_time() - data.cpu_started - agent_cpu_s
                 if data.cpu_started is not None else 0.0),
-            agent={k: float(v) for k, v in record.get("timings", {}).items()},
+            agent=dict(record.timings),
         )  # fmt: skip
         lines.append({
             "event": "step", "step": index, "time": time.time(),
             "pose": pose.model_dump(mode="json") if pose else None,
-            "response": reply.model_dump(mode="json"), "record": record,
+            "response": reply.model_dump(mode="json"), "record": record.to_json(),
         })  # fmt: skip
         if end is not None:
             lines.append(_end_record(session, end, index + 1, episode_log))
@@ -481,7 +459,7 @@ class SessionManager:
     # -- end ------------------------------------------------------------------------------------
     def _end(self, session: Session, reason: EpisodeStatus) -> None:
         """Write the end record and drop the agent (caller holds the lock)."""
-        data = _log_json(session.agent) if session.agent is not None else {}
+        data = session.agent.episode_log() if session.agent is not None else None
         self._write(session, [_end_record(session, reason, session.steps, data)], "the end")
         self._close(session, reason)
 
@@ -510,7 +488,7 @@ class SessionManager:
                     self._end(session, "deleted")
                 status = session.status
         else:
-            status = _status_from_log(EpisodeLog(path).read())
+            status = _status_from_log(EventLog(path).read())
         if purge:
             with self._mutex:
                 self._sessions.pop(episode_id, None)
@@ -543,7 +521,7 @@ class SessionManager:
         path = self.log_path(episode_id)
         if not path.is_file():
             raise NotFound(f"no episode {episode_id}")
-        events = EpisodeLog(path).read()
+        events = EventLog(path).read()
         start = next((e for e in events if e.get("event") == "start"), None)
         if start is None:
             raise NotFound(f"episode {episode_id}: its log {path.name} has no start record")
@@ -571,12 +549,6 @@ class SessionManager:
         )
 
 
-def _log_json(agent: ServedAgent) -> dict[str, Any]:
-    """The agent's episode log as JSON (a typed log with ``to_json`` or already a dict)."""
-    data: Any = agent.episode_log()
-    return data.to_json() if hasattr(data, "to_json") else dict(data)
-
-
 def _assume_executed(session: Session, agent: ServedAgent) -> dict[str, Any]:
     """No report came: the move counts as executed in full, as decided (its log line)."""
     move = session.pending
@@ -588,10 +560,15 @@ def _assume_executed(session: Session, agent: ServedAgent) -> dict[str, Any]:
 
 
 def _end_record(
-    session: Session, reason: EpisodeStatus, steps: int, data: Mapping[str, Any]
+    session: Session, reason: EpisodeStatus, steps: int, data: EpisodeLog | None
 ) -> dict[str, Any]:
+    summary = {
+        "counters": data.counters.to_json() if data is not None else None,
+        "localer": data.localer.to_json() if data is not None and data.localer else None,
+        "globaler": data.globaler.to_json() if data is not None and data.globaler else None,
+    }
     return {"event": "end", "reason": reason, "time": time.time(), "steps": steps,
-            "summary": {k: data.get(k) for k in ("counters", "localer", "globaler")}}  # fmt: skip
+            "summary": summary}  # fmt: skip
 
 
 def _agent_failure(session: Session, exc: Exception) -> AgentFailed:
@@ -650,61 +627,59 @@ def build_step_response(
     episode_id: str,
     index: int,
     action: Action,
-    record: Mapping[str, Any],
-    episode_log: Mapping[str, Any],
+    record: AgentStep,
+    episode_log: EpisodeLog,
     *,
     semantics: bool,
     end_reason: str | None,
 ) -> StepResponse:
     """The reply of a step, from the action and the agent's record of the step."""
-    decision = record.get("decision") or {}
-    rec = decision.get("record") or {}
-    choice = decision.get("decision")
-    localer = episode_log.get("localer")
-    globaler = episode_log.get("globaler")
-    localization = record.get("localization")
+    decision = record.decision
+    rec = decision.record
+    localer, globaler = episode_log.localer, episode_log.globaler
     return StepResponse(
         episode_id=episode_id,
         step=index,
         action=_action_model(action),
         candidates=[
             CandidateModel(
-                id=int(c["id"]),
-                angle=float(c["angle"]),
-                distance=float(c["distance"]),
-                direction=direction_word(float(c["angle"])),
-                text=str(c.get("text", "")),
-                novelty=_finite(c.get("novelty")),
-                priority=_finite(c.get("priority")),
-                points_back=bool(c.get("points_back", False)),
+                id=c.id,
+                angle=c.angle,
+                distance=c.distance,
+                direction=direction_word(c.angle),
+                text=c.text,
+                novelty=_finite(c.novelty),
+                priority=_finite(c.priority),
+                points_back=c.points_back,
             )
-            for c in record.get("candidates", [])
-        ],  # fmt: skip
-        reasoning=ReasoningModel.model_validate(decision.get("reasoning") or {}),
+            for c in record.candidates
+        ],
+        reasoning=ReasoningModel.model_validate(decision.reasoning.to_json()),
         decision=DecisionModel(
-            choice=choice if isinstance(choice, int) else None,
-            parse_status=str(rec.get("parse_status", "no_llm")),
-            fallback_reason=rec.get("fallback_reason"),
-            error=rec.get("error"),
-            llm_calls=int(rec.get("llm_calls", 0)),
-            prompt_tokens=int(rec.get("prompt_tokens", 0)),
-            completion_tokens=int(rec.get("completion_tokens", 0)),
-            llm_latency_s=float(rec.get("latency_s", 0.0)),
-        ),  # fmt: skip
+            choice=decision.choice,
+            parse_status=rec.parse_status,
+            fallback_reason=rec.fallback_reason,
+            error=rec.error,
+            llm_calls=rec.llm_calls,
+            prompt_tokens=rec.prompt_tokens,
+            completion_tokens=rec.completion_tokens,
+            llm_latency_s=rec.latency_s,
+        ),
         localer=LocalerSummary(
             enabled=localer is not None,
-            text=record.get("localer_text"),
-            localization=_localization(localization),
-            revisits=int((localer or {}).get("revisits", 0)),
-        ),  # fmt: skip
+            text=record.localer_text,
+            localization=_localization(record.localization),
+            revisits=localer.revisits if localer is not None else 0,
+        ),
         globaler=GlobalerSummary(
             enabled=globaler is not None,
-            text=record.get("globaler_text"),
-            navigation_schema=(globaler or {}).get("schema"),
-            came_from=(globaler or {}).get("came_from"),
-            origin=(globaler or {}).get("origin"),
-            moves=int((globaler or {}).get("moves", 0)),
-        ),  # fmt: skip
+            text=record.globaler_text,
+            navigation_schema=(dict(globaler.schema) if globaler is not None
+                               and globaler.schema is not None else None),
+            came_from=globaler.came_from if globaler is not None else None,
+            origin=globaler.origin.to_json() if globaler is not None else None,
+            moves=globaler.moves if globaler is not None else 0,
+        ),
         timings=StepTimings(read_ms=0.0, decode_ms=0.0, agent_ms=0.0, server_ms=0.0, total_ms=0.0),
         semantics=semantics,
         done=end_reason is not None,
@@ -712,11 +687,11 @@ def build_step_response(
     )
 
 
-def _localization(data: Mapping[str, Any] | None) -> dict[str, Any] | None:
-    if not data:
+def _localization(localization: Localization | None) -> dict[str, Any] | None:
+    if localization is None:
         return None
-    out = dict(data)
-    out["similarity"] = _finite(out.get("similarity"))
+    out = localization.to_json()
+    out["similarity"] = _finite(out["similarity"])
     if out["similarity"] is None:
         out["similarity"] = -1.0
     return out
