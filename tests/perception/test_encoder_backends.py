@@ -7,6 +7,7 @@ import importlib.util
 import os
 import random
 import typing
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -166,3 +167,12 @@ def test_export_is_cached_and_rebuilt_when_stale_or_damaged(tmp_path) -> None:
     assert _export(weights, cache) != first
     assert _export(weights, cache, graph="tiny:v2") not in (first, _export(weights, cache))
     assert not list(cache.glob("*.tmp.*"))  # temporaries renamed into place
+
+
+def test_exports_live_under_the_cache_directory(tmp_path, monkeypatch) -> None:
+    from himemvln.perception.encoders.runtime import export_dir
+
+    monkeypatch.setenv("HIMEMVLN_CACHE", str(tmp_path))
+    assert export_dir() == tmp_path / "encoders"
+    monkeypatch.delenv("HIMEMVLN_CACHE")
+    assert export_dir() == Path.home() / ".cache" / "himemvln" / "encoders"

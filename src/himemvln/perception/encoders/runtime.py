@@ -27,7 +27,6 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from himemvln.core.cache import cache_root
 from himemvln.errors import ConfigError, MissingExtraError
 
 logger = logging.getLogger(__name__)
@@ -39,6 +38,7 @@ INSTALL = {
     "openvino": "pip install 'himemvln[openvino]'",
 }
 OPSET = 17  # onnxruntime >= 1.14 and OpenVINO >= 2023.0 read it
+CACHE_ENV = "HIMEMVLN_CACHE"  # the one datasets.splits.cache_root reads (core imports no os)
 HASH_CHUNK = 1 << 20
 
 
@@ -65,6 +65,13 @@ def backend_installed(backend: str) -> bool:
     check_backend(backend)
     needed = ["torch"] if backend == "torch" else [backend, "onnx"]
     return all(importlib.util.find_spec(name) is not None for name in needed)
+
+
+def export_dir() -> Path:
+    """``$HIMEMVLN_CACHE/encoders``, else ``~/.cache/himemvln/encoders``."""
+    env = os.environ.get(CACHE_ENV)
+    root = Path(env).expanduser() if env else Path.home() / ".cache" / "himemvln"
+    return root / "encoders"
 
 
 def file_sha256(path: Path) -> str:
@@ -118,7 +125,7 @@ def cached_export(
     """
     identity = export_identity(weights, graph)
     key = hashlib.sha256(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
-    folder = Path(cache_dir) if cache_dir is not None else cache_root() / "encoders"
+    folder = Path(cache_dir) if cache_dir is not None else export_dir()
     onnx_path = folder / f"{name}-{key}.onnx"
     manifest_path = onnx_path.with_suffix(".json")
     if _manifest_ok(onnx_path, manifest_path, identity):
