@@ -39,6 +39,8 @@ FEATURE_DIM = 1280
 IMAGE_SIZE = 224
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+# onnxruntime and OpenVINO (f32) tie within noise here (1 thread: 125 vs 128 CPU-ms per
+# panorama, bench perception); onnxruntime is the smaller wheel, so it is the default.
 DEFAULT_BACKEND = "onnxruntime"
 # The exported wrapper: float32 [N, 224, 224, 3] in 0..255 -> normalised, NCHW, pooled [N, 1280].
 # Change this name whenever that wrapper changes, so cached exports are made again.
