@@ -50,7 +50,9 @@ MAX_MOVE = 3.0  # m: the longest candidate move (the CWP grid's last distance)
 @dataclass(frozen=True)
 class HeuristicConfig:
     """Thresholds and weights. Similarities are MiniLM cosines: synonyms (couch/sofa) score
-    ~0.86, related objects (bed/couch) ~0.5, unrelated ones ~0.3."""
+    ~0.86, related objects (bed/couch) ~0.5, unrelated ones ~0.3. Only w_distance and the two
+    stop rules have a house-train measurement; the others were not re-checked on house-train
+    (issue #21 left them as they were)."""
 
     match_low: float = 0.5  # a landmark starts to count at this similarity ...
     match_high: float = 0.8  # ... and counts fully here
@@ -70,9 +72,10 @@ class HeuristicConfig:
     w_consistency: float = 0.3
     w_back: float = 0.6
     w_distance: float = 0.3  # x the share of a 3 m move: house-train SR 35 -> 40 %, SPL 20 -> 23 %
-    # Stop near the target only in the instruction's last room, when the env names rooms.
+    # Stop near the target only in the instruction's last room, when the env names rooms, and
+    # stop after a move towards a visible final target that ends within stop_distance of it.
+    # Both with room synonyms, house-train first 40: SR +-0, NE -0.71 m, stopped early 6 -> 2.
     room_gate: bool = True
-    # Stop after a move towards a visible final target that ends within stop_distance of it.
     approach_stop: bool = True
 
     def __post_init__(self) -> None:
