@@ -65,3 +65,30 @@ def test_a_missing_field_names_the_episode_and_the_field() -> None:
     del line["log"]["steps"][0]["decision"]
     with pytest.raises(TrajectoryError, match=r"episode 0: its log.*'decision'"):
         line_log(line)
+
+
+# An episode line written by release 0.1.0 (commit 320ad8f, house-test episode 0, heuristic
+# navigator; two steps kept): its LLM counts lived in ``counters`` and it has no ``llm_usage``.
+LINE_RELEASE_0_1 = Path(__file__).parent / "data" / "episode_line_release_0_1.json"
+
+
+def test_a_release_0_1_line_still_reads() -> None:
+    line = json.loads(LINE_RELEASE_0_1.read_text())
+    assert "llm_usage" not in line["log"]
+    log = line_log(line)
+    assert log is not None and len(log.steps) == 2
+    assert log.llm_usage is None  # no LLM call in it
+    assert log.counters.fallbacks == line["log"]["counters"]["fallbacks"]
+
+
+def test_a_release_0_1_llm_line_keeps_its_counts() -> None:
+    line = json.loads(LINE_RELEASE_0_1.read_text())
+    line["log"]["counters"].update(
+        llm_calls=3, prompt_tokens=900, completion_tokens=60, llm_latency_s=1.5, fallbacks=1
+    )
+    log = line_log(line)
+    assert log is not None and log.llm_usage is not None
+    usage = log.llm_usage
+    assert (usage.calls, usage.prompt_tokens, usage.completion_tokens) == (3, 900, 60)
+    assert usage.latency_s == 1.5 and usage.fallbacks == 1
+    assert usage.attempts == 0  # that release did not count attempts

@@ -279,7 +279,7 @@ class EpisodeLog:
         """Read :meth:`to_json` (version 1); a missing or malformed field is a
         ``TrajectoryError`` naming ``where`` and the field."""
         try:
-            usage = data["llm_usage"]
+            usage = data["llm_usage"] if "llm_usage" in data else _release_0_1_usage(data)
             localer = data["localer"]
             globaler = data["globaler"]
             return cls(
@@ -297,6 +297,23 @@ class EpisodeLog:
                 f"{where}: not an agent episode log of format version {LOG_FORMAT_VERSION} "
                 f"({what} missing or malformed); it was written by another program or edited"
             ) from exc
+
+
+def _release_0_1_usage(data: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The LLM usage of a log written by release 0.1.0 (commit 320ad8f), which kept its LLM
+    counts in ``counters`` and had no ``llm_usage``: None when it made no LLM call. That release
+    counted answered calls only, so attempts, failed attempts and repair attempts read as 0."""
+    counters = data["counters"]
+    calls = int(counters.get("llm_calls", 0))
+    if calls == 0:
+        return None
+    return {
+        "calls": calls,
+        "fallbacks": int(counters.get("fallbacks", 0)),
+        "prompt_tokens": int(counters.get("prompt_tokens", 0)),
+        "completion_tokens": int(counters.get("completion_tokens", 0)),
+        "latency_s": float(counters.get("llm_latency_s", 0.0)),
+    }
 
 
 def line_log(line: Mapping[str, Any]) -> EpisodeLog | None:
