@@ -96,7 +96,7 @@ def test_no_import_cycle_between_modules() -> None:
         path.append(module)
         for dep in sorted(graph[module]):
             if state.get(dep) == 1:
-                return path[path.index(dep):] + [dep]
+                return path[path.index(dep) :] + [dep]
             if dep not in state and (cycle := visit(dep)):
                 return cycle
         state[module] = 2

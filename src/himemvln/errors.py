@@ -60,8 +60,13 @@ class TrajectoryError(HiMemVLNError, ValueError):
     """A saved trajectory record is malformed."""
 
 
-def where(file: object, *, episode: object | None = None, field: str | None = None,
-          line: int | None = None) -> str:
+def where(
+    file: object,
+    *,
+    episode: object | None = None,
+    field: str | None = None,
+    line: int | None = None,
+) -> str:
     """Location prefix for error messages: ``file:line: episode 7: field 'goals[0].radius'``."""
     parts = [str(file) + (f":{line}" if line is not None else "")]
     if episode is not None:

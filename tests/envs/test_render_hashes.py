@@ -38,8 +38,10 @@ EXPECTED = {
     (1_000_001, "small"): [["1852ff2a04f00de6", "4e98f5d492f6681e"],
                            ["94bc8194d7e01b45", "35f642d2e38eaa21"]],
 }  # fmt: skip
-TEXTURED = {"default": ["0e1fa15df82a71a1", "4141f27bf2e81ca4"],
-            "small": ["3693f2c5db9f60ce", "3f23568fb469ba92"]}
+TEXTURED = {
+    "default": ["0e1fa15df82a71a1", "4141f27bf2e81ca4"],
+    "small": ["3693f2c5db9f60ce", "3f23568fb469ba92"],
+}
 
 
 def digest(pano: Panorama) -> str:

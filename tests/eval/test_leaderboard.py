@@ -89,8 +89,9 @@ def test_predictions_of_a_scored_run_and_of_an_unfinished_one(
     predictions = json.loads(target.read_text())
     line = read_result_lines(out / "episodes.jsonl")[0]
     assert list(predictions) == [str(line["episode_id"])]
-    assert [s["position"] for s in predictions[str(line["episode_id"])]][: len(
-        line["positions"])] == line["positions"]
+    assert [s["position"] for s in predictions[str(line["episode_id"])]][
+        : len(line["positions"])
+    ] == line["positions"]
 
     # a leaderboard takes every episode: a run that has not finished them is refused
     (out / "config.yaml").write_text(
@@ -107,7 +108,6 @@ def test_the_real_test_split_resolves_without_gt(r2r_dir: Path) -> None:
     dataset = resolve_dataset(RunSettings(episodes=str(r2r_dir / "test.json.gz")))
     assert len(dataset.episodes) == 3408 and dataset.gt == {}
     assert all(not e.goals for e in dataset.episodes)
-
 
 
 def test_the_mesh_env_walks_an_episode_without_goals(tmp_path: Path) -> None:

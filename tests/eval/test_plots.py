@@ -75,7 +75,9 @@ def test_outline_draws_rugs_as_floor_wall_items_on_walls_and_solid_walls(house) 
     obstacles = [p for p in polygons if p.get_zorder() > 1]
     assert len(floor) == by_kind.get("floor", 0)
     assert all(p.get_edgecolor()[3] == 0 for p in floor)  # a rug has no obstacle outline
-    assert len(obstacles) == sum(v for k, v in by_kind.items() if k not in ("floor", "wall_mounted"))
+    assert len(obstacles) == sum(
+        v for k, v in by_kind.items() if k not in ("floor", "wall_mounted")
+    )
     wall_items = [line for line in ax.lines if line.get_color() == "tab:orange"]
     assert len(wall_items) == by_kind.get("wall_mounted", 0)
     walls = [r for r in ax.patches if isinstance(r, Rectangle) and r.get_zorder() == 2]

@@ -133,7 +133,9 @@ def test_with_no_retries_left_the_killed_actors_episode_is_a_worker_died_error(
     state = _state(out)
     assert state.errored and len(state.finished) + len(state.errored) == 4  # the rest ran on
     for line in state.errored.values():
-        assert line["error"]["type"] == "WorkerDied" and "retried 0 times" in line["error"]["message"]
+        assert (
+            line["error"]["type"] == "WorkerDied" and "retried 0 times" in line["error"]["message"]
+        )
     assert _summary(out)["episodes_errored"] == len(state.errored)
 
 
@@ -178,7 +180,14 @@ def test_a_sigkilled_driver_resumes(
 def test_a_dead_endpoint_moves_its_workers_to_the_other(
     mini_split: dict[str, Path], tmp_path: Path
 ) -> None:
-    llm = ["--navigator", "llm", "--model", "scripted-model", "--set", "run.max_consecutive_errors=1"]
+    llm = [
+        "--navigator",
+        "llm",
+        "--model",
+        "scripted-model",
+        "--set",
+        "run.max_consecutive_errors=1",
+    ]
     # 4 chat requests: its negotiation probes and the first steps of an episode
     dying = ScriptedServer(die_after=4).start()
     alive = ScriptedServer().start()

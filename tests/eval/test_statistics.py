@@ -107,7 +107,7 @@ def test_compare_pairs_runs_over_the_same_episodes(
     amnesic = {ln["episode_id"]: ln["metrics"]["vlnce"] for ln in
                read_result_lines(two_runs[1] / "episodes.jsonl")}  # fmt: skip
     d_ne = np.mean([amnesic[k]["NE"] - full[k]["NE"] for k in full])
-    paired = text[text.index("Paired differences"):]
+    paired = text[text.index("Paired differences") :]
     row = next(line for line in paired.splitlines() if line.startswith("| amnesic"))
     assert f"| {d_ne:+.2f} [" in row
     assert "paired differences against full" in capsys.readouterr().out

@@ -122,8 +122,13 @@ def test_an_errored_episode_is_listed_with_its_error(
     run = tmp_path / "run"
     shutil.copytree(house_run, run, ignore=shutil.ignore_patterns("viewer", "videos"))
     third = load_episodes(mini_split["episodes"])[2]
-    error = {"type": "EnvError", "message": "the simulator crashed", "fatal": False,
-             "traceback_digest": "abc", "traceback": "Traceback: the simulator crashed"}
+    error = {
+        "type": "EnvError",
+        "message": "the simulator crashed",
+        "fatal": False,
+        "traceback_digest": "abc",
+        "traceback": "Traceback: the simulator crashed",
+    }
     line = {"episode_id": third.episode_id, "status": "error", "error": error,
             "walked": None, "seed": 1, "wall_s": 0.1, "log": {}}  # fmt: skip
     with (run / "episodes.jsonl").open("a") as handle:
@@ -228,8 +233,13 @@ def test_llm_run_shows_prompt_answer_and_parse_status(llm_run: Path, tmp_path: P
         return  # the page itself is checked by test_site_in_headless_chromium's skip reason
     with HeadlessChromium(_browser_or_skip()) as browser:
         browser.open(f"{(site / 'index.html').as_uri()}#episode={entry['id']}")
-        assert browser.wait_for("document.getElementById('raw-answer')?.textContent") == json_answer(0)
-        assert "instruction" in browser.evaluate("document.getElementById('prompt').textContent").lower()
+        assert browser.wait_for(
+            "document.getElementById('raw-answer')?.textContent"
+        ) == json_answer(0)
+        assert (
+            "instruction"
+            in browser.evaluate("document.getElementById('prompt').textContent").lower()
+        )
         assert browser.evaluate("document.getElementById('parse-status').textContent") == "ok"
         assert browser.console_errors == []
 

@@ -110,7 +110,9 @@ def test_bad_backend_options_are_refused() -> None:
 
 
 def test_openclip_with_a_compiled_backend_is_refused() -> None:
-    with pytest.raises(ConfigError, match=r"encoder.backend=onnxruntime: encoder.backend: .*'torch'"):
+    with pytest.raises(
+        ConfigError, match=r"encoder.backend=onnxruntime: encoder.backend: .*'torch'"
+    ):
         load_config(None, ["encoder.name=openclip", "encoder.backend=onnxruntime"])
     with pytest.raises(ConfigError, match="open_clip encoders run on torch only"):
         OpenClipEncoder(checkpoint="unused", backend="onnxruntime")

@@ -260,8 +260,10 @@ def test_concurrent_step_gets_409(serve: Any, panorama: Panorama, shared_models:
     agent.navigator = slow
     agents = _OneAgent(shared_models, agent)
     # Two decision slots at least: the held step keeps one, the second step needs another.
-    with serve(agents=agents, max_concurrent_steps=2) as url, \
-            httpx.Client(base_url=url, timeout=60) as http:
+    with (
+        serve(agents=agents, max_concurrent_steps=2) as url,
+        httpx.Client(base_url=url, timeout=60) as http,
+    ):
         eid = _episode(http)
         step_url = f"/v1/episodes/{eid}/step"
         body = panorama_npz(panorama)

@@ -364,8 +364,12 @@ class HiMemVLNAgent:
             steps=tuple(state.steps),
             counters=state.counters,
             llm_usage=replace(llm.usage) if llm is not None else None,
-            localer=LocalerState.from_json(self.localer.to_json()) if self.localer is not None else None,
-            globaler=GlobalerState.from_json(self.globaler.to_json()) if self.globaler is not None else None,
+            localer=LocalerState.from_json(self.localer.to_json())
+            if self.localer is not None
+            else None,
+            globaler=GlobalerState.from_json(self.globaler.to_json())
+            if self.globaler is not None
+            else None,
         )
 
 

@@ -180,12 +180,16 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(result, indent=2))
             return 0
         for r in result["runs"]:
-            print(f"{r['executor']:>5}: {r['episodes']} episodes, {args.workers} workers, "
-                  f"{r['wall_s']:.1f} s, {r['episodes_per_min']:.2f} episodes/min")
+            print(
+                f"{r['executor']:>5}: {r['episodes']} episodes, {args.workers} workers, "
+                f"{r['wall_s']:.1f} s, {r['episodes_per_min']:.2f} episodes/min"
+            )
         verdict = "met" if result["meets_target"] else "NOT met"
-        print(f"ray vs local: {100 * result['ray_slowdown']:+.1f} % wall (Ray's start included; "
-              f"target <= +{100 * TARGET_RAY_SLOWDOWN:.0f} %: {verdict}); "
-              f"{len(result['metric_differences'])} per-episode metric differences")
+        print(
+            f"ray vs local: {100 * result['ray_slowdown']:+.1f} % wall (Ray's start included; "
+            f"target <= +{100 * TARGET_RAY_SLOWDOWN:.0f} %: {verdict}); "
+            f"{len(result['metric_differences'])} per-episode metric differences"
+        )
         return 0
     if backends:
         with tempfile.TemporaryDirectory(prefix="himemvln-bench-eval-") as tmp:

@@ -99,11 +99,21 @@ def _dataset(n: int, line_kb: float) -> Any:
     from himemvln.eval.dataset import EvalDataset
 
     episodes = tuple(
-        Episode(str(i), i, "stand-in", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (),
-                Instruction("stand in"), 0.0)  # fmt: skip
+        Episode(
+            str(i),
+            i,
+            "stand-in",
+            (0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, 1.0),
+            (),
+            Instruction("stand in"),
+            0.0,
+        )  # fmt: skip
         for i in range(n)
     )
-    return EvalDataset(f"stand-in:{line_kb}", episodes, {}, Path("stand-in"), Path("stand-in"), None)
+    return EvalDataset(
+        f"stand-in:{line_kb}", episodes, {}, Path("stand-in"), Path("stand-in"), None
+    )
 
 
 def measure(kind: str, n: int, workers: int, line_kb: float, address: str | None,

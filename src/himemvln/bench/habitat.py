@@ -48,8 +48,11 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--depth-size", type=int, default=256)
     parser.add_argument("--semantic", action="store_true", help="add 12 semantic cameras")
     parser.add_argument("--double", type=Path, metavar="DIR", help=DOUBLE_HELP)
-    parser.add_argument("--double-version", default="0.3.4",
-                        help="habitat-sim API the double follows (0.1.7, 0.2.5, 0.3.3, 0.3.4)")
+    parser.add_argument(
+        "--double-version",
+        default="0.3.4",
+        help="habitat-sim API the double follows (0.1.7, 0.2.5, 0.3.3, 0.3.4)",
+    )
     parser.add_argument("--habitat-python", metavar="PYTHON",
                         help="the sidecar's interpreter (default: this one)")  # fmt: skip
     parser.add_argument("--socket-only", action="store_true",
@@ -71,9 +74,7 @@ def _double_dir(option: Path | None) -> Path:
 
 
 def _load_double(folder: Path, version: str) -> Any:
-    spec = importlib.util.spec_from_file_location(
-        "habitat_sim_double", folder / "habitat_sim.py"
-    )
+    spec = importlib.util.spec_from_file_location("habitat_sim_double", folder / "habitat_sim.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

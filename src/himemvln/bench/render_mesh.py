@@ -52,8 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="auto",
         help="the mesh's up axis (default auto: detected; Matterport's raw .obj/.ply are z-up)",
     )
-    parser.add_argument("--lighting", choices=("auto", "lambert", "textured", "flat"),
-                        default="auto", help="env.lighting of the mesh env (docs/mesh.md)")
+    parser.add_argument(
+        "--lighting",
+        choices=("auto", "lambert", "textured", "flat"),
+        default="auto",
+        help="env.lighting of the mesh env (docs/mesh.md)",
+    )
     parser.add_argument("--faces", type=int, default=1_300_000,
                         help="triangles of the synthetic scene (default 1.3 M)")  # fmt: skip
 
@@ -242,8 +246,10 @@ def run(args: argparse.Namespace) -> int:
     Console().print(table)
     axis = data["up_axis"]
     areas = axis["up_area_m2"]
-    line = (f"up axis {axis['axis']} ({axis['reason']}; up-facing area y {areas['y']} m^2, "
-            f"z {areas['z']} m^2); navigable {s['navigable_m2']} m^2")
+    line = (
+        f"up axis {axis['axis']} ({axis['reason']}; up-facing area y {areas['y']} m^2, "
+        f"z {areas['z']} m^2); navigable {s['navigable_m2']} m^2"
+    )
     if not axis["plausible"]:
         line = f"WARNING: {line}: the floor is probably a wall (try --up-axis)"
     Console(stderr=not axis["plausible"]).print(line)

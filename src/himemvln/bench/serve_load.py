@@ -121,9 +121,7 @@ def run_load(args: argparse.Namespace) -> int:
 
 # -- the server subprocess ----------------------------------------------------------------------
 @contextlib.contextmanager
-def _server(
-    args: argparse.Namespace, tmp: Path, n: int, token: str
-) -> Iterator[tuple[str, int]]:
+def _server(args: argparse.Namespace, tmp: Path, n: int, token: str) -> Iterator[tuple[str, int]]:
     import httpx
 
     with socket.socket() as probe:  # a free port (the server binds it a moment later)

@@ -55,8 +55,12 @@ def register(subparsers: Any) -> None:
                         help="fit the space (mean, principal directions) on these walks and "
                              "write it: for a new encoder or domain; use house-train, not the "
                              "split you report on")  # fmt: skip
-    parser.add_argument("--basis-dim", type=int, default=256,
-                        help="principal directions kept by --save-feature-space (0: none)")
+    parser.add_argument(
+        "--basis-dim",
+        type=int,
+        default=256,
+        help="principal directions kept by --save-feature-space (0: none)",
+    )
     parser.add_argument("--compare", action="store_true", help="score every weight preset too")
     parser.add_argument("--no-cache", action="store_true", help="render and encode afresh")
     parser.add_argument("--plot", metavar="FILE.png", help="histogram plot (matplotlib)")

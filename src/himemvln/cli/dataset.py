@@ -32,8 +32,13 @@ def register(subparsers: Any) -> None:
         "that are verbs/distances/turns, parse time) and, with --labels, the scores on them.",
     )
     parse.add_argument("path", metavar="EPISODES", help="episode file, {split}.json.gz or .json")
-    parse.add_argument("--labels", metavar="LABELS", action="append", default=[],
-                       help="hand labels {episode_id: {target, accept, dir}} (repeatable)")
+    parse.add_argument(
+        "--labels",
+        metavar="LABELS",
+        action="append",
+        default=[],
+        help="hand labels {episode_id: {target, accept, dir}} (repeatable)",
+    )
     parse.add_argument("--limit", type=int, metavar="N", help="print only the first N rows")
     parse.add_argument("--json", action="store_true", help="one JSON line per episode, then "
                        "the totals")  # fmt: skip

@@ -48,9 +48,13 @@ class EvalProgress:
             retried = sum(1 for e in pending if e.episode_id in runner.errored_before)
             self.console.print(
                 f"resuming {runner.out_dir}: {len(finished)} of {total} episodes already "
-                f"finished" + (f"; retrying {retried} errored" if retried else "")
-                + (f"; {done - len(finished)} errored kept (--no-retry-errors)"
-                   if done > len(finished) else ""),
+                f"finished"
+                + (f"; retrying {retried} errored" if retried else "")
+                + (
+                    f"; {done - len(finished)} errored kept (--no-retry-errors)"
+                    if done > len(finished)
+                    else ""
+                ),
                 soft_wrap=True,
             )
         for line in finished:

@@ -20,7 +20,7 @@ def register(subparsers: Any) -> None:
         description="The habitat sidecar serves habitat-sim to 'himemvln eval --env habitat' "
         "over a Unix socket or loopback TCP. It is one file for Python >= 3.6 with numpy and "
         "habitat_sim only: copy it into the habitat-sim environment, e.g. "
-        "cp \"$(himemvln habitat-sidecar --print-path)\" ~/vlnce/, and start it there with "
+        'cp "$(himemvln habitat-sidecar --print-path)" ~/vlnce/, and start it there with '
         "'python sidecar.py --listen unix:///tmp/habitat.sock' (or let eval start one per "
         "worker with --set env.habitat_python=/path/to/env/bin/python).",
     )

@@ -10,7 +10,7 @@ PRIORITY_WORDS: tuple[str, ...] = tuple(PRIORITY_RANKS)
 
 
 def priority_word(priority: float, *, high: float, low: float) -> str:
-    """"high" when ``priority >= high``, "low" when ``priority < low``, else "normal"."""
+    """ "high" when ``priority >= high``, "low" when ``priority < low``, else "normal"."""
     if priority >= high:
         return "high"
     if priority < low:

@@ -179,8 +179,12 @@ class RunAnalysis:
             "loop_revisit_rate": LOOP_REVISIT_RATE,
             "success_distance": SUCCESS_DISTANCE,
             "totals": {
-                k: {"label": CLASS_LABELS[k], "count": counts[k], "share": shares[k],
-                    "examples": self.examples(k)}
+                k: {
+                    "label": CLASS_LABELS[k],
+                    "count": counts[k],
+                    "share": shares[k],
+                    "examples": self.examples(k),
+                }
                 for k in FAILURE_CLASSES
             },  # fmt: skip
             "per_episode": [d.to_json() for d in self.episodes],

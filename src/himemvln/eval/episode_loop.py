@@ -134,9 +134,7 @@ def run_episode(
         )
 
 
-def _with_step_images(
-    log: EpisodeLog | None, observer: StepObserver | None
-) -> EpisodeLog | None:
+def _with_step_images(log: EpisodeLog | None, observer: StepObserver | None) -> EpisodeLog | None:
     """Each step record names its image (``view_strip``, relative to the run folder)."""
     if observer is None or log is None:
         return log

@@ -203,7 +203,8 @@ def _feature_space(option: str | None, encoder_name: str) -> FeatureSpace | None
             "the 0.85 schedule may merge distinct places; write one with 'himemvln "
             "calibrate-localer --encoder %s --save-feature-space FILE.npz' and set "
             "localer.feature_space",
-            encoder_name, encoder_name,
+            encoder_name,
+            encoder_name,
         )
     return space
 

@@ -190,8 +190,9 @@ def _scored_sections(
     other = "opennav" if protocol == "vlnce" else "vlnce"
     metrics = summary["metrics"][protocol]
     parts = [
-        metrics_table_md([(protocol, metrics), (other, summary["metrics"][other])],
-                         first="protocol"),  # fmt: skip
+        metrics_table_md(
+            [(protocol, metrics), (other, summary["metrics"][other])], first="protocol"
+        ),  # fmt: skip
         "",
         *intervals_md(summary),
         "## Navigation amnesia",
@@ -222,11 +223,18 @@ def _llm_section(summary: Mapping[str, Any]) -> list[str]:
 def _errored_section(errored: Mapping[str, dict[str, Any]]) -> list[str]:
     if not errored:
         return []
-    parts = ["## Errored episodes (not scored)", "", "| episode | error | digest |", "|---|---|---|"]
+    parts = [
+        "## Errored episodes (not scored)",
+        "",
+        "| episode | error | digest |",
+        "|---|---|---|",
+    ]
     for eid, line in errored.items():
         error = line["error"]
         message = " ".join(str(error["message"]).split())[:120].replace("|", "\\|")
-        parts.append(f"| {eid} | {error['type']}: {message} | {error.get('traceback_digest', '')} |")
+        parts.append(
+            f"| {eid} | {error['type']}: {message} | {error.get('traceback_digest', '')} |"
+        )
     return [*parts, ""]
 
 

@@ -417,4 +417,3 @@ def _setup_file_log(path: Path) -> None:
     root.addHandler(handler)
     if root.level == logging.NOTSET or root.level > logging.INFO:
         root.setLevel(logging.INFO)
-

@@ -120,8 +120,6 @@ def paired_differences(
     if set(ids) != set(other):
         raise ValueError("paired differences need the same episode ids in both runs")
     return {
-        name: bootstrap_mean(
-            [float(other[eid][name]) - float(base[eid][name]) for eid in ids]
-        )
+        name: bootstrap_mean([float(other[eid][name]) - float(base[eid][name]) for eid in ids])
         for name in metrics
     }

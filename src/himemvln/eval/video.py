@@ -115,4 +115,3 @@ def write_episode_video(
     finally:
         writer.close()
     return path
-

@@ -105,8 +105,10 @@ def goal_rooms(parsed: ParsedInstruction) -> tuple[str, ...]:
     """The last room the route goes into ("enter the bedroom", "into the kitchen"): its
     landmarks, or () when no step enters a room."""
     for sub in reversed(parsed.subs):
-        if sub.landmarks and not sub.is_stop and (
-            sub.verb == "enter" or sub.relation in ROOM_RELATIONS
+        if (
+            sub.landmarks
+            and not sub.is_stop
+            and (sub.verb == "enter" or sub.relation in ROOM_RELATIONS)
         ):
             return sub.landmarks
     return ()

@@ -68,8 +68,7 @@ from himemvln.serve.settings import ServeSettings
 log = logging.getLogger(__name__)
 
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
-    code: {"model": ErrorBody}
-    for code in (400, 401, 404, 408, 409, 413, 415, 422, 500, 502, 503)
+    code: {"model": ErrorBody} for code in (400, 401, 404, 408, 409, 413, 415, 422, 500, 502, 503)
 }
 STEP_BODY = {
     "requestBody": {
@@ -191,8 +190,9 @@ def create_app(
             max_decoded_bytes=settings.max_decoded_bytes,
             max_meta_chars=settings.max_meta_bytes,
         ),
-        MultipartLimits(max_part_bytes=settings.max_part_bytes,
-                        max_meta_bytes=settings.max_meta_bytes),  # fmt: skip
+        MultipartLimits(
+            max_part_bytes=settings.max_part_bytes, max_meta_bytes=settings.max_meta_bytes
+        ),  # fmt: skip
     )
     app = FastAPI(
         title="HiMemVLN navigator server",

@@ -184,14 +184,13 @@ class StepTimings(_Response):
     read_ms: float = Field(0.0, description="receiving the request body (transfer)")
     decode_ms: float = Field(description="parsing, decoding and validating the panorama")
     agent_ms: float = Field(description="the agent's decision (perception, memory, navigator)")
-    server_ms: float = Field(
-        description="the server's own work: all but transfer, queue and agent"
-    )
+    server_ms: float = Field(description="the server's own work: all but transfer, queue and agent")
     queue_ms: float = Field(
         0.0, description="waiting for one of the server's decision slots (--max-concurrent-steps)"
     )
     server_cpu_ms: float = Field(
-        0.0, description="CPU time of the server's own work in its worker thread (decode, "
+        0.0,
+        description="CPU time of the server's own work in its worker thread (decode, "
         "checkpoint, reply): server_ms less the waits for a CPU on a loaded machine",
     )
     total_ms: float

@@ -674,8 +674,11 @@ def build_step_response(
         globaler=GlobalerSummary(
             enabled=globaler is not None,
             text=record.globaler_text,
-            navigation_schema=(dict(globaler.schema) if globaler is not None
-                               and globaler.schema is not None else None),
+            navigation_schema=(
+                dict(globaler.schema)
+                if globaler is not None and globaler.schema is not None
+                else None
+            ),
             came_from=globaler.came_from if globaler is not None else None,
             origin=globaler.origin.to_json() if globaler is not None else None,
             moves=globaler.moves if globaler is not None else 0,

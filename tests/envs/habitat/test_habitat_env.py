@@ -124,7 +124,8 @@ def test_scenes_switch_with_reconfigure_and_the_simulator_is_made_once(small_rig
     env.reset(make_episode(episode_id="2"), seed=1)  # same scene: nothing reloads
     env.reset(make_episode(episode_id="3", scene_id="mp3d/otherScan/otherScan.glb"), seed=2)
     assert [what for what, _ in hs.log if what in ("init", "reconfigure", "close")] == [
-        "init", "reconfigure"
+        "init",
+        "reconfigure",
     ]
     assert env.reconfigurations == 1
     env.close()

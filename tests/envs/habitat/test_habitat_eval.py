@@ -74,8 +74,12 @@ def test_habitat_keys_and_their_checks(habitat_split, tmp_path):
     from himemvln.eval.factory import build_env, resolve_dataset
 
     dataset = resolve_dataset(
-        cfg.run.model_copy(update={"episodes": str(habitat_split / "ep.json.gz"),
-                                   "gt": str(habitat_split / "ep_gt.json.gz")})  # fmt: skip
+        cfg.run.model_copy(
+            update={
+                "episodes": str(habitat_split / "ep.json.gz"),
+                "gt": str(habitat_split / "ep_gt.json.gz"),
+            }
+        )  # fmt: skip
     )
     with pytest.raises(EnvError, match="cannot connect to the habitat sidecar at unix:///tmp/h"):
         build_env(cfg, dataset)

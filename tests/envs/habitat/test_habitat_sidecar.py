@@ -155,9 +155,7 @@ def test_the_wire_format_is_json_headers_and_raw_buffers_never_pickle():
     wire.send_message(a, {"ok": True}, {"v": np.array([1, 2], np.int32)})
     raw = b.recv(4096)
     (n,) = wire._LENGTH.unpack(raw[:4])
-    assert json.loads(raw[4 : 4 + n])["buffers"] == [
-        {"name": "v", "dtype": "int32", "shape": [2]}
-    ]
+    assert json.loads(raw[4 : 4 + n])["buffers"] == [{"name": "v", "dtype": "int32", "shape": [2]}]
     assert raw[4 + n :] == np.array([1, 2], "<i4").tobytes()
     imported = {
         alias.name.split(".")[0]

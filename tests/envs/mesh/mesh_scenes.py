@@ -60,7 +60,9 @@ def open_sided_room(backdrop: bool = True) -> list[trimesh.Trimesh]:
     return parts
 
 
-def two_storey_house(rise: float = 0.17, steps: int = 18, run: float = 0.28) -> list[trimesh.Trimesh]:
+def two_storey_house(
+    rise: float = 0.17, steps: int = 18, run: float = 0.28
+) -> list[trimesh.Trimesh]:
     """Two storeys joined by a straight flight. Ground storey: x in [0, X], z in [0, 4], walled,
     with X = steps * run; the flight climbs along +x in z in [3, 4] from x = 0 to X. Upper
     storey at ``steps * rise``: a wing x in [X, X + 5] (over nothing) and a balcony x in [0, X],

@@ -56,7 +56,9 @@ def test_an_overhead_beam_blocks_only_below_the_agent_height(tmp_path):
 def test_a_step_within_the_climb_connects_and_a_higher_one_does_not(tmp_path):
     low_step = box((0.0, 0, -2), (2, 0.15, 0.0))
     g = _grid(_room(low_step), tmp_path, (-1.0, 0.0, -1.0))
-    assert g.is_navigable((1.0, -1.0)) and g.floor_height((1.0, -1.0)) == pytest.approx(0.15, abs=1e-4)  # float32 ray hits
+    assert g.is_navigable((1.0, -1.0)) and g.floor_height((1.0, -1.0)) == pytest.approx(
+        0.15, abs=1e-4
+    )  # float32 ray hits
     high_step = box((0.0, 0, -2), (2, 0.4, 0.0))
     g = _grid(_room(high_step), tmp_path, (-1.0, 0.0, -1.0))
     assert not g.is_navigable((1.0, -1.0))

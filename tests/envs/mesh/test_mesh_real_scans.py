@@ -186,8 +186,23 @@ def test_positions_follow_the_episode_height_convention(tmp_path):
 def test_render_and_topdown_commands_write_images_of_the_documented_size(tmp_path, capsys):
     path = write_glb(open_sided_room(backdrop=False), tmp_path / "open.glb")
     pano, top = tmp_path / "pano.png", tmp_path / "top.png"
-    args = ["render", "--scene", str(path), "--position", "2,0,2", "--heading", "90",
-            "--size", "32", "--out", str(pano), "--topdown", str(top), "--cell-px", "3"]
+    args = [
+        "render",
+        "--scene",
+        str(path),
+        "--position",
+        "2,0,2",
+        "--heading",
+        "90",
+        "--size",
+        "32",
+        "--out",
+        str(pano),
+        "--topdown",
+        str(top),
+        "--cell-px",
+        "3",
+    ]
     assert main(args) == 0
     assert Image.open(pano).size == (12 * 32, 3 * 32)  # RGB, depth, semantics rows
     grid = MeshScene(path, MeshEnvConfig()).level((2.0, 0.0, 2.0))

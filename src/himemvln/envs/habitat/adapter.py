@@ -183,7 +183,9 @@ class HabitatEnv:
         self._check_start(episode, placed)
         start = _vec3(placed["position"])
         self._rotation = tuple(placed["rotation"])
-        distance, _ = self.backend.call("distance", position=list(start), goals=self._goals(episode))
+        distance, _ = self.backend.call(
+            "distance", position=list(start), goals=self._goals(episode)
+        )
         self._episode = episode
         self._recorder = EpisodeRecorder(
             episode.episode_id,

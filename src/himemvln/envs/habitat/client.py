@@ -144,18 +144,20 @@ class SidecarClient:
         try:
             json.dumps(args, allow_nan=False)  # a NaN must not take the connection down
         except (TypeError, ValueError) as exc:
-            raise EnvError(f"{self.where}: {op}: the arguments are not strict JSON ({exc})") from None
+            raise EnvError(
+                f"{self.where}: {op}: the arguments are not strict JSON ({exc})"
+            ) from None
         try:
             sidecar.send_message(self._sock, {"op": op, "args": args})
             header, buffers = sidecar.recv_message(self._sock)
             arrived = time.monotonic()
         except (OSError, EOFError, sidecar.ProtocolError) as exc:
-            raise EnvError(f"{self.where}: {op}: the connection failed ({exc}){self._log()}") from None
+            raise EnvError(
+                f"{self.where}: {op}: the connection failed ({exc}){self._log()}"
+            ) from None
         if not header.get("ok"):
             err = header.get("error") or {}
-            raise EnvError(
-                f"{self.where}: {op} failed: {err.get('type')}: {err.get('message')}"
-            )
+            raise EnvError(f"{self.where}: {op} failed: {err.get('type')}: {err.get('message')}")
         result = dict(header.get("result") or {})
         inner = result.get("results") if op == "batch" else None
         for part in [result, *(inner or [])]:
@@ -287,9 +289,7 @@ def spawn_sidecar(
                 f"{process.returncode}); its stderr ends:\n{_tail(stderr)}\n"
                 "Check that 'import habitat_sim' works in that python."
             )
-        client = SidecarClient(
-            address, process=process, log=stderr, shared_memory=shared_memory
-        )
+        client = SidecarClient(address, process=process, log=stderr, shared_memory=shared_memory)
     except BaseException:
         if process.poll() is None:
             process.kill()

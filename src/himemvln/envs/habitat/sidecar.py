@@ -314,8 +314,10 @@ class HabitatSession:
         self.scene = scene
         self.sensors = list(sensors)
         objects = getattr(getattr(self.sim, "semantic_scene", None), "objects", None) or []
-        return {"reconfigured": reconfigured,
-                "objects": semantic_object_records(objects, category_mapping)}
+        return {
+            "reconfigured": reconfigured,
+            "objects": semantic_object_records(objects, category_mapping),
+        }
 
     def _sim(self):
         if self.sim is None:
@@ -459,9 +461,9 @@ class HabitatSession:
 def parse_address(address):
     """``("unix", path)`` or ``("tcp", (host, port))``; TCP only on a loopback address."""
     if address.startswith("unix://"):
-        return "unix", address[len("unix://"):]
+        return "unix", address[len("unix://") :]
     if address.startswith("tcp://"):
-        host, _, port = address[len("tcp://"):].rpartition(":")
+        host, _, port = address[len("tcp://") :].rpartition(":")
         host = host.strip("[]")
         if host not in ("127.0.0.1", "localhost", "::1"):
             raise ValueError(f"tcp address {address!r}: the sidecar listens on loopback only "
@@ -554,14 +556,19 @@ def main(argv=None):
     parser = argparse.ArgumentParser(
         description="Serve habitat-sim to himemvln over a local socket (see the module doc)."
     )
-    parser.add_argument("--listen", required=True,
-                        help="unix:///path/to.sock or tcp://127.0.0.1:PORT (port 0: any)")
+    parser.add_argument(
+        "--listen", required=True, help="unix:///path/to.sock or tcp://127.0.0.1:PORT (port 0: any)"
+    )
     parser.add_argument("--token-file", help="file holding the token clients must send "
                         f"(default: ${TOKEN_ENV}; required for tcp)")  # fmt: skip
-    parser.add_argument("--once", action="store_true",
-                        help="exit when the first client disconnects")
-    parser.add_argument("--watch-stdin", action="store_true",
-                        help="exit when stdin closes (the parent process is gone)")
+    parser.add_argument(
+        "--once", action="store_true", help="exit when the first client disconnects"
+    )
+    parser.add_argument(
+        "--watch-stdin",
+        action="store_true",
+        help="exit when stdin closes (the parent process is gone)",
+    )
     args = parser.parse_args(argv)
     token = os.environ.get(TOKEN_ENV)
     if args.token_file:
@@ -597,8 +604,8 @@ def main(argv=None):
     finally:
         session.op_close()
         server.close()
-        if kind == "unix" and os.path.exists(args.listen[len("unix://"):]):
-            os.unlink(args.listen[len("unix://"):])
+        if kind == "unix" and os.path.exists(args.listen[len("unix://") :]):
+            os.unlink(args.listen[len("unix://") :])
     return 0
 
 

@@ -12,8 +12,13 @@ from himemvln.envs.raycast import CameraConfig, MeshRenderer, SurfaceMesh
 
 def house_renderer(mesh: HouseMesh, config: CameraConfig | None = None) -> MeshRenderer:
     """The renderer of one house: its patterns on the house world's lighting."""
-    return MeshRenderer(surface_mesh(mesh), config, lighting="lambert_faces",
-                        surface_hook=HousePatterns(mesh), hook_faces=mesh.patterns != 0)
+    return MeshRenderer(
+        surface_mesh(mesh),
+        config,
+        lighting="lambert_faces",
+        surface_hook=HousePatterns(mesh),
+        hook_faces=mesh.patterns != 0,
+    )
 
 
 def surface_mesh(mesh: HouseMesh) -> SurfaceMesh:

@@ -173,9 +173,7 @@ class OnnxRuntimeModel:
         # (2 threads, interleaved at load 3.7: 213 ms without spinning, 241 ms with).
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.threads = threads
-        self._session = ort.InferenceSession(
-            str(path), options, providers=["CPUExecutionProvider"]
-        )
+        self._session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
     def run(self, images: np.ndarray) -> np.ndarray:
         out = self._session.run(["features"], {"images": images})[0]

@@ -64,7 +64,9 @@ class DepthWaypointConfig:
     w_heat: float = 0.25  # weight of the heatmap score against the coverage gain
     min_separation_deg: float = 15.0  # no two candidates closer than this
     back_deg: float = 60.0  # directions within this of the way the agent came are "back"
-    back_weight: float = 0.0  # worth of the way back (1: even): house-train ref. recall .850 -> .879
+    back_weight: float = (
+        0.0  # worth of the way back (1: even): house-train ref. recall .850 -> .879
+    )
     keep_back: bool = True  # with back_weight < 1 the last pick still goes back when none did
     forward_bonus: float = 0.0  # w*cos(angle)**power bonus ahead: ref. recall +4 pt, SR 33 -> 27 %
     forward_power: float = 0.5
@@ -103,7 +105,9 @@ class DepthWaypointPredictor:
         self.max_candidates = base.max_candidates
         self._angles = np.arange(NUM_ANGLES) * ANGLE_BIN
         # The same every step: the bonus of each heatmap direction for lying ahead.
-        self._ahead = base.forward_bonus * np.clip(np.cos(self._angles), 0.0, 1.0) ** base.forward_power
+        self._ahead = (
+            base.forward_bonus * np.clip(np.cos(self._angles), 0.0, 1.0) ** base.forward_power
+        )
 
     def free_space(self, panorama: Panorama) -> np.ndarray:
         """Free range per half-degree direction (CCW from the heading), metres."""
@@ -190,7 +194,12 @@ class DepthWaypointPredictor:
         any_back = False
         for n in range(self.max_candidates):
             allowed, value = open_mask, worth
-            if c.keep_back and c.back_weight < 1.0 and not any_back and n == self.max_candidates - 1:
+            if (
+                c.keep_back
+                and c.back_weight < 1.0
+                and not any_back
+                and n == self.max_candidates - 1
+            ):
                 if (open_mask & back).any():
                     # The way back, valued as if back were worth as much as the rest: at the
                     # reduced worth, the edge of the sector (whose window reaches out) won.

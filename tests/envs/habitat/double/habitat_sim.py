@@ -186,8 +186,11 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
     class AgentState(Strict):
         __slots__ = ("position", "rotation", "velocity", "angular_velocity", "force",
                      "torque", "sensor_states")  # fmt: skip
-        _defaults = {"position": lambda: np.zeros(3, np.float32),
-                     "rotation": lambda: Quaternion(1, 0, 0, 0), "sensor_states": dict}
+        _defaults = {
+            "position": lambda: np.zeros(3, np.float32),
+            "rotation": lambda: Quaternion(1, 0, 0, 0),
+            "sensor_states": dict,
+        }
 
     class Configuration:
         def __init__(self, sim_cfg, agents):
