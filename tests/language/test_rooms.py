@@ -17,4 +17,4 @@ def test_every_name_reads_back_to_its_kind() -> None:
 
 def test_the_house_rooms_and_the_writer_use_this_table() -> None:
     assert all(room_kind(kind) == kind for kind in ROOM_KINDS)  # what the house env reports
-    assert writer.ROOM_NAMES == ROOM_NAMES  # a copy until the writer imports this one
+    assert writer.ROOM_NAMES is ROOM_NAMES

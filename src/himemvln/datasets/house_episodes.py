@@ -461,6 +461,7 @@ def generator_stamp() -> str:
     sources += sorted(Path(spec_module.__file__).resolve().parent.glob("*.py"))
     sources.append(here.parent / "envs" / "grid.py")  # the marching and paths under NavGrid
     sources.append(here.parent / "language" / "directions.py")  # the writer's turn bands
+    sources.append(here.parent / "language" / "rooms.py")  # the writer's room names
     digest = hashlib.sha1()
     for src in sources:
         digest.update(src.name.encode())

@@ -29,6 +29,7 @@ from typing import Literal
 import numpy as np
 
 from himemvln.language.directions import TURNS, Turn  # the one turn vocabulary
+from himemvln.language.rooms import ROOM_NAMES  # the one room-name table
 
 Side = Literal["left", "right", "ahead"]
 Relation = Literal["next_to", "in_front_of", "between"]
@@ -146,21 +147,6 @@ class WrittenInstruction:
 
 # --- phrase tables: every word an instruction can contain is in one of these ---------------
 
-ROOM_NAMES: dict[str, tuple[str, ...]] = {
-    "living room": ("living room", "lounge", "sitting room", "living area"),
-    "kitchen": ("kitchen",),
-    "bedroom": ("bedroom",),
-    "bathroom": ("bathroom", "washroom"),
-    "dining room": ("dining room", "dining area"),
-    "office": ("office", "study"),
-    "hallway": ("hallway", "hall", "corridor"),
-    "laundry room": ("laundry room", "laundry"),
-    "closet": ("closet",),
-    "entrance": ("entrance hall", "entryway", "foyer"),
-    "storage room": ("storage room",),
-    "playroom": ("playroom",),
-    "gym": ("gym", "exercise room"),
-}
 HALLWAY_KINDS = frozenset({"hallway", "corridor", "hall"})
 
 # The first name of each class is the class itself; synonyms never collide with another class.

@@ -1,10 +1,7 @@
 """Room kinds and the names instructions give them, so a navigator reads a room name back to
 its kind (MiniLM alone puts "lounge" 0.36 from "living room" and "study" 0.30 from "office").
 
-The house instruction writer (datasets/instructions.py ROOM_NAMES) words its rooms from the
-same table; tests/language/test_rooms.py keeps the two equal. The writer should import this
-one instead: left for a change that may regenerate the cached house splits (its source is in
-their stamp)."""
+The house instruction writer (datasets/instructions.py) words its rooms from this table."""
 
 from __future__ import annotations
 
