@@ -10,14 +10,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from eval_helpers import eval_argv
+from eval_helpers import deterministic_summary, eval_argv
 
 from himemvln.cli.main import main
 from scripted_server import Reply, ScriptedServer, auth_401_echo, json_answer
 
 SCHEMA_ANSWER = json.dumps({"PrimaryDir": "straight, then left", "FinalTarget": "the bed",
                             "NavPattern": "hallway -> bed"})  # fmt: skip
-LATENCY_KEYS = ("latency_s", "latency_per_step_s")
 
 
 def mixed_server() -> Callable[[dict[str, Any]], Reply]:
@@ -45,12 +44,6 @@ def llm_argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[s
                      "scripted-model", "--no-plots", "--set", "globaler.extractor=llm",
                      # no schema cache: every schema call reaches the server
                      "--set", "globaler.schema_cache=''", *extra)  # fmt: skip
-
-
-def _without_timing(summary: dict[str, Any]) -> dict[str, Any]:
-    out = {k: v for k, v in summary.items() if k != "timing"}
-    out["llm"] = {k: v for k, v in summary["llm"].items() if k not in LATENCY_KEYS}
-    return out
 
 
 def _probes(summary: dict[str, Any]) -> int:
@@ -83,7 +76,7 @@ def test_summary_counts_what_the_server_saw_and_a_resumed_run_agrees(
     with ScriptedServer(respond=mixed_server()) as server:
         assert main(llm_argv(mini_split, resumed, server.url, "--limit", "3")) == 0
     again = json.loads((resumed / "summary.json").read_text())
-    assert _without_timing(again) == _without_timing(straight)
+    assert deterministic_summary(again) == deterministic_summary(straight)
 
 
 def test_a_run_of_fallbacks_says_so(

@@ -9,33 +9,17 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from eval_helpers import eval_argv
+from eval_helpers import deterministic_summary, eval_argv, read_summary, run_state
 
 from himemvln.cli.main import main
-from himemvln.eval.results import RunLines, read_result_lines
 from scripted_server import Reply, ScriptedServer, auth_401_echo, json_answer
 
 EXIT_INCOMPLETE = 3
-LATENCY_KEYS = ("latency_s", "latency_per_step_s")
 
 
 def _argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
     return eval_argv(split, out, "--navigator", "llm", "--llm-url", url, "--model",
                      "scripted-model", "--no-plots", "--limit", "3", *extra)  # fmt: skip
-
-
-def _summary(out: Path) -> dict[str, Any]:
-    return json.loads((out / "summary.json").read_text())
-
-
-def _deterministic(summary: dict[str, Any]) -> dict[str, Any]:
-    out = {k: v for k, v in summary.items() if k != "timing"}
-    out["llm"] = {k: v for k, v in summary["llm"].items() if k not in LATENCY_KEYS}
-    return out
-
-
-def _state(out: Path) -> RunLines:
-    return RunLines.of(read_result_lines(out / "episodes.jsonl"))
 
 
 def test_a_server_killed_mid_run_stops_it_and_the_rerun_ends_as_if_never_interrupted(
@@ -44,8 +28,8 @@ def test_a_server_killed_mid_run_stops_it_and_the_rerun_ends_as_if_never_interru
     straight = tmp_path / "straight"
     with ScriptedServer() as server:
         assert main(_argv(mini_split, straight, server.url)) == 0
-    uninterrupted = _summary(straight)
-    first = _state(straight).finished["0"]
+    uninterrupted = read_summary(straight)
+    first = run_state(straight).finished["0"]
     # the chat requests up to the end of episode 0 (negotiation probes, then its attempts)
     through_first = int(uninterrupted["llm"]["negotiated"]["probes"])
     through_first += int(first["log"]["llm_usage"]["attempts"])
@@ -59,12 +43,12 @@ def test_a_server_killed_mid_run_stops_it_and_the_rerun_ends_as_if_never_interru
         )
     finally:
         server.stop()
-    state = _state(out)
+    state = run_state(out)
     assert sorted(state.finished) == ["0"] and sorted(state.errored) == ["1"]
     error_line = state.errored["1"]
     assert error_line["error"]["type"] == "LLMError" and "positions" not in error_line
     assert error_line["walked"] is not None and len(error_line["walked"]["positions"]) >= 1
-    summary = _summary(out)
+    summary = read_summary(out)
     assert summary["episodes"] == 1 and summary["episodes_errored"] == 1
     assert summary["episodes_pending"] == 1 and not summary["complete"]
     assert "LLMError" in summary["stopped_by"]
@@ -73,13 +57,13 @@ def test_a_server_killed_mid_run_stops_it_and_the_rerun_ends_as_if_never_interru
     with ScriptedServer(bind_port=port) as again:
         assert main(_argv(mini_split, out, again.url, "--max-consecutive-errors", "1")) == 0
         sent = len(again.chat_requests())
-    state = _state(out)
-    expected = int(_summary(out)["llm"]["negotiated"]["probes"]) + sum(
+    state = run_state(out)
+    expected = int(read_summary(out)["llm"]["negotiated"]["probes"]) + sum(
         int(state.finished[eid]["log"]["llm_usage"]["attempts"]) for eid in ("1", "2")
     )
     assert sent == expected  # nothing was asked for episode 0
     assert sorted(state.finished) == ["0", "1", "2"] and not state.errored
-    assert _deterministic(_summary(out)) == _deterministic(uninterrupted)
+    assert deterministic_summary(read_summary(out)) == deterministic_summary(uninterrupted)
 
 
 def test_a_refused_key_mid_run_stops_the_run_at_once(
@@ -94,11 +78,11 @@ def test_a_refused_key_mid_run_stops_the_run_at_once(
     out = tmp_path / "run"
     with ScriptedServer(respond=respond) as server:
         assert main(_argv(mini_split, out, server.url)) == EXIT_INCOMPLETE
-    state = _state(out)
+    state = run_state(out)
     assert not state.finished and sorted(state.errored) == ["0"]
     error = state.errored["0"]["error"]
     assert error["fatal"] is True and error["type"] == "LLMFatalError"
-    summary = _summary(out)
+    summary = read_summary(out)
     assert summary["episodes_pending"] == 2  # stopped at the first, not after three
     assert "retrying cannot fix this" in summary["stopped_by"]
 

@@ -4,7 +4,6 @@ endpoint's workers moved to the other one. Ray is in the dev extra, so CI runs t
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -14,13 +13,12 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
-from eval_helpers import eval_argv
+from eval_helpers import deterministic_summary, eval_argv, read_summary, run_state
 
 from himemvln.cli.main import main
-from himemvln.eval.results import RunLines, read_result_lines
+from himemvln.eval.results import read_result_lines
 from scripted_server import ScriptedServer
 
 try:
@@ -32,22 +30,6 @@ except ImportError:
 
 EXIT_INCOMPLETE = 3
 RAY = ["--executor", "ray", "--workers", "2", "--no-plots"]
-LATENCY_KEYS = ("latency_s", "latency_per_step_s")
-
-
-def _summary(out: Path) -> dict[str, Any]:
-    return json.loads((out / "summary.json").read_text())
-
-
-def _deterministic(summary: dict[str, Any]) -> dict[str, Any]:
-    """A summary without its wall-clock parts (the only ones a rerun may change)."""
-    out = {k: v for k, v in summary.items() if k != "timing"}
-    out["llm"] = {k: v for k, v in summary["llm"].items() if k not in LATENCY_KEYS}
-    return out
-
-
-def _state(out: Path) -> RunLines:
-    return RunLines.of(read_result_lines(out / "episodes.jsonl"))
 
 
 @pytest.fixture
@@ -85,7 +67,9 @@ def test_two_actors_give_the_summary_of_one_local_worker(
     out = tmp_path / "ray"
     assert main(eval_argv(mini_split, out, *RAY)) == 0  # starts and stops its own Ray
     assert not ray.is_initialized()
-    assert _deterministic(_summary(out)) == _deterministic(_summary(local_run))
+    assert deterministic_summary(read_summary(out)) == deterministic_summary(
+        read_summary(local_run)
+    )
     ray_lines = {line["episode_id"]: line for line in read_result_lines(out / "episodes.jsonl")}
     for line in read_result_lines(local_run / "episodes.jsonl"):
         assert ray_lines[line["episode_id"]]["positions"] == line["positions"]
@@ -115,8 +99,10 @@ def test_an_actor_killed_mid_episode_is_replaced_and_its_episode_retried(
     assert main(eval_argv(mini_split, out, *RAY)) == 0
     killer.join(timeout=1)
     assert killed, "no actor was caught running an episode"
-    assert sorted(_state(out).finished) == ["0", "1", "2", "3"] and not _state(out).errored
-    assert _deterministic(_summary(out)) == _deterministic(_summary(local_run))
+    assert sorted(run_state(out).finished) == ["0", "1", "2", "3"] and not run_state(out).errored
+    assert deterministic_summary(read_summary(out)) == deterministic_summary(
+        read_summary(local_run)
+    )
     assert "its actor died" in (out / "run.log").read_text()
 
 
@@ -130,13 +116,13 @@ def test_with_no_retries_left_the_killed_actors_episode_is_a_worker_died_error(
     assert main(argv) == EXIT_INCOMPLETE
     killer.join(timeout=1)
     assert killed
-    state = _state(out)
+    state = run_state(out)
     assert state.errored and len(state.finished) + len(state.errored) == 4  # the rest ran on
     for line in state.errored.values():
         assert (
             line["error"]["type"] == "WorkerDied" and "retried 0 times" in line["error"]["message"]
         )
-    assert _summary(out)["episodes_errored"] == len(state.errored)
+    assert read_summary(out)["episodes_errored"] == len(state.errored)
 
 
 def test_a_path_missing_on_a_node_stops_the_run_before_any_episode(
@@ -148,7 +134,7 @@ def test_a_path_missing_on_a_node_stops_the_run_before_any_episode(
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert f"node {socket.gethostname()}: {missing} does not exist there" in err
-    assert not _state(tmp_path / "ray").finished
+    assert not run_state(tmp_path / "ray").finished
 
 
 def test_a_sigkilled_driver_resumes(
@@ -170,11 +156,13 @@ def test_a_sigkilled_driver_resumes(
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == -signal.SIGKILL, proc.stderr.read() if proc.stderr else ""
-    done_before = len(_state(out).finished)
+    done_before = len(run_state(out).finished)
     assert 1 <= done_before < 4
     assert main(eval_argv(mini_split, out, *RAY)) == 0
-    assert sorted(_state(out).finished) == ["0", "1", "2", "3"]
-    assert _deterministic(_summary(out)) == _deterministic(_summary(local_run))
+    assert sorted(run_state(out).finished) == ["0", "1", "2", "3"]
+    assert deterministic_summary(read_summary(out)) == deterministic_summary(
+        read_summary(local_run)
+    )
 
 
 def test_a_dead_endpoint_moves_its_workers_to_the_other(
@@ -199,13 +187,13 @@ def test_a_dead_endpoint_moves_its_workers_to_the_other(
     finally:
         dying.stop()
         alive.stop()
-    state = _state(out)
+    state = run_state(out)
     assert sorted(state.finished) == ["0", "1", "2", "3"] and not state.errored
     log = (out / "run.log").read_text()
     assert f"LLM endpoint {dying.url} is down" in log
     assert f"on {alive.url}" in log  # the episode that errored there ran again on the other
     assert len(dying.chat_requests()) == 4
-    summary = _summary(out)
+    summary = read_summary(out)
     assert summary["complete"] and summary["episodes_errored"] == 0
 
 
