@@ -10,7 +10,7 @@ import pytest
 from habitat_double import VERSIONS, X1, Z0, habitat_sim_double, make_episode
 
 from himemvln.core import MoveTo, Stop
-from himemvln.envs.base import NavEnv
+from himemvln.envs.base import NavEnv, NavigabilityQuery
 from himemvln.envs.checker import check_env
 from himemvln.envs.habitat import HabitatEnv, LocalBackend, make_habitat_env, resolve_scene
 from himemvln.envs.habitat.sensors import RigConfig
@@ -118,6 +118,30 @@ def test_a_goal_no_path_reaches_is_an_infinite_distance(small_rig, scenes_dir):
     assert env.trajectory().geodesic_distances == (math.inf,)
 
 
+@pytest.mark.parametrize("version", VERSIONS)
+def test_is_navigable_is_the_pathfinders_test(small_rig, scenes_dir, version):
+    env, _ = _env(small_rig, scenes_dir, version)
+    assert isinstance(env, NavigabilityQuery)
+    with pytest.raises(EnvError, match="is_navigable.*before reset"):
+        env.is_navigable((0.0, 0.0, 0.0))
+    env.reset(make_episode(), seed=0)
+    assert env.is_navigable((1.0, 0.0, 1.0)) and env.is_navigable((X1, 0.0, Z0))
+    assert not env.is_navigable((X1 + 0.05, 0.0, 0.0))  # inside the wall's margin: off the mesh
+    assert not env.is_navigable((6.0, 0.0, 0.0))  # between the islands: no floor
+    assert env.is_navigable((9.0, 0.0, 0.0))  # the other island is floor, reachable or not
+    assert env.is_navigable((1.0, 0.4, 1.0)) and not env.is_navigable((1.0, 0.6, 1.0))
+    assert env.is_navigable((1.0, 1.0))  # (x, z): at the agent's height
+    with pytest.raises(EnvError, match=r"takes \(x, y, z\) or \(x, z\)"):
+        env.is_navigable((1.0,))
+    strict, _ = _env(small_rig, scenes_dir, version, navigable_y_delta=0.05)
+    strict.reset(make_episode(), seed=0)
+    assert strict.is_navigable((1.0, 0.0, 1.0)) and not strict.is_navigable((1.0, 0.1, 1.0))
+    for e in (env, strict):
+        e.close()
+    with pytest.raises(EnvError, match="before reset"):
+        env.is_navigable((1.0, 0.0, 1.0))
+
+
 def test_scenes_switch_with_reconfigure_and_the_simulator_is_made_once(small_rig, scenes_dir):
     env, hs = _env(small_rig, scenes_dir)
     env.reset(make_episode(episode_id="1"), seed=0)
@@ -220,6 +244,8 @@ def test_check_env_on_real_habitat_sim(tmp_path):
         start=start, goal=goal, heading=float(rng.uniform(-3, 3)), scene_id="mp3d/scan/scan.glb"
     )
     check_env(env, episode)
+    env.reset(episode)
+    assert env.is_navigable(start)  # habitat-sim's own pathfinder.is_navigable
     env.close()
 
 

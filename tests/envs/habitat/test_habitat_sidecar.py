@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from habitat_double import PYTHON, habitat_sim_double, make_episode, sidecar_env
+from habitat_double import PYTHON, X1, Z0, habitat_sim_double, make_episode, sidecar_env
 
-from himemvln.core import MoveTo, Stop
+from himemvln.agent import AgentConfig, HiMemVLNAgent
+from himemvln.core import MoveTo, Stop, Waypoint
 from himemvln.envs.checker import check_env
 from himemvln.envs.habitat import (
     SIDECAR_PATH,
@@ -30,6 +31,8 @@ from himemvln.envs.habitat import (
 )
 from himemvln.envs.habitat import sidecar as wire
 from himemvln.errors import EnvError
+from himemvln.eval.episode_loop import run_episode
+from himemvln.navigator import make_navigator
 
 MOVES = [MoveTo(0.3, 1.0), MoveTo(2.0, 0.75), MoveTo(5.5, 2.5), MoveTo(0.0, 3.0), Stop()]
 
@@ -62,6 +65,55 @@ def test_sidecar_and_in_process_give_identical_trajectories(small_rig, scenes_di
     remote.close()
     local.close()
     assert process.wait(timeout=10) == 0  # the sidecar stops with its client
+
+
+class _FixedCandidates:
+    """A waypoint predictor double: the same two candidates everywhere, straight ahead 3 m and
+    back 1 m (from the start below, ahead lands beyond the -z wall)."""
+
+    max_candidates = 2
+
+    def predict(self, panorama, came_from=None):
+        return [Waypoint(0.0, 3.0), Waypoint(math.pi, 1.0)]
+
+
+def _landing(pose, c):
+    x, y, z = pose.position
+    a = pose.heading + c.angle
+    return (x - math.sin(a) * c.distance, y, z - math.cos(a) * c.distance)
+
+
+@pytest.mark.parametrize("version", ["0.1.7", "0.3.4"])
+def test_is_navigable_over_the_sidecar_keeps_the_agents_candidates_on_the_navmesh(
+    small_rig, scenes_dir, version
+):
+    probes = [(1.0, 0.0, 1.0), (X1 + 0.05, 0.0, 0.0), (6.0, 0.0, 0.0), (9.0, 0.0, 0.0),
+              (1.0, 0.6, 1.0), (1.0, 1.0)]  # fmt: skip
+    episode = make_episode(start=(0.0, 0.0, Z0 + 1.0), heading=0.0)  # facing -z, 1 m to the wall
+    local = HabitatEnv(scenes_dir, backend=LocalBackend(habitat_sim_double(version)), rig=small_rig)
+    remote = HabitatEnv(scenes_dir, backend=spawn_sidecar(PYTHON, env=sidecar_env(version)),
+                        rig=small_rig, max_decision_steps=3)  # fmt: skip
+    answers = []
+    for env in (local, remote):
+        env.reset(episode, seed=0)
+        answers.append([env.is_navigable(p) for p in probes])
+    assert answers[0] == answers[1] == [True, False, False, True, False, True]
+    local.close()
+    steps = {}
+    for on in (False, True):  # the runner hands the sidecar env's floor test to the agent
+        agent = HiMemVLNAgent(_FixedCandidates(), None, None, None, None,
+                              make_navigator("heuristic"),
+                              AgentConfig(navigable_candidates=on))  # fmt: skip
+        outcome = run_episode(remote, agent, episode, seed=0)
+        assert outcome.error is None and outcome.log is not None
+        steps[on] = outcome.log.steps
+    first = {on: [(c.angle, c.distance) for c in s[0].candidates] for on, s in steps.items()}
+    back = round(math.pi, 4)  # the step records keep 4 decimals
+    assert first == {False: [(0.0, 3.0), (back, 1.0)], True: [(back, 1.0)]}
+    remote.reset(episode, seed=0)
+    assert all(remote.is_navigable(_landing(step.pose, c))
+               for step in steps[True] for c in step.candidates)  # fmt: skip
+    remote.close()
 
 
 def test_errors_in_the_sidecar_come_back_as_env_errors(small_rig, scenes_dir):

@@ -24,7 +24,7 @@ import dataclasses
 import logging
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +67,10 @@ AGENT_HEIGHT = 1.5
 # A start farther than this from the navmesh is not on it: the agent's radius (it stands on
 # the mesh up to its own size). Not tuned: R2R-CE starts are navmesh points.
 START_TOLERANCE = AGENT_RADIUS
+# How far above or below a point the navmesh may lie for is_navigable: habitat-sim's own
+# default max_y_delta (not tuned). A landing point up or down a flight of stairs farther
+# than this from the agent's height counts as off the floor.
+NAVIGABLE_Y_DELTA = 0.5
 
 
 def resolve_scene(scenes_dir: Path, scene_id: str) -> Path:
@@ -111,6 +115,7 @@ class HabitatEnv:
         category_mapping: CategoryMapping = "mpcat40",
         semantic_background_id: int | None = 0,
         start_tolerance: float = START_TOLERANCE,
+        navigable_y_delta: float = NAVIGABLE_Y_DELTA,
     ) -> None:
         self.scenes_dir = Path(scenes_dir)
         self.rig = rig or RigConfig()
@@ -122,6 +127,7 @@ class HabitatEnv:
         # habitat-sim clears semantic images to id 0, which Matterport also gives object 0
         self.semantic_background_id = semantic_background_id
         self.start_tolerance = float(start_tolerance)
+        self.navigable_y_delta = float(navigable_y_delta)
         self.backend: HabitatBackend = backend if backend is not None else local_backend()
         self.reconfigurations = 0  # scene switches done with Simulator.reconfigure
         self._sensors = [dataclasses.asdict(s) for s in sensor_specs(self.rig)]
@@ -251,6 +257,24 @@ class HabitatEnv:
             forward_steps_taken=len(positions),
         )
 
+    def is_navigable(self, point: Sequence[float]) -> bool:
+        """Whether the agent may stand at a world point ``(x, y, z)`` or ``(x, z)`` of the
+        current scene: habitat-sim's ``pathfinder.is_navigable`` (a navmesh polygon under the
+        point within ``navigable_y_delta`` of its height; ``(x, z)`` is taken at the agent's
+        current height), so ``agent.navigable_candidates`` works here as in the mesh env."""
+        if self._recorder is None:
+            raise EnvError("HabitatEnv.is_navigable() before reset(): no scene is open")
+        if len(point) == 2:
+            point = (point[0], self._recorder.position[1], point[1])
+        elif len(point) != 3:
+            raise EnvError(f"HabitatEnv.is_navigable takes (x, y, z) or (x, z), got {point!r}")
+        out, _ = self.backend.call(
+            "is_navigable",
+            points=[[float(v) for v in point]],
+            max_y_delta=self.navigable_y_delta,
+        )
+        return bool(out["navigable"][0])
+
     def trajectory(self) -> TrajectoryRecord:
         if self._recorder is None:
             raise EnvError("HabitatEnv.trajectory() before reset(): no episode has started")
@@ -343,6 +367,6 @@ def make_habitat_env(
 
 
 __all__ = [
-    "AGENT_HEIGHT", "AGENT_RADIUS", "START_TOLERANCE", "HabitatEnv", "make_backend",
-    "make_habitat_env", "resolve_scene",
+    "AGENT_HEIGHT", "AGENT_RADIUS", "NAVIGABLE_Y_DELTA", "START_TOLERANCE", "HabitatEnv",
+    "make_backend", "make_habitat_env", "resolve_scene",
 ]  # fmt: skip

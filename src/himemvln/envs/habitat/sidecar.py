@@ -25,6 +25,9 @@ Operations (``op``; arguments and results are JSON, arrays travel as raw buffers
   to the nearest goal, ``null`` when no path) per ``move_forward`` step;
 * ``batch {calls: [{op, args}, ...]}`` -> ``{results: [...]}`` and every call's buffers:
   several operations in one round trip (``HabitatEnv`` sends a decision step as one);
+* ``is_navigable {points, max_y_delta}`` -> ``{navigable: [bool, ...]}``, one per point:
+  ``pathfinder.is_navigable`` (a navmesh polygon under the point, within ``max_y_delta`` of
+  its height);
 * ``distance {position, goals}``; ``state``; ``render {shm?}`` -> buffers ``rgb`` uint8
   ``[12, H, W, 3]`` (alpha dropped), ``depth`` float32 ``[12, H, W]`` metres as rendered,
   ``semantic`` uint32 ``[12, H, W]`` when the rig has semantic cameras; with ``shm`` (a
@@ -368,6 +371,16 @@ class HabitatSession:
             positions.append(p)
             distances.append(_finite_or_none(self._geodesic(p, goals)))
         return {"positions": positions, "collided": collided, "distances": distances}
+
+    def op_is_navigable(self, points, max_y_delta=0.5):
+        """Whether the agent may stand at each point: the pathfinder's own test (0.5 m is
+        habitat-sim's default ``max_y_delta``)."""
+        pathfinder = self._sim().pathfinder
+        navigable = []
+        for point in points:
+            p = np.asarray(point, dtype=np.float32).reshape(3)
+            navigable.append(bool(pathfinder.is_navigable(p, max_y_delta=float(max_y_delta))))
+        return {"navigable": navigable}
 
     def op_distance(self, position, goals):
         return {"distance": _finite_or_none(self._geodesic(position, goals))}
