@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import re
 
-from himemvln.language.lexicon import DIRECTION_WORDS, MOTION_VERBS, STOP_WORDS
+from himemvln.language.lexicon import (
+    DETS,
+    DIRECTION_WORDS,
+    MOTION_VERBS,
+    NOUN_VERBS,
+    STOP_WORDS,
+    VERBS,
+)
 from himemvln.language.phrases import chunk, phrase_landmarks
 from himemvln.language.text import normalise, sentences
 
@@ -47,7 +54,15 @@ def _starts_clause(tokens: list[str], i: int) -> bool:
             nxt if nxt not in ("then", "and") else (tokens[i + 2] if i + 2 < len(tokens) else "")
         )
         return after in _CLAUSE_VERBS or (tok == "then" and bool(after))
+    if tok in NOUN_VERBS and _ends_noun_phrase(tokens, i - 1):
+        return False  # "the television stand", "the kitchen exit": a compound noun
     return tok in STRONG_VERBS and prev not in _NOUN_CONTEXT | _NO_SPLIT_AFTER | CONNECTORS
+
+
+def _ends_noun_phrase(tokens: list[str], i: int) -> bool:
+    """Token ``i`` is a noun right after a determiner ("the television", "a coat")."""
+    word = tokens[i]
+    return i >= 1 and tokens[i - 1] in DETS and word not in VERBS and word not in DIRECTION_WORDS
 
 
 def _split(tokens: list[str]) -> list[list[str]]:

@@ -134,6 +134,12 @@ def _direction_attachment(tokens: Sequence[str], i: int) -> int:
     return 0
 
 
+def _is_pronoun(tokens: Sequence[str], i: int) -> bool:
+    """'this is your goal': a demonstrative before a copula stands alone, it is no determiner."""
+    after = tokens[i + 1] if i + 1 < len(tokens) else ""
+    return tokens[i] in ("this", "that") and after in ("is", "was", "'s")
+
+
 def _np_body(tokens: Sequence[str], i: int) -> int:
     """End index of the noun phrase whose first word is at i (determiner and coordination)."""
     n = len(tokens)
@@ -154,7 +160,7 @@ def _np_body(tokens: Sequence[str], i: int) -> int:
             j += 1  # "the little room"
         elif (
             tok in NOUN_VERBS
-            and nxt not in DETS
+            and (nxt not in DETS or _is_pronoun(tokens, j + 1))
             and nxt not in _AFTER_VERB
             and (j > first or nounish(nxt))
         ):

@@ -12,10 +12,11 @@ and bare position words ("the end", "the middle") are never the target when a pl
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from himemvln.language.lexicon import ANAPHORA_NOUNS, DETS, MOTION_VERBS, POSITION_WORDS, PREPS
+from himemvln.language.objects import nameable
 from himemvln.language.phrases import (
     ORDINAL,
     STRONG_INTROS,
@@ -212,7 +213,8 @@ def _choose(clauses: Sequence[Clause], normalised_text: str) -> tuple[int, Phras
 
 
 def final_target(clauses: Sequence[Clause], normalised_text: str) -> Target | None:
-    """The FinalTarget of analysed clauses (None when the instruction names no place)."""
+    """The FinalTarget of analysed clauses (None when the instruction names no place that
+    perception could name: "that is the end of the route" names a route, not a place)."""
     if not clauses:
         return None
     chosen = _choose(clauses, normalised_text)
@@ -220,17 +222,30 @@ def final_target(clauses: Sequence[Clause], normalised_text: str) -> Target | No
         return None
     if isinstance(chosen, str):  # the goal statement
         phrases = chunk(chosen.split())
-        terms = tuple(lm for p in phrases[:1] for lm in phrase_landmarks(p))
-        return Target(chosen, head_noun(chosen), None, terms or (head_noun(chosen),), 0)
+        terms = _nameable(lm for p in phrases[:1] for lm in phrase_landmarks(p))
+        head = head_noun(chosen)
+        terms = terms or _nameable((head,))
+        return Target(chosen, head, None, terms, 0) if terms else None
     k, phrase = chosen
     text = _display(clauses[k], phrase)
-    terms = tuple(phrase_landmarks(phrase, keep_places=True))
+    terms = _nameable(phrase_landmarks(phrase, keep_places=True))
     head = head_noun(text)
     qualifier = next((t for t in terms if head not in t.split()), None)
+    if not terms and _matchable(head) and nameable(head):
+        terms = (head,)  # a generic place keeps its own word ("the next room")
     if not terms:
-        # a generic place keeps its own word ("the next room"); "the third one" looks back
-        terms = (head,) if _matchable(head) else _terms_before(clauses, k, phrase)
-    return Target(text, head, qualifier, terms, k)
+        # "the circle on the hallway floor": the place is found by what qualifies it
+        end = phrase.start + len(text.split())
+        chain = [p for p in clauses[k].phrases if p.start >= phrase.end and p.end <= end]
+        terms = _nameable(lm for p in chain for lm in phrase_landmarks(p, keep_places=True))
+    if not terms:
+        terms = _terms_before(clauses, k, phrase)  # "the third one" looks back
+    return Target(text, head, qualifier, terms, k) if terms else None
+
+
+def _nameable(terms: Iterable[str]) -> tuple[str, ...]:
+    """The terms perception could name, in order ("destination", "sofa" -> "sofa")."""
+    return tuple(t for t in terms if nameable(t))
 
 
 def _matchable(word: str) -> bool:
@@ -243,7 +258,7 @@ def _terms_before(clauses: Sequence[Clause], index: int, phrase: Phrase) -> tupl
         for p in reversed(clauses[k].phrases):
             if k == index and p.start >= phrase.start:
                 continue
-            terms = tuple(phrase_landmarks(p, keep_places=True))
+            terms = _nameable(phrase_landmarks(p, keep_places=True))
             if terms:
                 return terms
     return ()
