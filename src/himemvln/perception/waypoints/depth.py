@@ -46,7 +46,11 @@ logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class DepthWaypointConfig:
-    """Knobs of :class:`DepthWaypointPredictor`; the defaults were tuned on ``house-val``."""
+    """Knobs of :class:`DepthWaypointPredictor`. The geometry and heatmap constants were set on
+    ``house-val`` (issue #21: not re-chosen on ``house-train`` yet); back_weight = 0 was chosen on
+    house-val SR (36 -> 41 %) although house-train went the other way (first 60: SR 40 -> 38 %,
+    SPL 23.1 -> 19.2 %) and gains reference recall on both (train .850 -> .879); forward_bonus
+    = 0 from house-val (100 episodes: 0.75 gave SR 33 -> 27 %)."""
 
     agent_radius: float = 0.18  # the house env's agent (VLN-CE's is 0.1: smaller is safe)
     lateral_margin: float = 0.0  # extra side clearance at the agent
@@ -64,11 +68,9 @@ class DepthWaypointConfig:
     w_heat: float = 0.25  # weight of the heatmap score against the coverage gain
     min_separation_deg: float = 15.0  # no two candidates closer than this
     back_deg: float = 60.0  # directions within this of the way the agent came are "back"
-    back_weight: float = (
-        0.0  # worth of the way back (1: even): house-train ref. recall .850 -> .879
-    )
+    back_weight: float = 0.0  # worth of the way back (1: even); see the class docstring
     keep_back: bool = True  # with back_weight < 1 the last pick still goes back when none did
-    forward_bonus: float = 0.0  # w*cos(angle)**power bonus ahead: ref. recall +4 pt, SR 33 -> 27 %
+    forward_bonus: float = 0.0  # w*cos(angle)**power bonus ahead; see the class docstring
     forward_power: float = 0.5
     max_candidates: int = MAX_CANDIDATES
     free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)

@@ -34,7 +34,8 @@ FINE_BINS = 720  # half a degree: 1.7 cm of arc at 2 m
 
 @dataclass(frozen=True)
 class FreeSpaceConfig:
-    """How depth pixels become free space; the defaults were tuned on ``house-val``."""
+    """How depth pixels become free space; the defaults were set on ``house-val`` and are not
+    re-checked on ``house-train`` yet (issue #21)."""
 
     camera_height: float = CAMERA_HEIGHT
     min_obstacle_height: float = 0.1  # below this a point is floor (sensor noise, rugs)
