@@ -147,7 +147,7 @@ def _axis_gradient(d: np.ndarray, axis: int, cell: float) -> np.ndarray:
     to obstacles, 0 where neither is."""
     lo = np.roll(d, 1, axis=axis)
     hi = np.roll(d, -1, axis=axis)
-    edge = [slice(None)] * 2
+    edge: list[slice | int] = [slice(None), slice(None)]
     edge[axis] = 0
     lo[tuple(edge)] = np.inf
     edge[axis] = -1

@@ -24,6 +24,7 @@ import math
 import random
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
@@ -58,6 +59,9 @@ WALL_HEIGHT = 2.6
 _Q = 0.05  # plan coordinates snap to 5 cm
 
 
+_T = TypeVar("_T")
+
+
 class _Rng:
     """The few draws the generator needs, all from ``random.Random.random()``."""
 
@@ -73,13 +77,13 @@ class _Rng:
     def randint(self, a: int, b: int) -> int:
         return a + min(int(self._r.random() * (b - a + 1)), b - a)
 
-    def choice(self, seq: Sequence):  # type: ignore[no-untyped-def]
+    def choice(self, seq: Sequence[_T]) -> _T:
         return seq[min(int(self._r.random() * len(seq)), len(seq) - 1)]
 
     def index(self, n: int) -> int:
         return min(int(self._r.random() * n), n - 1)
 
-    def shuffled(self, seq: Sequence) -> list:  # type: ignore[type-arg]
+    def shuffled(self, seq: Sequence[_T]) -> list[_T]:
         out = list(seq)
         for i in range(len(out) - 1, 0, -1):
             j = self.index(i + 1)
@@ -93,6 +97,10 @@ def _q(v: float) -> float:
 
 def _r4(v: float) -> float:
     return round(float(v), 4)
+
+
+def _r4_rect(r: Rect) -> Rect:
+    return (_r4(r[0]), _r4(r[1]), _r4(r[2]), _r4(r[3]))
 
 
 # -- plan ------------------------------------------------------------------------------------
@@ -157,30 +165,26 @@ def _plan(
     if n >= 6 and short >= 2 * MIN_SIDE + hall_w and rng.random() < 0.65:
         a = _q((short - hall_w) * rng.uniform(0.4, 0.6))
         a = min(max(a, MIN_SIDE), _q(short - hall_w - MIN_SIDE))
+        side_a: Rect
+        hall: Rect
+        side_b: Rect
         if long_x:
-            side_a, hall, side_b = (
-                (0, 0, width, a),
-                (0, a, width, a + hall_w),
-                (0, a + hall_w, width, depth),
-            )
+            side_a = (0.0, 0.0, width, a)
+            hall = (0.0, a, width, a + hall_w)
+            side_b = (0.0, a + hall_w, width, depth)
         else:
-            side_a, hall, side_b = (
-                (0, 0, a, depth),
-                (a, 0, a + hall_w, depth),
-                (a + hall_w, 0, width, depth),
-            )
-        side_a = tuple(float(v) for v in side_a)
-        side_b = tuple(float(v) for v in side_b)
-        hall = tuple(_r4(v) for v in hall)
+            side_a = (0.0, 0.0, a, depth)
+            hall = (a, 0.0, a + hall_w, depth)
+            side_b = (a + hall_w, 0.0, width, depth)
         rest = n - 1
         share_a = rest // 2 + (rest % 2 if rng.random() < 0.5 else 0)
         # cutting each side only across the hallway keeps every room on the hallway
-        rooms_a = _bsp(rng, side_a, max(share_a, 1), only_along_x=long_x)  # type: ignore[arg-type]
-        rooms_b = _bsp(rng, side_b, max(rest - len(rooms_a), 1), only_along_x=long_x)  # type: ignore[arg-type]
-        rects = [*rooms_a, hall, *rooms_b]
-        return [tuple(_r4(v) for v in r) for r in rects], len(rooms_a)  # type: ignore[misc]
+        rooms_a = _bsp(rng, side_a, max(share_a, 1), only_along_x=long_x)
+        rooms_b = _bsp(rng, side_b, max(rest - len(rooms_a), 1), only_along_x=long_x)
+        rects = [*rooms_a, _r4_rect(hall), *rooms_b]
+        return [_r4_rect(r) for r in rects], len(rooms_a)
     rects = _bsp(rng, root, n)
-    return [tuple(_r4(v) for v in r) for r in rects], None  # type: ignore[misc]
+    return [_r4_rect(r) for r in rects], None
 
 
 def _assign_kinds(rng: _Rng, rects: list[Rect], hall: int | None) -> list[str]:
@@ -352,7 +356,8 @@ FLOOR_BY_KIND: dict[str, tuple[str, ...]] = {
 
 
 def _jitter(rng: _Rng, colour: Sequence[float], amount: float) -> tuple[float, float, float]:
-    return tuple(round(min(max(c + rng.uniform(-amount, amount), 0.0), 1.0), 3) for c in colour)  # type: ignore[return-value]
+    r, g, b = (round(min(max(c + rng.uniform(-amount, amount), 0.0), 1.0), 3) for c in colour)
+    return r, g, b
 
 
 def _materials(

@@ -525,7 +525,9 @@ def build_mesh(spec: HouseSpec) -> HouseMesh:
     """All the triangles of a house, with colours, patterns, instance ids and labels."""
     b = _Builder()
     labels: dict[int, ObjectLabel] = {0: ObjectLabel("nothing")}
-    floor_id, ceil_id, wall_id = {}, {}, {}
+    floor_id: dict[int, int] = {}
+    ceil_id: dict[int, int] = {}
+    wall_id: dict[int, int] = {}
     next_id = 1
     for r in spec.rooms:
         for table, cat in ((floor_id, "floor"), (ceil_id, "ceiling"), (wall_id, "wall")):
@@ -652,6 +654,8 @@ def load_glb(path: str | Path) -> tuple[Any, np.ndarray, dict[int, ObjectLabel]]
         scene = trimesh.load(path, force="scene", process=False)
     except Exception as exc:  # trimesh raises many kinds on a bad file
         raise EnvError(f"{path}: cannot read glb ({exc})") from exc
+    if not isinstance(scene, trimesh.Scene):  # force="scene" promises one; its type says Geometry
+        raise EnvError(f"{path}: trimesh read a {type(scene).__name__}, not a scene")
     meshes, ids = [], []
     for name, geom in scene.geometry.items():
         inst = geom.metadata.get("instance_id")
