@@ -215,7 +215,7 @@ def reference_nodes(analysis: RouteAnalysis, path: np.ndarray, cfg: EpisodeConfi
     return np.array([tuple(path[0]), *nodes, tuple(path[-1])], dtype=float)
 
 
-def _vec3(p: Sequence[float]) -> tuple[float, float, float]:
+def _vec3(p: Sequence[float] | np.ndarray) -> tuple[float, float, float]:
     return (float(p[0]), FLOOR_Y, float(p[1]))
 
 

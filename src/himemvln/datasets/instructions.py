@@ -566,7 +566,7 @@ class _Composer:
         nxt = seg.room_entered
         form = int(self.pick.rng.integers(5))
         if form == 0 and seg.length >= 2.0:
-            table = THROUGH_HALL if _is_hallway(seg.room) else THROUGH_ROOM
+            table: tuple[str, ...] = THROUGH_HALL if _is_hallway(seg.room) else THROUGH_ROOM
             if passing.startswith(","):
                 passing += ","  # "..., keeping the plant on your right, into the kitchen"
             text = self.pick.choice(table).format(verb=verb, room=self.room(seg.room)) + passing
