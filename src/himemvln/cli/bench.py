@@ -6,6 +6,8 @@ import argparse
 import importlib
 from typing import Any
 
+from himemvln.cli.common import print_help
+
 # Each module exposes ``register(subparsers)``, like the top-level commands.
 BENCH_MODULES: tuple[str, ...] = (
     "himemvln.bench.eval",
@@ -31,4 +33,4 @@ def register(subparsers: Any) -> None:
     bench_sub = parser.add_subparsers(dest="bench", metavar="BENCH")
     for name in BENCH_MODULES:
         importlib.import_module(name).register(bench_sub)
-    parser.set_defaults(func=lambda args: parser.print_help() or 0)
+    parser.set_defaults(func=lambda args: print_help(parser))

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from himemvln.cli.common import print_help
+
 
 def register(subparsers: Any) -> None:
     parser: argparse.ArgumentParser = subparsers.add_parser(
@@ -43,12 +45,7 @@ def register(subparsers: Any) -> None:
     parse.add_argument("--json", action="store_true", help="one JSON line per episode, then "
                        "the totals")  # fmt: skip
     parse.set_defaults(func=_parse)
-    parser.set_defaults(func=lambda args: _print_help(parser))
-
-
-def _print_help(parser: argparse.ArgumentParser) -> int:
-    parser.print_help()
-    return 0
+    parser.set_defaults(func=lambda args: print_help(parser))
 
 
 def _range(s: Any, unit: str = "", digits: int = 2, whole: bool = False) -> str:

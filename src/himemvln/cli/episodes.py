@@ -10,6 +10,8 @@ import argparse
 import logging
 from typing import Any
 
+from himemvln.cli.common import print_help
+
 log = logging.getLogger(__name__)
 
 
@@ -33,7 +35,7 @@ def register(subparsers: Any) -> None:
                      help="file name stem: NAME.json.gz, NAME_gt.json.gz (default episodes)")  # fmt: skip
     gen.add_argument("--json", action="store_true", help="print the summary as JSON")
     gen.set_defaults(func=run_generate)
-    parser.set_defaults(func=lambda args: parser.print_help() or 0)
+    parser.set_defaults(func=lambda args: print_help(parser))
 
 
 def _summary(split: Any, paths: Any) -> dict[str, Any]:
