@@ -87,11 +87,18 @@ def _local_stand_in() -> Iterator[None]:
     from himemvln.eval import runner
 
     saved = runner._init_pool_worker, runner._run_in_worker
-    runner._init_pool_worker, runner._run_in_worker = _stand_in_init, _stand_in_run  # type: ignore[assignment]
+    runner._init_pool_worker, runner._run_in_worker = _stand_in_init, _stand_in_run
     try:
         yield
     finally:
-        runner._init_pool_worker, runner._run_in_worker = saved  # type: ignore[assignment]
+        runner._init_pool_worker, runner._run_in_worker = saved
+
+
+def _close(stream: Iterator[Any]) -> None:
+    """Stop an executor's stream early: both executors' streams are generators, typed Iterator."""
+    close = getattr(stream, "close", None)
+    if close is not None:
+        close()
 
 
 def _dataset(n: int, line_kb: float) -> Any:
@@ -140,7 +147,7 @@ def measure(kind: str, n: int, workers: int, line_kb: float, address: str | None
 
             stack.enter_context(_local_stand_in())
             stream = EvalRunner(config, dataset, out)._execute(todo, workers)
-        stack.callback(stream.close)
+        stack.callback(_close, stream)
         writer = stack.enter_context(ResultWriter(out / "episodes.jsonl"))
         for line in stream:
             writer.write(line)

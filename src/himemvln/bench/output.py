@@ -14,4 +14,4 @@ def print_json(obj: Any) -> None:
         sys.stdout.write("\n")
         sys.stdout.flush()
     except BrokenPipeError:  # `himemvln ... --json | head` closed the pipe: not an error
-        sys.stdout = None  # type: ignore[assignment]  # stop the interpreter's final flush
+        sys.stdout = None  # stop the interpreter's final flush

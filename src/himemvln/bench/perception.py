@@ -17,6 +17,7 @@ on the image sizes.
 from __future__ import annotations
 
 import argparse
+import functools
 import random
 import statistics
 import time
@@ -111,7 +112,7 @@ def measure_encoders(
     for i in range(repeats):
         views = panoramas[i % len(panoramas)]
         for name, enc in encoders.items():
-            w, c = _timed(lambda enc=enc, views=views: enc.encode(views))
+            w, c = _timed(functools.partial(enc.encode, views))
             wall[name].append(w)
             cpu[name].append(c)
     torch_median = statistics.median(wall["torch"]) if "torch" in wall else None

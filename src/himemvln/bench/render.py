@@ -25,7 +25,10 @@ import os
 import random
 import statistics
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from himemvln.envs.house.navgrid import NavGrid
 
 TARGETS_MS = {"panorama": 150.0, "step": None, "geodesic_field": 30.0, "fmm_floor": None}
 
@@ -86,7 +89,7 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
     grid = NavGrid(spec)
     mesh = build_mesh(spec)
     rng = random.Random(seed)
-    points = [grid.sample_point(rng) for _ in range(repeats + 2)]
+    points = [_sample(grid, rng) for _ in range(repeats + 2)]
     x0, z0, x1, z1 = spec.bounds()
     out: dict[str, Any] = {
         "house": {
@@ -102,7 +105,7 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
         if hasattr(os, "getloadavg")
         else None,
     }
-    results = []
+    results: list[dict[str, Any]] = []
 
     with house_renderer(mesh, CameraConfig(threads=threads)) as renderer:
         out["render_threads"] = renderer.threads
@@ -152,6 +155,14 @@ def measure(repeats: int = 15, seed: int = 7, threads: int = 0) -> dict[str, Any
         r["meets_target"] = None if target is None else r["median_ms"] <= target
     out["results"] = results
     return out
+
+
+def _sample(grid: NavGrid, rng: random.Random) -> tuple[float, float]:
+    """A navigable point of the bench house (a generated house always has one)."""
+    point = grid.sample_point(rng)
+    if point is None:
+        raise RuntimeError("bench render: the bench house has no navigable cell")
+    return point
 
 
 def _bare_fmm(grid: Any, goals: list[tuple[float, float]]) -> Any:
