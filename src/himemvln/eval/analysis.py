@@ -112,7 +112,7 @@ def diagnose_episode(
 ) -> EpisodeDiagnosis:
     """The failure class of one episodes.jsonl line (finished or error)."""
     eid = str(line["episode_id"])
-    by = "rooms" if room_of is not None else "distance"
+    by: Literal["rooms", "distance"] = "rooms" if room_of is not None else "distance"
     if line.get("status") == "error" or line.get("error"):
         return EpisodeDiagnosis(eid, "error", None, None, 0, False, None, None, None, by)
     metrics = line["metrics"][protocol]

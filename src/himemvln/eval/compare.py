@@ -82,7 +82,7 @@ class Comparison:
 
     @property
     def rows(self) -> list[tuple[str, ...]]:
-        rows = []
+        rows: list[tuple[str, ...]] = []
         for i, run in enumerate(self.runs):
             m = self.metrics(i)
             rows.append((

@@ -21,7 +21,7 @@ log = logging.getLogger(__name__)
 OutlineDrawer = Callable[[Any], None]  # draws a scene's outline onto a matplotlib Axes
 
 
-def _pyplot():  # type: ignore[no-untyped-def]
+def _pyplot() -> Any:  # matplotlib.pyplot, imported on first use
     import matplotlib
 
     matplotlib.use("Agg")  # no display here, and none needed

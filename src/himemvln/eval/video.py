@@ -70,7 +70,7 @@ def render_frame(
 
     canvas = Image.new("RGB", FRAME_SIZE, "white")
     if front is not None:
-        canvas.paste(Image.fromarray(front).resize((PANE, PANE), Image.BILINEAR), (0, 0))
+        canvas.paste(Image.fromarray(front).resize((PANE, PANE), Image.Resampling.BILINEAR), (0, 0))
     scale = PANE / max(frame.width, frame.height)
     shown = map_image.resize((round(frame.width * scale), round(frame.height * scale)))
     draw_map = ImageDraw.Draw(shown)
