@@ -120,11 +120,12 @@ class AgentStep:
     @classmethod
     def from_json(cls, data: Mapping[str, Any]) -> AgentStep:
         pose = data["pose"]
+        x, y, z = (float(v) for v in pose["position"])
         localization = data["localization"]
         executed = data.get("executed")
         return cls(
             step=int(data["step"]),
-            pose=Pose(tuple(float(v) for v in pose["position"]), float(pose["heading"])),
+            pose=Pose((x, y, z), float(pose["heading"])),
             candidates=tuple(CandidateRecord.from_json(c) for c in data["candidates"]),
             localization=Localization(**localization) if localization else None,
             localer_text=data["localer_text"],

@@ -114,6 +114,9 @@ def pooled_module(model: Any) -> Any:
     from torch import nn
 
     class PooledFeatures(nn.Module):
+        mean: torch.Tensor  # registered buffers
+        std: torch.Tensor
+
         def __init__(self) -> None:
             super().__init__()
             self.net = model

@@ -160,6 +160,8 @@ class WaypointBert(nn.Module):
 class BinaryDistPredictorTRM(nn.Module):
     """The CWP head: per-view features -> heatmap logits [B, 120, 12] (see module doc)."""
 
+    mask: torch.Tensor  # a registered buffer
+
     def __init__(self, variant: str = "rgbd") -> None:
         super().__init__()
         if variant not in VARIANTS:
