@@ -87,6 +87,7 @@ def synthetic_scene(out_dir: Path, faces: int, seed: int = 7) -> Path:
     spec = generate_house(seed, num_rooms=9, footprint=(20.0, 20.0))
     src = export_glb(spec, out_dir / f"{spec.house_id}.glb")
     scene = trimesh.load(src, force="scene", process=False)
+    assert isinstance(scene, trimesh.Scene)  # force="scene"
     out = trimesh.Scene()
     total = sum(len(g.faces) for g in scene.geometry.values())
     # each round of subdivision quadruples the triangles: take the count nearest the target
@@ -177,7 +178,7 @@ def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int =
         "once_ms": {"load": round(load_ms, 1), "embree_scene": round(embree_ms, 1),
                     "floors": round(floors_ms, 1), "level": round(level_ms, 1)},
     }  # fmt: skip
-    results = []
+    results: list[dict[str, Any]] = []
     renderer = scene_renderer(mesh, CameraConfig(threads=threads), lighting,  # type: ignore[arg-type]
                               where=path.name, caster=caster)  # fmt: skip
     with renderer:
@@ -199,7 +200,7 @@ def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int =
 
     results.append({"figure": "geodesic_field", **_median_ms(field, max(3, repeats // 2))})
     for r in results:
-        target = TARGETS_MS.get(r["figure"])
+        target = TARGETS_MS.get(str(r["figure"]))
         r["target_ms"] = target
         r["meets_target"] = None if target is None else r["median_ms"] <= target
     out["results"] = results

@@ -130,11 +130,11 @@ def tile_panorama(pano: Any, size: int) -> Any:
         return strip
 
     rows = [
-        tile(pano.rgb, Image.BILINEAR),
-        tile(_depth_colours(pano.depth, pano.max_depth), Image.NEAREST),
+        tile(pano.rgb, Image.Resampling.BILINEAR),
+        tile(_depth_colours(pano.depth, pano.max_depth), Image.Resampling.NEAREST),
     ]
     if pano.semantic is not None:
-        rows.append(tile(_semantic_colours(pano.semantic), Image.NEAREST))
+        rows.append(tile(_semantic_colours(pano.semantic), Image.Resampling.NEAREST))
     out = Image.new("RGB", (rows[0].width, size * len(rows)))
     for r, strip in enumerate(rows):
         out.paste(strip, (0, r * size))
@@ -168,7 +168,8 @@ def render_scene(args: argparse.Namespace) -> int:
             scenes[axis] = MeshScene(path, config, axis, mesh=raw)  # type: ignore[arg-type]
         return scenes[axis]
 
-    fits = None if position is None else (lambda axis: read(axis).has_floor(position))
+    start = position  # never reassigned, so the lambda sees it narrowed
+    fits = None if start is None else (lambda axis: read(axis).has_floor(start))
     choice = choose_up_axis(raw, args.up_axis, floor_under_start=fits, where=path.name)
     scene = read(choice.axis)
     if position is None:
@@ -193,7 +194,7 @@ def render_scene(args: argparse.Namespace) -> int:
         image, _ = floor_map(grid)
         k = args.cell_px
         im = Image.fromarray(image).resize((image.shape[1] * k, image.shape[0] * k),
-                                           Image.NEAREST)  # fmt: skip
+                                           Image.Resampling.NEAREST)  # fmt: skip
         out = Path(args.topdown)
         out.parent.mkdir(parents=True, exist_ok=True)
         im.save(out)

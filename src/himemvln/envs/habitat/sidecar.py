@@ -93,7 +93,7 @@ def send_message(sock, header, buffers=None):
     sock.sendall(_LENGTH.pack(len(blob)) + blob)
     for a in arrays:
         if a.nbytes:
-            sock.sendall(memoryview(a).cast("B"))
+            sock.sendall(a.data.cast("B"))
 
 
 def _recv_exact(sock, n):
@@ -415,8 +415,8 @@ class HabitatSession:
                 views = [v[..., :3] for v in views]  # RGBA: the alpha channel is constant
             elif views[0].ndim == 3:
                 views = [v[..., 0] for v in views]
-            dtype = {"rgb": np.uint8, "depth": np.float32, "semantic": np.uint32}[kind]
-            stacks.append((kind, np.dtype(dtype), views))
+            scalar = {"rgb": np.uint8, "depth": np.float32, "semantic": np.uint32}[kind]
+            stacks.append((kind, np.dtype(scalar), views))
         if not shm:
             return {}, {kind: np.stack(views).astype(dtype, copy=False)
                         for kind, dtype, views in stacks}  # fmt: skip

@@ -324,7 +324,8 @@ class MeshEnv:
     def reset(self, episode: Episode, *, seed: int | None = None) -> Observation:
         """Place the agent at the start (the scene has no randomness: ``seed`` is unused)."""
         del seed
-        scene = self.scene(episode.scene_id, tuple(float(v) for v in episode.start_position))
+        sx, sy, sz = (float(v) for v in episode.start_position)
+        scene = self.scene(episode.scene_id, (sx, sy, sz))
         where = f"{scene.path.name}: episode {episode.episode_id}"
         try:
             grid = scene.level(episode.start_position)

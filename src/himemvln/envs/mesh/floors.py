@@ -291,9 +291,9 @@ def level_grid(
     order = sel[np.lexsort((np.abs(layers.heights[sel] - y0), layers.cells[sel]))]
     first = np.concatenate([[True], layers.cells[order][1:] != layers.cells[order][:-1]])
     chosen = order[first]
-    heights = np.full(f.shape[0] * f.shape[1], np.nan)
-    heights[layers.cells[chosen]] = layers.heights[chosen]
-    heights = heights.reshape(f.shape)
+    flat = np.full(f.shape[0] * f.shape[1], np.nan)
+    flat[layers.cells[chosen]] = layers.heights[chosen]
+    heights = flat.reshape(f.shape)
     free = np.isfinite(heights)
     free &= ~_ledges(heights, s.max_step)
     navigable = erode(free, s.agent_radius, f.cell)

@@ -131,7 +131,7 @@ class _Textures:
 def _geometry_look(geom: Any, textures: _Textures) -> tuple[np.ndarray, np.ndarray | None, int]:
     """(face colours [F, 3], per-vertex uv or None, texture index or -1) of one geometry."""
     f = len(geom.faces)
-    visual = getattr(geom, "visual", None)
+    visual: Any = getattr(geom, "visual", None)
     kind = getattr(visual, "kind", None)
     if kind == "texture":
         material = getattr(visual, "material", None)
@@ -188,6 +188,7 @@ def load_surface_mesh(path: str | Path, *, up_axis: UpAxis = "y") -> SurfaceMesh
         scene = trimesh.load(path, force="scene", process=False)
     except Exception as exc:  # noqa: BLE001 - trimesh raises many kinds on a bad file
         raise EnvError(f"{path}: cannot read the mesh ({type(exc).__name__}: {exc})") from exc
+    assert isinstance(scene, trimesh.Scene)  # force="scene"
     textures = _Textures()
     verts, faces, colours, ids, uvs, tex_ids = [], [], [], [], [], []
     offset = 0

@@ -100,9 +100,9 @@ def parse_house_file(path: Path, mapping: CategoryMapping = "mpcat40") -> dict[i
             raise EnvError(f"{path}:{lineno}: malformed {tok[0]} line ({exc})") from exc
     labels: dict[int, ObjectLabel] = {}
     for index, region, category in objects:
-        name = categories.get(category)
-        if name:
-            labels[index] = ObjectLabel(name, rooms.get(region), index)
+        category_name = categories.get(category)
+        if category_name:
+            labels[index] = ObjectLabel(category_name, rooms.get(region), index)
     return labels
 
 
@@ -147,6 +147,8 @@ def _ply_face_ids(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     import trimesh
 
     mesh = trimesh.load(path, process=False)
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise EnvError(f"{path}: not one triangle mesh (read as {type(mesh).__name__})")
     raw = mesh.metadata.get("_ply_raw", {}).get("face", {}).get("data")
     names = getattr(getattr(raw, "dtype", None), "names", None) or ()
     if "object_id" not in names:
