@@ -3,6 +3,7 @@ navmesh, two storeys; the render and top-down commands (issue #22)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -88,11 +89,17 @@ def _z_up(parts):
     return out
 
 
-def test_a_z_up_scene_in_bench_render_mesh_is_detected(tmp_path):
+def _bench_render_mesh(capsys, scene, *flags):
+    assert main(["bench", "render-mesh", "--scene", str(scene), "--repeats", "1", "--json",
+                 *flags]) == 0  # fmt: skip
+    return json.loads(capsys.readouterr().out)
+
+
+def test_a_z_up_scene_in_bench_render_mesh_is_detected(tmp_path, capsys):
     parts = open_sided_room(backdrop=False)
     zup = write_glb(_z_up(parts), tmp_path / "zup.glb")
-    auto = measure(zup, repeats=1)
-    forced = measure(zup, repeats=1, up_axis="z")
+    auto = _bench_render_mesh(capsys, zup)  # the command, as the issue ran it
+    forced = _bench_render_mesh(capsys, zup, "--up-axis", "z")
     assert auto["up_axis"]["axis"] == "z" and auto["up_axis"]["plausible"]
     assert auto["scene"]["navigable_m2"] == forced["scene"]["navigable_m2"]
     yup = measure(write_glb(parts, tmp_path / "yup.glb"), repeats=1)
