@@ -216,6 +216,45 @@ def test_executed_and_retries_follow_the_step_index(serve: Any, panorama: Panora
             )
 
 
+def _server_timing(header: str) -> dict[str, float]:
+    parts = (item.strip().split(";dur=") for item in header.split(","))
+    return {name: float(value) for name, value in parts}
+
+
+def test_a_step_reply_carries_its_server_timing(serve: Any, panorama: Panorama) -> None:
+    """Server-Timing covers the whole step: its ``server`` holds everything after the body
+    was read but the queue and the agent, so it includes the reply's own ``server_ms`` and
+    the log write after it; a replayed step did no agent work."""
+    with serve() as url, httpx.Client(base_url=url) as http:
+        eid = _episode(http)
+        step_url = f"/v1/episodes/{eid}/step"
+        r = http.post(step_url, content=panorama_npz(panorama, step=0), headers=NPZ)
+        timing, t = _server_timing(r.headers["server-timing"]), r.json()["timings"]
+        assert list(timing) == ["read", "queue", "agent", "server", "total"]
+        assert timing["agent"] == pytest.approx(t["agent_ms"], abs=1e-3) and t["agent_ms"] > 0
+        assert timing["queue"] == pytest.approx(t["queue_ms"], abs=1e-3)
+        assert timing["read"] == pytest.approx(t["read_ms"], abs=1e-3)
+        assert timing["server"] >= t["server_ms"] - 1e-3
+        parts = timing["read"] + timing["queue"] + timing["agent"] + timing["server"]
+        assert timing["total"] == pytest.approx(parts, abs=1e-2)
+        assert timing["total"] >= t["total_ms"]
+        again = http.post(step_url, content=panorama_npz(panorama, step=0), headers=NPZ)
+        replayed = _server_timing(again.headers["server-timing"])
+        assert again.json()["replayed"] and replayed["agent"] == 0.0
+        failed = http.post(step_url, content=b"not an npz", headers=NPZ)
+        assert failed.status_code == 422 and "server-timing" not in failed.headers
+
+
+def test_the_gil_switch_interval_is_the_servers_while_it_runs(serve: Any) -> None:
+    import sys
+
+    before = sys.getswitchinterval()
+    with serve(gil_switch_interval_ms=0.25) as url:
+        assert httpx.get(f"{url}/health").status_code == 200
+        assert sys.getswitchinterval() == pytest.approx(0.00025)
+    assert sys.getswitchinterval() == before  # the interpreter's own again
+
+
 class _SlowNavigator:
     """The heuristic navigator, held at ``decide`` until released."""
 

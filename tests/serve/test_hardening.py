@@ -147,6 +147,30 @@ def test_type_and_declared_length_checked_before_the_body(serve: Any) -> None:
             assert json.loads(body)["detail"]
 
 
+def test_an_over_limit_chunked_body_is_refused_before_it_ends(
+    serve: Any, panoramas: list[Panorama]
+) -> None:
+    """No Content-Length to refuse early: the cap is counted while the chunks come in, and the
+    413 arrives while the client still has the rest (and the closing chunk) to send."""
+    body = panorama_npz(panoramas[0], step=0)
+    limit = 2 * len(body)
+    with serve(max_request_bytes=limit) as url, httpx.Client(base_url=url) as http:
+        eid = _episode(http)
+        sock = _connect(url)
+        sock.sendall(_head("POST", f"/v1/episodes/{eid}/step", url,
+                           Content_Type="application/x-npz", Transfer_Encoding="chunked"))  # fmt: skip
+        chunk = b"%x\r\n%s\r\n" % (len(body), body)
+        for _ in range(3):  # 1.5 times the cap, and never the closing "0" chunk
+            sock.sendall(chunk)
+        status, headers, answer = _response(sock)
+        assert status == 413, answer
+        assert json.loads(answer)["code"] == "too_large"
+        assert headers.get("connection") == "close" and _closed(sock)  # the rest is not read
+        sock.close()
+        good = http.post(f"/v1/episodes/{eid}/step", content=body, headers=NPZ)
+        assert good.status_code == 200 and good.json()["step"] == 0, good.text
+
+
 # -- connections that send too little ---------------------------------------------------------
 @pytest.mark.parametrize("sent", [b"", b"POST /v1/epi", b"GET /health HTTP/1.1\r\nHost: 127"])
 def test_idle_and_half_sent_heads_are_closed(serve: Any, sent: bytes) -> None:

@@ -38,12 +38,15 @@ def test_bench_serve_concurrent_json(capsys: pytest.CaptureFixture[str]) -> None
     assert figures["errors"] == 0, figures["error_messages"]
     assert figures["identical_to_solo"] == figures["episodes"] == 2
     assert figures["server_ms"]["n"] == figures["agent_ms"]["n"] > 0
+    # every step's reply carried the Server-Timing header the target is held to
+    assert figures["server_work_ms"]["n"] == figures["agent_ms"]["n"]
+    assert figures["target_figure"] == "server_work_ms"
     assert figures["peak_rss_mb"] >= figures["rss_after_load_mb"] > 0
     attack = figures["attack"]
     assert attack["statuses"] == [401] and attack["statuses_at_once"] == [401] * 4
     assert attack["idle_closed_after_s"] is not None
     assert attack["half_line_closed_after_s"] is not None
     assert figures["meets_targets"] == (
-        figures["server_ms"]["p95"] <= figures["targets"]["server_p95_ms"]
+        figures["server_work_ms"]["p95"] <= figures["targets"]["server_p95_ms"]
         and figures["peak_rss_mb"] <= figures["targets"]["peak_rss_mb"]
     )

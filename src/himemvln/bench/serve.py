@@ -63,6 +63,9 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--steps", type=int, default=6, help="--concurrent: steps per episode")
     parser.add_argument("--max-concurrent-steps", type=int, metavar="K",
                         help="--concurrent: the server's decision slots (default: its CPU cores)")  # fmt: skip
+    parser.add_argument("--server-src", type=Path, metavar="DIR",
+                        help="--concurrent: run the server from another checkout's src folder "
+                        "(e.g. a git worktree of the baseline), driven by this client")  # fmt: skip
     parser.add_argument("--config", type=Path, help="--concurrent: the served agent's YAML")
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="--concurrent: override an agent config key")  # fmt: skip
@@ -260,7 +263,7 @@ def run(args: argparse.Namespace) -> int:
         return run_load(args)
     console = Console(stderr=True)
     pano = bench_panorama(args.rgb_size, args.depth_size)
-    rows = []
+    rows: list[dict[str, Any]] = []
     with console.status("decode + validate"):
         reply = measure_reply(args.repeats)
         for form in FORMS:
@@ -276,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
         own = row["http"]["server_ms"] if "http" in row else row["decode"]["median_ms"]
         row["overhead_ms"] = own + reply["median_ms"]
         row["meets_target"] = row["overhead_ms"] <= TARGET_MS
-    figures = {"bench": "serve", "rgb_size": args.rgb_size, "depth_size": args.depth_size,
+    figures: dict[str, Any] = {"bench": "serve", "rgb_size": args.rgb_size, "depth_size": args.depth_size,
                "target_ms": TARGET_MS, "reply": reply, "forms": rows,
                "load_average": list(os.getloadavg())}  # fmt: skip
     if args.json:

@@ -30,6 +30,9 @@ from typing import Any
 
 SERVER_TARGET_MS = 30.0
 RSS_TARGET_MB = 1536.0
+REFUSAL_TARGET_MS = 50.0  # the 401 to a 32 MiB wrong-token body; /health meanwhile
+RSS_GROWTH_MB = 8.0  # "no RSS growth": well under the 32 MiB body each attacker sends
+CLOSE_TARGET_S = 15.0  # idle and half-sent connections
 START_TIMEOUT_S = 300.0  # loading the models on a busy machine
 REQUEST_TIMEOUT_S = 600.0
 POSES = ((0.0, 0.0, 0.0), (0.0, -1.0, 0.3), (0.5, -2.0, 6.0), (0.0, -3.0, 0.0),
@@ -51,7 +54,10 @@ VOLATILE = ("timings", "episode_id", "replayed")
 @dataclass
 class EpisodeRun:
     replies: list[dict[str, Any]] = field(default_factory=list)
-    server_ms: list[float] = field(default_factory=list)
+    server_ms: list[float] = field(default_factory=list)  # timings.server_ms (in the reply)
+    full_server_ms: list[float] = field(default_factory=list)  # Server-Timing "server"
+    client_ms: list[float] = field(default_factory=list)  # round trip less queue and agent
+    read_ms: list[float] = field(default_factory=list)
     agent_ms: list[float] = field(default_factory=list)
     decode_ms: list[float] = field(default_factory=list)
     queue_ms: list[float] = field(default_factory=list)
@@ -92,11 +98,15 @@ def run_load(args: argparse.Namespace) -> int:
     figures = {
         "bench": "serve", "concurrent": n, "steps": steps, "rgb_size": args.rgb_size,
         "depth_size": args.depth_size, "wall_s": round(wall_s, 2),
+        "server_work_ms": _percentiles([x for r in together for x in r.full_server_ms]),
         "server_ms": _percentiles([x for r in together for x in r.server_ms]),
+        "client_overhead_ms": _percentiles([x for r in together for x in r.client_ms]),
+        "read_ms": _percentiles([x for r in together for x in r.read_ms]),
         "agent_ms": _percentiles([x for r in together for x in r.agent_ms]),
         "decode_ms": _percentiles([x for r in together for x in r.decode_ms]),
         "queue_ms": _percentiles([x for r in together for x in r.queue_ms]),
         "server_cpu_ms": _percentiles([x for r in together for x in r.server_cpu_ms]),
+        "solo_server_work_ms": _percentiles([x for r in solo for x in r.full_server_ms]),
         "solo_server_ms": _percentiles([x for r in solo for x in r.server_ms]),
         "solo_agent_ms": _percentiles([x for r in solo for x in r.agent_ms]),
         "errors": sum(len(r.errors) for r in together) + sum(len(r.errors) for r in solo),
@@ -106,11 +116,15 @@ def run_load(args: argparse.Namespace) -> int:
         "targets": {"server_p95_ms": SERVER_TARGET_MS, "peak_rss_mb": RSS_TARGET_MB,
                     "errors": 0, "identical_to_solo": n},
         "attack": attack,
+        "server_src": str(args.server_src) if args.server_src else None,
         "load_average": list(os.getloadavg()),
     }  # fmt: skip
+    # A server from before Server-Timing is held to its own in-reply figure (and says so).
+    target = "server_work_ms" if figures["server_work_ms"]["n"] else "server_ms"
+    figures["target_figure"] = target
     figures["meets_targets"] = bool(
         figures["errors"] == 0 and identical == n and peak_mb <= RSS_TARGET_MB
-        and figures["server_ms"]["p95"] <= SERVER_TARGET_MS
+        and figures[target]["p95"] <= SERVER_TARGET_MS
     )  # fmt: skip
     if args.json:
         print_json(figures)
@@ -138,6 +152,8 @@ def _server(args: argparse.Namespace, tmp: Path, n: int, token: str) -> Iterator
     for item in args.overrides:
         command += ["--set", item]
     env = {**os.environ, "HIMEMVLN_SERVE_TOKEN": token}
+    if args.server_src is not None:  # another checkout's server (a baseline), this client
+        env["PYTHONPATH"] = os.pathsep.join([str(args.server_src), env.get("PYTHONPATH", "")])
     log_path = tmp / "server.log"
     with log_path.open("wb") as log:
         process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
@@ -287,18 +303,26 @@ def _episode(url: str, index: int, steps: int, pool: list[Any], token: str) -> E
                 x, z, heading = POSES[(index + k) % len(POSES)]
                 body = panorama_npz(pool[(index + k) % len(pool)], step=k,
                                     pose=Pose((x, 0.0, z), heading))  # fmt: skip
+                t0 = time.perf_counter()
                 r = http.post(f"/v1/episodes/{eid}/step", content=body,
                               headers={"Content-Type": "application/x-npz"})  # fmt: skip
+                round_trip_ms = (time.perf_counter() - t0) * 1000.0
                 if r.status_code != 200:
                     run.errors.append(f"step {k}: {r.status_code} {r.text[:200]}")
                     break
                 reply = r.json()
+                t = reply["timings"]
+                full = server_timing(r.headers.get("server-timing", "")).get("server")
+                if full is not None:
+                    run.full_server_ms.append(full)
+                run.client_ms.append(round_trip_ms - t["agent_ms"] - t.get("queue_ms", 0.0))
+                run.read_ms.append(float(t.get("read_ms", 0.0)))
                 run.server_ms.append(float(reply["timings"]["server_ms"]))
                 run.agent_ms.append(float(reply["timings"]["agent_ms"]))
                 run.decode_ms.append(float(reply["timings"]["decode_ms"]))
                 run.queue_ms.append(float(reply["timings"].get("queue_ms", 0.0)))
                 run.server_cpu_ms.append(float(reply["timings"].get("server_cpu_ms", 0.0)))
-                run.replies.append({k: v for k, v in reply.items() if k not in VOLATILE})
+                run.replies.append(_decision(reply))
                 if reply["done"]:
                     break
             if not run.replies or not run.replies[-1]["done"]:
@@ -306,6 +330,25 @@ def _episode(url: str, index: int, steps: int, pool: list[Any], token: str) -> E
     except httpx.HTTPError as exc:
         run.errors.append(f"{type(exc).__name__}: {exc}")
     return run
+
+
+def _decision(reply: dict[str, Any]) -> dict[str, Any]:
+    """The reply without what depends on timing (the LLM's latency among it)."""
+    out = {k: v for k, v in reply.items() if k not in VOLATILE}
+    out["decision"] = {k: v for k, v in reply["decision"].items() if k != "llm_latency_s"}
+    return out
+
+
+def server_timing(header: str) -> dict[str, float]:
+    """``Server-Timing: read;dur=1.2, server;dur=3.4`` -> {"read": 1.2, "server": 3.4}."""
+    out = {}
+    for item in header.split(","):
+        name, _, params = item.strip().partition(";")
+        for param in params.split(";"):
+            key, _, value = param.strip().partition("=")
+            if key == "dur" and name:
+                out[name] = float(value)
+    return out
 
 
 def _same(solo: EpisodeRun, together: EpisodeRun) -> bool:
@@ -324,48 +367,68 @@ def _print(f: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"navigator server, {f['concurrent']} concurrent episodes x "
-                  f"{f['steps']} steps ({f['rgb_size']}/{f['depth_size']} px)")  # fmt: skip
+    title = (f"navigator server, {f['concurrent']} concurrent episodes x {f['steps']} steps "
+             f"({f['rgb_size']}/{f['depth_size']} px)")  # fmt: skip
+    if f["server_src"]:
+        title += f", server from {f['server_src']}"
+    table = Table(title=title)
     for col in ("figure", "value", "target", "ok"):
         table.add_column(col, justify="left" if col == "figure" else "right")
 
-    def row(name: str, value: str, target: str, ok: bool | None) -> None:
+    def row(name: str, value: str, target: str = "", ok: bool | None = None) -> None:
         table.add_row(name, value, target, "" if ok is None else ("yes" if ok else "NO"))
 
-    s, a = f["server_ms"], f["agent_ms"]
-    row("server's own work p50 / p95 ms", f"{s['p50']:.1f} / {s['p95']:.1f}",
-        f"p95 <= {SERVER_TARGET_MS:g}", s["p95"] <= SERVER_TARGET_MS)  # fmt: skip
-    d, q = f["decode_ms"], f["queue_ms"]
-    row("  of which decode p50 / p95 ms", f"{d['p50']:.1f} / {d['p95']:.1f}", "", None)
-    c = f["server_cpu_ms"]
-    row("  its CPU time p50 / p95 ms", f"{c['p50']:.1f} / {c['p95']:.1f}", "", None)
-    row("agent p50 / p95 ms", f"{a['p50']:.0f} / {a['p95']:.0f}", "", None)
-    row("queue for a decision slot p50 / p95 ms", f"{q['p50']:.0f} / {q['p95']:.0f}", "", None)
-    so, sa = f["solo_server_ms"], f["solo_agent_ms"]
-    row("served alone: server p50 / p95 ms", f"{so['p50']:.1f} / {so['p95']:.1f}", "", None)
-    row("served alone: agent p50 / p95 ms", f"{sa['p50']:.0f} / {sa['p95']:.0f}", "", None)
+    def pair(p: dict[str, float], digits: int = 1) -> str:
+        return "-" if not p["n"] else f"{p['p50']:.{digits}f} / {p['p95']:.{digits}f}"
+
+    goal = f"p95 <= {SERVER_TARGET_MS:g}"
+    w, s = f["server_work_ms"], f["server_ms"]
+    main = f["target_figure"] == "server_work_ms"
+    row("server's own work p50 / p95 ms (Server-Timing)", pair(w), goal if main else "",
+        w["p95"] <= SERVER_TARGET_MS if main else None)  # fmt: skip
+    row("  in-reply timings.server_ms p50 / p95", pair(s), "" if main else goal,
+        None if main else s["p95"] <= SERVER_TARGET_MS)  # fmt: skip
+    row("  of which decode p50 / p95 ms", pair(f["decode_ms"]))
+    row("  its CPU time p50 / p95 ms", pair(f["server_cpu_ms"]))
+    row("client round trip less queue and agent p50 / p95", pair(f["client_overhead_ms"]))
+    row("receiving the body (read) p50 / p95 ms", pair(f["read_ms"]))
+    row("agent p50 / p95 ms", pair(f["agent_ms"], 0))
+    row("queue for a decision slot p50 / p95 ms", pair(f["queue_ms"], 0))
+    row("served alone: server's own work p50 / p95", pair(f["solo_server_work_ms"]))
+    row("served alone: in-reply server_ms p50 / p95", pair(f["solo_server_ms"]))
+    row("served alone: agent p50 / p95 ms", pair(f["solo_agent_ms"], 0))
     row("errors", str(f["errors"]), "0", f["errors"] == 0)
     row("replies identical to solo", f"{f['identical_to_solo']}/{f['episodes']}",
         f"{f['episodes']}/{f['episodes']}", f["identical_to_solo"] == f["episodes"])  # fmt: skip
-    row("RSS after loading MiB", f"{f['rss_after_load_mb']:.0f}", "", None)
+    row("RSS after loading MiB", f"{f['rss_after_load_mb']:.0f}")
     row("peak RSS MiB", f"{f['peak_rss_mb']:.0f}", f"<= {RSS_TARGET_MB:g}",
         f["peak_rss_mb"] <= RSS_TARGET_MB)  # fmt: skip
     console = Console()
     console.print(table)
     k = f["attack"]
     attack = Table(title="under attack (default timeouts)")
-    for col in ("figure", "value", "target"):
+    for col in ("figure", "value", "target", "ok"):
         attack.add_column(col, justify="left" if col == "figure" else "right")
-    attack.add_row("32 MiB body, wrong token: 401 after ms",
-                   f"{k['wrong_token_401_ms']} ({k['statuses']})", "<= 50")  # fmt: skip
-    attack.add_row(f"  {ATTACKERS} at once: slowest 401 ms",
-                   f"{k[f'wrong_token_401_ms_{ATTACKERS}_at_once']} ({k['statuses_at_once']})",
-                   "")  # fmt: skip
-    attack.add_row("  server RSS growth MiB", f"{k['rss_growth_mb']}", "~0")
-    attack.add_row("  slowest /health meanwhile ms", f"{k['health_ms_max']}", "")
-    attack.add_row("idle connection closed after s", f"{k['idle_closed_after_s']}", "<= 15")
-    attack.add_row("half request line closed after s", f"{k['half_line_closed_after_s']}",
-                   "<= 15")  # fmt: skip
+
+    def check(name: str, value: Any, target: str, ok: bool) -> None:
+        attack.add_row(name, str(value), target, "yes" if ok else "NO")
+
+    many = f"wrong_token_401_ms_{ATTACKERS}_at_once"
+    all_401 = set(k["statuses"]) == set(k["statuses_at_once"]) == {401}
+    check("32 MiB body, wrong token: 401 after ms", f"{k['wrong_token_401_ms']} "
+          f"({k['statuses']})", f"<= {REFUSAL_TARGET_MS:g}, 401",
+          all_401 and k["wrong_token_401_ms"] <= REFUSAL_TARGET_MS)  # fmt: skip
+    check(f"  {ATTACKERS} at once: slowest 401 ms", f"{k[many]} ({k['statuses_at_once']})",
+          f"<= {REFUSAL_TARGET_MS:g}", k[many] <= REFUSAL_TARGET_MS)  # fmt: skip
+    check("  server RSS growth MiB", k["rss_growth_mb"], f"<= {RSS_GROWTH_MB:g}",
+          k["rss_growth_mb"] <= RSS_GROWTH_MB)  # fmt: skip
+    check("  slowest /health meanwhile ms", k["health_ms_max"], f"<= {REFUSAL_TARGET_MS:g}",
+          k["health_ms_max"] <= REFUSAL_TARGET_MS)  # fmt: skip
+    for name, key in (("idle connection closed after s", "idle_closed_after_s"),
+                      ("half request line closed after s", "half_line_closed_after_s")):  # fmt: skip
+        closed = k[key]
+        check(name, closed, f"<= {CLOSE_TARGET_S:g}",
+              closed is not None and closed <= CLOSE_TARGET_S)  # fmt: skip
     console.print(attack)
     for message in f["error_messages"]:
         console.print(f"error: {message}")

@@ -39,7 +39,7 @@ from himemvln.eval.config import EvalConfig
 from himemvln.memory import Globaler, Localer
 from himemvln.navigator import HeuristicNavigator, LLMNavigator
 from himemvln.navigator.text_similarity import MiniLMSimilarity
-from himemvln.perception import SimSemanticsTagger, ViewTags, VisibleObject
+from himemvln.perception import SimSemanticsTagger, ViewTags, VisibleObject, VLMTagger
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +85,7 @@ class SerializedEncoder(_Serialized):
 
     def encode(self, images: np.ndarray) -> np.ndarray:
         with self.lock:
-            return self.inner.encode(images)  # type: ignore[no-any-return]
+            return self.inner.encode(images)
 
 
 class SerializedTextEncoder(_Serialized):
@@ -93,7 +93,7 @@ class SerializedTextEncoder(_Serialized):
 
     def encode(self, texts: Any, batch_size: int = 64) -> np.ndarray:
         with self.lock:
-            return self.inner.encode(texts, batch_size)  # type: ignore[no-any-return]
+            return self.inner.encode(texts, batch_size)
 
 
 class SerializedPredictor(_Serialized):
@@ -101,7 +101,7 @@ class SerializedPredictor(_Serialized):
 
     def predict(self, panorama: Panorama, came_from: float | None = None) -> list[Waypoint]:
         with self.lock:
-            return self.inner.predict(panorama, came_from=came_from)  # type: ignore[no-any-return]
+            return self.inner.predict(panorama, came_from=came_from)
 
 
 # -- the models of one server -----------------------------------------------------------------
@@ -133,17 +133,25 @@ class SharedModels:
         t = self.template
         localer = Localer(t.localer.config) if t.localer is not None else None
         navigator = self._session_navigator()
+        tagger = self._session_tagger(navigator)
         globaler = None
         if t.globaler is not None:  # the schema call counts in this session's LLM counters
             extractor = navigator.llm if t.globaler.extractor is not None else None
             globaler = Globaler(t.globaler.config, extractor=extractor)
-        return HiMemVLNAgent(self.waypoints, self.encoder, self._session_tagger(), localer,
-                             globaler, navigator, t.config)  # fmt: skip
+        return HiMemVLNAgent(self.waypoints, self.encoder, tagger, localer, globaler,
+                             navigator, t.config)  # fmt: skip
 
-    def _session_tagger(self) -> Any:
+    def _session_tagger(self, navigator: Any) -> Any:
+        """The session's tagger: its own per-panorama cache around the shared parts."""
         tagger = self.tagger
         if isinstance(tagger, SemanticsOptionalTagger):
-            return SemanticsOptionalTagger(copy.copy(tagger.inner))  # its own panorama cache
+            return SemanticsOptionalTagger(copy.copy(tagger.inner))
+        if isinstance(tagger, VLMTagger):
+            # Its calls go through the session's client, so they count in this episode's LLM
+            # use (as in an evaluation, where the tagger shares the navigator's client).
+            return VLMTagger(navigator.llm.complete, max_objects=tagger.max_objects,
+                             describer=tagger.describer)  # fmt: skip
+        # RAMTagger: the copy shares the model and the lock that runs it one call at a time.
         return copy.copy(tagger) if tagger is not None else None
 
     def _session_navigator(self) -> Any:

@@ -15,7 +15,8 @@ timeout). The routes parse and decode in worker threads, off the event loop, and
 takes its episode's lock only once its panorama is validated: a refused request leaves the
 episode exactly as it was, and a step either commits everything or nothing (see
 :mod:`~himemvln.serve.sessions`). Every error, including an unexpected one, is the JSON
-``{detail, code}`` body.
+``{detail, code}`` body; a step's reply also carries a ``Server-Timing`` header (the whole
+step, log write included: :func:`~himemvln.serve.guard.server_timing`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import sys
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Annotated, Any, TypeVar
@@ -30,7 +32,7 @@ from typing import Annotated, Any, TypeVar
 from fastapi import Depends, FastAPI, Query, Request
 from fastapi import Path as PathParam
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, ValidationError
 from starlette.concurrency import run_in_threadpool
@@ -39,7 +41,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from himemvln import __version__
 from himemvln.serve import auth
 from himemvln.serve.codec import CodecLimits, PayloadError
-from himemvln.serve.guard import BODY_TIMES_KEY, GuardSettings, RequestGuard, allowed_hosts
+from himemvln.serve.guard import (
+    BODY_TIMES_KEY,
+    STEP_TIMES_KEY,
+    GuardSettings,
+    RequestGuard,
+    allowed_hosts,
+)
 from himemvln.serve.models import (
     EPISODE_ID_PATTERN,
     CreateEpisodeRequest,
@@ -199,7 +207,7 @@ def create_app(
         version=__version__,
         description="A robot streams 12-view RGB-D panoramas; the server answers with the "
         "waypoint to move to (or STOP), the candidates, the reasoning and the memory summaries.",
-        lifespan=_lifespan(manager, settings.idle_timeout_s),
+        lifespan=_lifespan(manager, settings.idle_timeout_s, settings.gil_switch_interval_ms),
     )
     app.state.manager = manager
     app.state.settings = settings
@@ -210,17 +218,20 @@ def create_app(
         max_step_bytes=settings.max_request_bytes,
         body_timeout_s=settings.body_timeout_s,
     )
-    app.add_middleware(RequestGuard, settings=guard)  # type: ignore[arg-type]
+    app.add_middleware(RequestGuard, settings=guard)
     _add_error_handlers(app)
     _add_routes(app, manager, settings, limits, _auth_dependency(token), token is not None)
     return app
 
 
-def _lifespan(manager: SessionManager, idle_timeout_s: float) -> Any:
+def _lifespan(manager: SessionManager, idle_timeout_s: float, switch_interval_ms: float) -> Any:
     interval = min(max(idle_timeout_s / 4.0, 0.05), 30.0)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        python_default = sys.getswitchinterval()  # put back when the server stops
+        sys.setswitchinterval(switch_interval_ms / 1000.0)
+
         async def expire() -> None:
             while True:
                 await asyncio.sleep(interval)
@@ -234,6 +245,7 @@ def _lifespan(manager: SessionManager, idle_timeout_s: float) -> Any:
             yield
         finally:
             task.cancel()
+            sys.setswitchinterval(python_default)
 
     return lifespan
 
@@ -340,7 +352,7 @@ def _add_routes(
 
     @app.post("/v1/episodes/{episode_id}/step", response_model=StepResponse, tags=["episodes"],
               openapi_extra=STEP_BODY, **secured)  # fmt: skip
-    async def step(request: Request, episode_id: str = episode_id_param) -> StepResponse:
+    async def step(request: Request, episode_id: str = episode_id_param) -> Response:
         """Send the panorama; get the decision: `move_to` {angle, distance} or `stop`."""
         now = time.perf_counter()
         received_at, read_done = request.scope.get(BODY_TIMES_KEY, (now, now))
@@ -348,7 +360,7 @@ def _add_routes(
         body = await request.body()
         content_type = request.headers.get("content-type", "")
 
-        def decide() -> StepResponse:  # one worker-thread hop: slot, decode, lock, decide
+        def decide() -> Response:  # one worker-thread hop: slot, decode, lock, decide, JSON
             queued = time.perf_counter()
             with manager.decision_slot():
                 t0, cpu0 = time.perf_counter(), time.thread_time()
@@ -357,7 +369,12 @@ def _add_routes(
                                  read_done - received_at, time.perf_counter() - t0, cpu0,
                                  queue_s=t0 - queued)  # fmt: skip
                 with manager.locked(session):
-                    return manager.step(session, data)
+                    reply = manager.step(session, data)
+            t = reply.timings  # a replay's are its first answer's: it did no agent work now
+            waited = (data.queue_s * 1e3, 0.0) if reply.replayed else (t.queue_ms, t.agent_ms)
+            request.scope[STEP_TIMES_KEY] = waited  # for the guard's Server-Timing header
+            # Serialised here, not on the event loop (a returned Response is sent as it is).
+            return Response(reply.model_dump_json(), media_type="application/json")
 
         return await _in_worker(decide)
 

@@ -352,7 +352,7 @@ def _fill_mask(covered: np.ndarray, max_gap: float) -> np.ndarray:
 
 
 def _render(
-    frames: dict[int, _Frame], view_yaw: float, out: np.ndarray, max_gap: int, *, depth: bool
+    frames: dict[int, _Frame], view_yaw: float, out: np.ndarray, max_gap: float, *, depth: bool
 ) -> bool:
     """Draw one view into ``out``; fill small column gaps. True if a gap was filled."""
     size = out.shape[0]

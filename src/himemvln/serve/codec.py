@@ -241,14 +241,18 @@ def encode_npz(
     compress: bool = False,
 ) -> bytes:
     """The NPZ body of a step (``compress`` trades client CPU for bytes on a slow link)."""
-    arrays: dict[str, np.ndarray] = {"rgb": np.ascontiguousarray(rgb),
+    # Any: numpy's stub types savez's **kwds as its allow_pickle flag as well as arrays
+    arrays: dict[str, Any] = {"rgb": np.ascontiguousarray(rgb),
                                      "depth": np.ascontiguousarray(depth)}  # fmt: skip
     if semantic is not None:
         arrays["semantic"] = np.ascontiguousarray(semantic)
     if meta is not None:
         arrays["meta"] = np.array(meta if isinstance(meta, str) else json.dumps(meta))
     buf = io.BytesIO()
-    (np.savez_compressed if compress else np.savez)(buf, **arrays)  # type: ignore[operator]
+    if compress:
+        np.savez_compressed(buf, **arrays)
+    else:
+        np.savez(buf, **arrays)
     return buf.getvalue()
 
 

@@ -38,6 +38,7 @@ JSON_TYPES = frozenset({"application/json"})
 NPZ_TYPES = frozenset({"application/x-npz", "application/npz", "application/octet-stream"})
 STEP_TYPES = NPZ_TYPES | {"multipart/form-data"}
 BODY_TIMES_KEY = "himemvln.body_times"  # scope key: perf_counter() at start and end of the read
+STEP_TIMES_KEY = "himemvln.step_times"  # scope key the step route sets: (queue_ms, agent_ms)
 _EPISODE = r"/v1/episodes/[^/]+"
 _JSON_ROUTES = (re.compile(r"^/v1/episodes/?$"), re.compile(rf"^{_EPISODE}/executed/?$"))
 _STEP_ROUTE = re.compile(rf"^{_EPISODE}/step/?$")
@@ -108,7 +109,7 @@ class RequestGuard:
             return
         except _Disconnected:
             return
-        await self.app(scope, _replay(body, receive), send)
+        await self.app(scope, _replay(body, receive), _timed_send(scope, send))
 
     # -- the checks, cheapest first -------------------------------------------------------------
     def _check_host(self, host: str | None) -> None:
@@ -172,8 +173,8 @@ class RequestGuard:
                 raise _Disconnected
             chunk = message.get("body", b"")
             size += len(chunk)
-            if size > limit:
-                raise _Refused(413, "too_large", _too_large(None, limit, ""))
+            if size > limit:  # closed: the rest of it (a chunked body: no end known) is not read
+                raise _Refused(413, "too_large", _too_large(None, limit, ""), close=True)
             chunks.append(chunk)
             if not message.get("more_body", False):
                 return b"".join(chunks)
@@ -184,6 +185,35 @@ def _too_large(length: str | None, limit: int, flag: str) -> str:
     fix = f"; raise {flag}" if flag.startswith("--") else ""
     return (f"request body is {got}, over the server's limit of {limit:,} bytes: send smaller "
             f"images (JPEG colour, uint16 depth){fix}")  # fmt: skip
+
+
+def _timed_send(scope: dict[str, Any], send: Send) -> Send:
+    """``send`` that adds a ``Server-Timing`` header to a step's reply (see server_timing)."""
+
+    async def timed(message: dict[str, Any]) -> None:
+        step = scope.get(STEP_TIMES_KEY)
+        if message["type"] == "http.response.start" and step is not None:
+            (received, read_done), (queue_ms, agent_ms) = scope[BODY_TIMES_KEY], step
+            value = server_timing(received, read_done, queue_ms, agent_ms, time.perf_counter())
+            message = {**message, "headers": [*message.get("headers", []),
+                                              (b"server-timing", value.encode())]}  # fmt: skip
+        await send(message)
+
+    return timed
+
+
+def server_timing(
+    received: float, read_done: float, queue_ms: float, agent_ms: float, now: float
+) -> str:
+    """The step's ``Server-Timing`` value, ms: ``read`` (receiving the body), ``queue`` (waiting
+    for a decision slot), ``agent``, ``server`` (all the rest, from the end of the read to the
+    reply handed to the connection: dispatch, decode, checkpoint, reply, the fsynced log
+    write, serialisation) and ``total`` (= read + queue + agent + server)."""
+    total_ms, read_ms = (now - received) * 1e3, (read_done - received) * 1e3
+    server_ms = total_ms - read_ms - queue_ms - agent_ms
+    parts = {"read": read_ms, "queue": queue_ms, "agent": agent_ms, "server": server_ms,
+             "total": total_ms}  # fmt: skip
+    return ", ".join(f"{name};dur={value:.3f}" for name, value in parts.items())
 
 
 def _replay(body: bytes, receive: Receive) -> Receive:

@@ -177,14 +177,19 @@ class GlobalerSummary(_Response):
 
 
 class StepTimings(_Response):
-    """Milliseconds of the step, as the server measured them: ``total = read + server +
-    queue + agent``; ``server`` includes ``decode``, the checkpoint, the session's bookkeeping
-    and the log write; ``queue`` is the wait for a free decision slot under load."""
+    """Milliseconds of the step up to the reply being built (the reply is what the log
+    stores): ``total = read + server + queue + agent``; ``server`` includes ``decode``, the
+    hop to a worker thread, the checkpoint and building the reply, not the log write or the
+    hand-off after it (the reply's ``Server-Timing`` header covers the whole step); ``queue``
+    is the wait for a free decision slot under load."""
 
     read_ms: float = Field(0.0, description="receiving the request body (transfer)")
     decode_ms: float = Field(description="parsing, decoding and validating the panorama")
     agent_ms: float = Field(description="the agent's decision (perception, memory, navigator)")
-    server_ms: float = Field(description="the server's own work: all but transfer, queue and agent")
+    server_ms: float = Field(
+        description="the server's own work up to the reply built: all but transfer, queue and "
+        "agent (the log write after it is in the Server-Timing header's `server`)"
+    )
     queue_ms: float = Field(
         0.0, description="waiting for one of the server's decision slots (--max-concurrent-steps)"
     )

@@ -89,6 +89,7 @@ def depth_to_metres(
     """A depth frame (``16UC1`` millimetres or ``32FC1`` metres) as float32 metres; NaN, inf
     and negative readings (REP-117: no reading) become 0."""
     enc = encoding.upper()
+    dtype: np.dtype[Any]
     if enc in ("16UC1", "MONO16"):
         dtype, scale = np.dtype(">u2" if is_bigendian else "<u2"), 0.001
     elif enc == "32FC1":
@@ -459,7 +460,7 @@ def make_node(
     def report(turned: float, travelled: float, step: int) -> None:
         client.executed(episode_id, turned, travelled, step=step)
 
-    class NavigatorBridge(Node):  # type: ignore[misc]
+    class NavigatorBridge(Node):
         def __init__(self) -> None:
             super().__init__("himemvln_bridge")
             self.logic = BridgeLogic(decide, report, config=BridgeConfig(mode=mode))

@@ -218,7 +218,7 @@ class StepInput:
     read_s: float  # receiving the body
     decode_s: float  # parsing, decoding and validating it
     cpu_started: float | None = None  # time.thread_time() when this thread began the request
-    queue_s: float = 0.0  # waiting for a decision slot
+    queue_s: float = 0.0  # waiting for a decision slot (other steps hold them: see decision_slot)
 
 
 class SessionManager:
@@ -261,7 +261,8 @@ class SessionManager:
         """One of ``max_concurrent_steps`` slots for decoding and deciding a step (waits).
 
         Queued steps hold only their request body, not a decoded panorama, and the steps being
-        worked on do not compete with the queued ones for the cores.
+        worked on do not compete with the queued ones for the cores. A slot is held for the
+        decode, the decision and the log write, so a queued step waits for those of others.
         """
         with self._decision_slots:
             yield
@@ -363,7 +364,7 @@ class SessionManager:
         observation = Observation(
             panorama=data.panorama,
             instruction=session.instruction,
-            pose=Pose(tuple(pose.position), pose.heading) if pose else Pose((0.0, 0.0, 0.0), 0.0),
+            pose=Pose(pose.position, pose.heading) if pose else Pose((0.0, 0.0, 0.0), 0.0),
             step=session.steps,
         )
         t0, cpu0 = time.perf_counter(), time.thread_time()

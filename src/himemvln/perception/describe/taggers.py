@@ -17,6 +17,7 @@ import io
 import json
 import logging
 import re
+import threading
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -313,7 +314,7 @@ def parse_vlm_objects(text: str) -> tuple[str | None, list[tuple[str, str | None
         if isinstance(data, dict):
             room = data.get("room")
             room = room.strip().lower() if isinstance(room, str) and room.strip() else None
-            items = []
+            items: list[tuple[str, str | None]] = []
             for obj in data.get("objects") or []:
                 if isinstance(obj, str):
                     items.append((obj.strip().lower(), None))
@@ -331,7 +332,9 @@ class VLMTagger:
 
     ``chat`` takes OpenAI chat ``messages`` (with the view as an ``image_url`` part) and
     returns the answer text; the navigator's LLM client provides one. Answers are cached per
-    view of the current panorama, since a view can hold several candidates.
+    view of the current panorama, since a view can hold several candidates: that cache is one
+    episode's state, so concurrent episodes each need their own instance (the robot server
+    builds one per session, bound to the session's LLM client).
     """
 
     name = "vlm"
@@ -390,7 +393,8 @@ RAM_INSTALL = "pip install git+https://github.com/xinyu1205/recognize-anything.g
 class RAMTagger:
     """Recognize-Anything (RAM / RAM++) tags; room words among them become the room.
 
-    Tags carry no location, so objects have no distance or relation.
+    Tags carry no location, so objects have no distance or relation. One instance may serve
+    several threads (the robot server's sessions share it): its model runs one call at a time.
     """
 
     name = "ram"
@@ -424,12 +428,16 @@ class RAMTagger:
         self._model = self._model.eval().to(self.device)
         self._transform = ram_pkg.get_transform(image_size=image_size)
         self._inference = ram_pkg.inference_ram
+        # torch modules are not documented thread-safe, and concurrent calls would change
+        # each other's intra-op thread split (and so their float results).
+        self._lock = threading.Lock()
 
     def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags:
         from PIL import Image
 
-        image = self._transform(Image.fromarray(panorama.rgb[view])).unsqueeze(0)
-        english, _ = self._inference(image.to(self.device), self._model)
+        with self._lock:
+            image = self._transform(Image.fromarray(panorama.rgb[view])).unsqueeze(0)
+            english, _ = self._inference(image.to(self.device), self._model)
         tags = [t.strip().lower() for t in str(english).split("|") if t.strip()]
         room = next((t for t in tags if t in ROOM_WORDS), None)
         objects = tuple(
