@@ -102,7 +102,6 @@ class NavGrid(NavigableGrid):
         super().__init__(self.frame, navigable, name=f"house {spec.house_id}",
                          cache_size=cache_size)  # fmt: skip
         self.room_map = self._rasterise_rooms()
-        self._nearest: np.ndarray | None = None  # type: ignore[assignment]
         self._clearance: np.ndarray | None = None
 
     def _rasterise_rooms(self) -> np.ndarray:
@@ -128,21 +127,19 @@ class NavGrid(NavigableGrid):
         return None if rid < 0 else rid
 
     def nearest_navigable(self, p: Point, *, main_only: bool = False) -> tuple[float, float] | None:
-        """Centre of the navigable cell nearest the point (None if the grid has none)."""
+        """Centre of the navigable cell nearest the point (None if the grid has none);
+        ``main_only``: the nearest in the main component."""
+        if not main_only:
+            return super().nearest_navigable(p)
         if not self.navigable.any():
             return None
-        target = (self.labels == self.main_component) if main_only else self.navigable
+        target = self.labels == self.main_component
         row, col = self.frame.to_cell(p)
         row = min(max(row, 0), self.frame.shape[0] - 1)
         col = min(max(col, 0), self.frame.shape[1] - 1)
         if target[row, col]:
             return self.frame.to_world(row, col)
-        if main_only:
-            _, idx = ndimage.distance_transform_edt(~target, return_indices=True)
-        else:
-            if self._nearest is None:
-                _, self._nearest = ndimage.distance_transform_edt(~target, return_indices=True)
-            idx = self._nearest
+        _, idx = ndimage.distance_transform_edt(~target, return_indices=True)
         return self.frame.to_world(int(idx[0][row, col]), int(idx[1][row, col]))
 
     def navigable_cells(self, room_id: int | None = None, *, main_only: bool = True) -> np.ndarray:

@@ -332,8 +332,20 @@ class _Parser:
             raise self.fail(field, f"expected a list of {n} numbers, got {value!r}")
         return tuple(self.number(v, f"{field}[{i}]") for i, v in enumerate(value))
 
+    def pair(self, value: Any, field: str) -> tuple[float, float]:
+        a, b = self.numbers(value, 2, field)
+        return a, b
+
+    def triple(self, value: Any, field: str) -> tuple[float, float, float]:
+        a, b, c = self.numbers(value, 3, field)
+        return a, b, c
+
+    def rect(self, value: Any, field: str) -> Rect:
+        x0, z0, x1, z1 = self.numbers(value, 4, field)
+        return x0, z0, x1, z1
+
     def material(self, obj: Any, field: str) -> Material:
-        colour = self.numbers(self.get(obj, "colour", f"{field}.colour"), 3, f"{field}.colour")
+        colour = self.triple(self.get(obj, "colour", f"{field}.colour"), f"{field}.colour")
         if not all(0.0 <= c <= 1.0 for c in colour):
             raise self.fail(f"{field}.colour", f"colour components must be in 0..1, got {colour}")
         pattern = self.string(obj.get("pattern", "plain"), f"{field}.pattern")
@@ -342,12 +354,12 @@ class _Parser:
                 f"{field}.pattern", f"unknown pattern {pattern!r}; known: {', '.join(PATTERNS)}"
             )
         scale = self.number(obj.get("scale", 0.5), f"{field}.scale", positive=True)
-        return Material(colour, pattern, scale)  # type: ignore[arg-type]
+        return Material(colour, pattern, scale)
 
     def room(self, obj: Any, field: str) -> RoomSpec:
         rid = self.integer(self.get(obj, "id", f"{field}.id"), f"{field}.id")
         kind = self.string(self.get(obj, "kind", f"{field}.kind"), f"{field}.kind")
-        b = self.numbers(self.get(obj, "bounds", f"{field}.bounds"), 4, f"{field}.bounds")
+        b = self.rect(self.get(obj, "bounds", f"{field}.bounds"), f"{field}.bounds")
         if not (b[0] < b[2] and b[1] < b[3]):
             raise self.fail(
                 f"{field}.bounds",
@@ -355,24 +367,27 @@ class _Parser:
             )
         floor = self.material(self.get(obj, "floor", f"{field}.floor"), f"{field}.floor")
         wall = self.material(self.get(obj, "wall", f"{field}.wall"), f"{field}.wall")
-        return RoomSpec(rid, kind, b, floor, wall)  # type: ignore[arg-type]
+        return RoomSpec(rid, kind, b, floor, wall)
 
     def door(self, obj: Any, field: str, room_ids: set[int]) -> DoorSpec:
         did = self.integer(self.get(obj, "id", f"{field}.id"), f"{field}.id")
         rooms_raw = self.get(obj, "rooms", f"{field}.rooms")
         if not isinstance(rooms_raw, Sequence) or len(rooms_raw) != 2:
             raise self.fail(f"{field}.rooms", f"expected two room ids, got {rooms_raw!r}")
-        rooms = tuple(self.integer(r, f"{field}.rooms[{i}]") for i, r in enumerate(rooms_raw))
+        rooms = (
+            self.integer(rooms_raw[0], f"{field}.rooms[0]"),
+            self.integer(rooms_raw[1], f"{field}.rooms[1]"),
+        )
         for i, r in enumerate(rooms):
             if r not in room_ids:
                 raise self.fail(f"{field}.rooms[{i}]", f"no room with id {r}")
-        center = self.numbers(self.get(obj, "center", f"{field}.center"), 2, f"{field}.center")
+        center = self.pair(self.get(obj, "center", f"{field}.center"), f"{field}.center")
         axis = self.get(obj, "axis", f"{field}.axis")
         if axis not in ("x", "z"):
             raise self.fail(f"{field}.axis", f"expected 'x' or 'z', got {axis!r}")
         width = self.number(obj.get("width", 1.0), f"{field}.width", positive=True)
         height = self.number(obj.get("height", 2.1), f"{field}.height", positive=True)
-        return DoorSpec(did, rooms, center, axis, width, height)  # type: ignore[arg-type]
+        return DoorSpec(did, rooms, center, axis, width, height)
 
     def object(self, obj: Any, field: str, room_ids: set[int]) -> ObjectSpec:
         oid = self.integer(self.get(obj, "id", f"{field}.id"), f"{field}.id")
@@ -380,14 +395,14 @@ class _Parser:
         room = self.integer(self.get(obj, "room", f"{field}.room"), f"{field}.room")
         if room not in room_ids:
             raise self.fail(f"{field}.room", f"no room with id {room}")
-        pos = self.numbers(self.get(obj, "position", f"{field}.position"), 3, f"{field}.position")
-        size = self.numbers(self.get(obj, "size", f"{field}.size"), 3, f"{field}.size")
+        pos = self.triple(self.get(obj, "position", f"{field}.position"), f"{field}.position")
+        size = self.triple(self.get(obj, "size", f"{field}.size"), f"{field}.size")
         if not all(s > 0 for s in size):
             raise self.fail(f"{field}.size", f"sizes must be positive, got {list(size)}")
         yaw = self.number(obj.get("yaw", 0.0), f"{field}.yaw")
-        colour = self.numbers(self.get(obj, "colour", f"{field}.colour"), 3, f"{field}.colour")
+        colour = self.triple(self.get(obj, "colour", f"{field}.colour"), f"{field}.colour")
         variant = self.integer(obj.get("variant", 0), f"{field}.variant")
-        return ObjectSpec(oid, category, room, pos, size, yaw, colour, variant)  # type: ignore[arg-type]
+        return ObjectSpec(oid, category, room, pos, size, yaw, colour, variant)
 
     def house(self, data: Any) -> HouseSpec:
         if not isinstance(data, Mapping):
