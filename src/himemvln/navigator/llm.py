@@ -17,13 +17,14 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, Literal
 
 from himemvln.errors import ConfigError, LLMError, LLMFatalError
 from himemvln.navigator.base import (
     ChatModel,
     Decision,
     EpisodeContext,
+    ParseStatus,
     Reasoning,
     StepContext,
     StepRecord,
@@ -216,7 +217,7 @@ class LLMNavigator:
         messages: list[Message],
         raw: str,
         repair: str | None,
-        status: str,
+        status: ParseStatus,
         error: str | None,
         fallback_reason: str | None,
         calls: _Calls,
@@ -227,7 +228,7 @@ class LLMNavigator:
             messages=redact_images(messages),
             raw_output=raw,
             repair_output=repair,
-            parse_status=status,  # type: ignore[arg-type]
+            parse_status=status,
             error=error,
             fallback_reason=fallback_reason,
             latency_s=calls.latency_s,
@@ -241,7 +242,7 @@ class LLMNavigator:
     def _accepted(
         self,
         parsed: ParsedAnswer,
-        status: str,
+        status: Literal["ok", "repaired"],
         messages: list[Message],
         raw: str,
         repair: str | None,
