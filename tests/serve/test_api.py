@@ -245,16 +245,6 @@ def test_a_step_reply_carries_its_server_timing(serve: Any, panorama: Panorama) 
         assert failed.status_code == 422 and "server-timing" not in failed.headers
 
 
-def test_the_gil_switch_interval_is_the_servers_while_it_runs(serve: Any) -> None:
-    import sys
-
-    before = sys.getswitchinterval()
-    with serve(gil_switch_interval_ms=0.25) as url:
-        assert httpx.get(f"{url}/health").status_code == 200
-        assert sys.getswitchinterval() == pytest.approx(0.00025)
-    assert sys.getswitchinterval() == before  # the interpreter's own again
-
-
 class _SlowNavigator:
     """The heuristic navigator, held at ``decide`` until released."""
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import sys
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Annotated, Any, TypeVar
@@ -207,7 +206,7 @@ def create_app(
         version=__version__,
         description="A robot streams 12-view RGB-D panoramas; the server answers with the "
         "waypoint to move to (or STOP), the candidates, the reasoning and the memory summaries.",
-        lifespan=_lifespan(manager, settings.idle_timeout_s, settings.gil_switch_interval_ms),
+        lifespan=_lifespan(manager, settings.idle_timeout_s),
     )
     app.state.manager = manager
     app.state.settings = settings
@@ -224,14 +223,11 @@ def create_app(
     return app
 
 
-def _lifespan(manager: SessionManager, idle_timeout_s: float, switch_interval_ms: float) -> Any:
+def _lifespan(manager: SessionManager, idle_timeout_s: float) -> Any:
     interval = min(max(idle_timeout_s / 4.0, 0.05), 30.0)
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        python_default = sys.getswitchinterval()  # put back when the server stops
-        sys.setswitchinterval(switch_interval_ms / 1000.0)
-
         async def expire() -> None:
             while True:
                 await asyncio.sleep(interval)
@@ -245,7 +241,6 @@ def _lifespan(manager: SessionManager, idle_timeout_s: float, switch_interval_ms
             yield
         finally:
             task.cancel()
-            sys.setswitchinterval(python_default)
 
     return lifespan
 

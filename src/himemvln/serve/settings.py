@@ -52,12 +52,6 @@ class ServeSettings(BaseModel):
     # Steps decoded and decided at once (None: one per CPU core); the other steps wait their
     # turn (timings.queue_ms). More than the cores only adds contention and memory.
     max_concurrent_steps: int | None = Field(None, ge=1, le=1024)
-    # While the server runs, the longest a thread holds the GIL while another waits (Python's
-    # default is 5 ms): the event loop and the threads doing the server's own work wait behind
-    # the agents' Python for at most this long per turn. 0.5 ms was chosen on bench serve
-    # --concurrent 16 (three paired rounds at load 17: server p95 70/64/59 ms against 80/91/65
-    # at 5 ms); docs/robot.md gives the check on a fresh run.
-    gil_switch_interval_ms: float = Field(0.5, gt=0, le=100)
     # Host header values accepted (host names or addresses, without the port). None: in the
     # default no-token loopback mode only loopback names (localhost, 127.0.0.1, ::1), so a web
     # page cannot reach the server through DNS rebinding; any host once a token is required.
