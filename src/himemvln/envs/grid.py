@@ -75,8 +75,10 @@ class GridFrame:
     def to_cell(self, p: Point) -> tuple[int, int]:
         """(row, col) of the cell containing the point (may be outside the grid)."""
         x, z = xz(p)
-        return (int(math.floor((z - self.origin[1]) / self.cell)),
-                int(math.floor((x - self.origin[0]) / self.cell)))  # fmt: skip
+        return (
+            int(math.floor((z - self.origin[1]) / self.cell)),
+            int(math.floor((x - self.origin[0]) / self.cell)),
+        )
 
     def to_world(self, row: int, col: int) -> tuple[float, float]:
         """(x, z) of a cell centre."""
@@ -98,11 +100,9 @@ class GridFrame:
         """Cells whose centre lies in the rectangle (for areas such as a floor)."""
         x0, z0, x1, z1 = rect
         c0 = max(int(math.ceil((x0 - self.origin[0]) / self.cell - 0.5 - 1e-9)), 0)
-        c1 = min(int(math.floor((x1 - self.origin[0]) / self.cell - 0.5 + 1e-9)) + 1,
-                 self.shape[1])  # fmt: skip
+        c1 = min(int(math.floor((x1 - self.origin[0]) / self.cell - 0.5 + 1e-9)) + 1, self.shape[1])
         r0 = max(int(math.ceil((z0 - self.origin[1]) / self.cell - 0.5 - 1e-9)), 0)
-        r1 = min(int(math.floor((z1 - self.origin[1]) / self.cell - 0.5 + 1e-9)) + 1,
-                 self.shape[0])  # fmt: skip
+        r1 = min(int(math.floor((z1 - self.origin[1]) / self.cell - 0.5 + 1e-9)) + 1, self.shape[0])
         return (slice(r0, max(r1, r0)), slice(c0, max(c1, c0)))
 
     def centres(self) -> tuple[np.ndarray, np.ndarray]:
@@ -123,8 +123,9 @@ def components(navigable: np.ndarray) -> tuple[np.ndarray, int]:
     return labels.astype(np.int32), int(n)
 
 
-def slope_speed(heights: np.ndarray, mask: np.ndarray, cell: float,
-                smooth: float = 0.3) -> np.ndarray | None:  # fmt: skip
+def slope_speed(
+    heights: np.ndarray, mask: np.ndarray, cell: float, smooth: float = 0.3
+) -> np.ndarray | None:
     """Marching speed ``1 / sqrt(1 + |grad h|^2)`` over the masked height map, or None when
     the floor is level everywhere (then the field is the plain distance).
 
@@ -154,8 +155,11 @@ def _axis_gradient(d: np.ndarray, axis: int, cell: float) -> np.ndarray:
     hi[tuple(edge)] = np.inf
     ok_lo, ok_hi, ok = np.isfinite(lo), np.isfinite(hi), np.isfinite(d)
     with np.errstate(invalid="ignore"):
-        g = np.where(ok_lo & ok_hi, (hi - lo) / (2 * cell),
-                     np.where(ok_hi, (hi - d) / cell, np.where(ok_lo, (d - lo) / cell, 0.0)))  # fmt: skip
+        g = np.where(
+            ok_lo & ok_hi,
+            (hi - lo) / (2 * cell),
+            np.where(ok_hi, (hi - d) / cell, np.where(ok_lo, (d - lo) / cell, 0.0)),
+        )
     g[~ok] = 0.0
     return np.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0)
 
@@ -163,8 +167,13 @@ def _axis_gradient(d: np.ndarray, axis: int, cell: float) -> np.ndarray:
 class GeodesicField:
     """Geodesic distance (metres) from every navigable cell to one goal; inf where unreachable."""
 
-    def __init__(self, grid: NavigableGrid, goal: tuple[float, float],
-                 snapped: tuple[float, float], distance: np.ndarray) -> None:  # fmt: skip
+    def __init__(
+        self,
+        grid: NavigableGrid,
+        goal: tuple[float, float],
+        snapped: tuple[float, float],
+        distance: np.ndarray,
+    ) -> None:
         self.grid = grid
         self.goal = goal  # the requested goal (x, z)
         self.snapped_goal = snapped  # where the field is zero (goal moved onto the grid)
@@ -174,8 +183,10 @@ class GeodesicField:
     def gradient(self) -> tuple[np.ndarray, np.ndarray]:
         """(d/dx, d/dz) of the field per cell (cached); its descent lines are geodesics."""
         if self._gradient is None:
-            self._gradient = (_axis_gradient(self.distance, 1, self.grid.cell),
-                              _axis_gradient(self.distance, 0, self.grid.cell))  # fmt: skip
+            self._gradient = (
+                _axis_gradient(self.distance, 1, self.grid.cell),
+                _axis_gradient(self.distance, 0, self.grid.cell),
+            )
         return self._gradient
 
     def distance_at(self, p: Point) -> float:
@@ -196,8 +207,10 @@ class GeodesicField:
             q = self.distance[r0 : r0 + 2, c0 : c0 + 2]
             if np.all(np.isfinite(q)):
                 a, b = u - c0, v - r0
-                return float((q[0, 0] * (1 - a) + q[0, 1] * a) * (1 - b)
-                             + (q[1, 0] * (1 - a) + q[1, 1] * a) * b)  # fmt: skip
+                return float(
+                    (q[0, 0] * (1 - a) + q[0, 1] * a) * (1 - b)
+                    + (q[1, 0] * (1 - a) + q[1, 1] * a) * b
+                )
         return here
 
     def __call__(self, p: Point) -> float:
@@ -211,11 +224,20 @@ class NavigableGrid:
     ``name`` goes into error messages.
     """
 
-    def __init__(self, frame: GridFrame, navigable: np.ndarray, *,
-                 heights: np.ndarray | None = None, name: str = "", cache_size: int = 64) -> None:  # fmt: skip
+    def __init__(
+        self,
+        frame: GridFrame,
+        navigable: np.ndarray,
+        *,
+        heights: np.ndarray | None = None,
+        name: str = "",
+        cache_size: int = 64,
+    ) -> None:
         if navigable.shape != frame.shape or navigable.dtype != bool:
-            raise ValueError(f"navigable must be a bool array of shape {frame.shape}, got "
-                             f"{navigable.dtype} {navigable.shape}")  # fmt: skip
+            raise ValueError(
+                f"navigable must be a bool array of shape {frame.shape}, got "
+                f"{navigable.dtype} {navigable.shape}"
+            )
         self.frame = frame
         self.cell = frame.cell
         self.navigable = navigable
@@ -310,8 +332,7 @@ class NavigableGrid:
         if self._nearest is None:
             _, idx = ndimage.distance_transform_edt(~self.navigable, return_indices=True)
             self._nearest = (idx[0], idx[1])
-        return self.frame.to_world(int(self._nearest[0][row, col]),
-                                   int(self._nearest[1][row, col]))  # fmt: skip
+        return self.frame.to_world(int(self._nearest[0][row, col]), int(self._nearest[1][row, col]))
 
     def navigable_cells(self, *, main_only: bool = True) -> np.ndarray:
         mask = (self.labels == self.main_component) if main_only else self.navigable
@@ -439,8 +460,9 @@ class WalkResult:
         return self.collisions > 0
 
 
-def free_move(grid: NavigableGrid, here: tuple[float, float], dx: float, dz: float,
-              allow_sliding: bool) -> tuple[float, float] | None:  # fmt: skip
+def free_move(
+    grid: NavigableGrid, here: tuple[float, float], dx: float, dz: float, allow_sliding: bool
+) -> tuple[float, float] | None:
     """Where one sub-step of (dx, dz) from ``here`` ends: the full step if its segment is free
     (and stays on the same component), else with sliding the longer free axis projection,
     else None (blocked)."""
@@ -453,16 +475,25 @@ def free_move(grid: NavigableGrid, here: tuple[float, float], dx: float, dz: flo
         return full
     if not allow_sliding:
         return None
-    slides = sorted([((here[0] + dx, here[1]), abs(dx)), ((here[0], here[1] + dz), abs(dz))],
-                    key=lambda c: -c[1])  # fmt: skip
+    slides = sorted(
+        [((here[0] + dx, here[1]), abs(dx)), ((here[0], here[1] + dz), abs(dz))],
+        key=lambda c: -c[1],
+    )
     for p, length in slides:
         if length > 1e-3 and ok(p):
             return p
     return None
 
 
-def walk(grid: NavigableGrid, start: tuple[float, float], heading: float, steps: int, *,
-         forward_step: float = 0.25, allow_sliding: bool = True) -> WalkResult:  # fmt: skip
+def walk(
+    grid: NavigableGrid,
+    start: tuple[float, float],
+    heading: float,
+    steps: int,
+    *,
+    forward_step: float = 0.25,
+    allow_sliding: bool = True,
+) -> WalkResult:
     """``steps`` forward sub-steps along ``heading``. A sub-step that slides counts as a
     collision and is taken; one that cannot move at all counts and ends the walk (repeating
     it from the same pose would be blocked the same way)."""
@@ -483,6 +514,15 @@ def walk(grid: NavigableGrid, start: tuple[float, float], heading: float, steps:
 
 
 __all__ = [
-    "GeodesicField", "GridFrame", "NavigableGrid", "WalkResult", "components", "erode",
-    "free_move", "path_length", "slope_speed", "walk", "xz",
-]  # fmt: skip
+    "GeodesicField",
+    "GridFrame",
+    "NavigableGrid",
+    "WalkResult",
+    "components",
+    "erode",
+    "free_move",
+    "path_length",
+    "slope_speed",
+    "walk",
+    "xz",
+]

@@ -112,8 +112,9 @@ def view_directions(size: int, hfov_deg: float) -> np.ndarray:
 
 
 def nearest_index(out_size: int, in_size: int) -> np.ndarray:
-    return np.minimum(((np.arange(out_size) + 0.5) * in_size / out_size).astype(np.int64),
-                      in_size - 1)  # fmt: skip
+    return np.minimum(
+        ((np.arange(out_size) + 0.5) * in_size / out_size).astype(np.int64), in_size - 1
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,8 +149,9 @@ class SurfaceMesh:
         if self.texture_ids is not None and len(self.texture_ids) != f:
             raise ValueError(f"SurfaceMesh.texture_ids needs one entry per face ({f})")
         if self.normals is not None and self.normals.shape != (f, 3):
-            raise ValueError(f"SurfaceMesh.normals must be [F, 3] ({f} faces), got "
-                             f"{self.normals.shape}")  # fmt: skip
+            raise ValueError(
+                f"SurfaceMesh.normals must be [F, 3] ({f} faces), got {self.normals.shape}"
+            )
 
     @property
     def num_faces(self) -> int:
@@ -198,8 +200,11 @@ class RayCaster:
         except ImportError as exc:  # pragma: no cover - embreex is a core dependency
             raise MissingExtraError("the Embree ray caster", "pip install embreex") from exc
         self._scene = rtcore_scene.EmbreeScene()
-        TriangleMesh(scene=self._scene, vertices=np.ascontiguousarray(vertices, np.float32),
-                     indices=np.ascontiguousarray(faces, np.int32))  # fmt: skip
+        TriangleMesh(
+            scene=self._scene,
+            vertices=np.ascontiguousarray(vertices, np.float32),
+            indices=np.ascontiguousarray(faces, np.int32),
+        )
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray) -> dict[str, np.ndarray]:
         """First hits: ``primID`` (-1 miss), ``tfar`` (ray parameter), barycentric ``u, v``."""
@@ -251,8 +256,9 @@ def _rays(trace: int, shade: int, hfov_deg: float) -> _Rays:
             if shade != trace:
                 ix = nearest_index(shade, trace)
                 select = (ix[:, None] * trace + ix[None, :]).ravel()
-            _RAYS[key] = _Rays(np.ascontiguousarray(d0[:, 0]), np.ascontiguousarray(d0[:, 2]),
-                               template, select)  # fmt: skip
+            _RAYS[key] = _Rays(
+                np.ascontiguousarray(d0[:, 0]), np.ascontiguousarray(d0[:, 2]), template, select
+            )
         return _RAYS[key]
 
 
@@ -271,8 +277,11 @@ def face_light(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     its back: two directional lights and ambient (the house world's lighting)."""
 
     def lit(n: np.ndarray) -> np.ndarray:
-        return (AMBIENT + SUN * np.maximum(n @ SUN_DIRECTION, 0.0)
-                + FILL * np.maximum(n @ FILL_DIRECTION, 0.0)).astype(np.float32)  # fmt: skip
+        return (
+            AMBIENT
+            + SUN * np.maximum(n @ SUN_DIRECTION, 0.0)
+            + FILL * np.maximum(n @ FILL_DIRECTION, 0.0)
+        ).astype(np.float32)
 
     return lit(normals), lit(-normals)
 
@@ -280,18 +289,25 @@ def face_light(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class MeshRenderer:
     """Renders panoramas of a :class:`SurfaceMesh` (see the module doc)."""
 
-    def __init__(self, mesh: SurfaceMesh, config: CameraConfig | None = None, *,
-                 lighting: Lighting = "auto", surface_hook: SurfaceHook | None = None,
-                 hook_faces: np.ndarray | None = None,
-                 caster: RayCaster | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        mesh: SurfaceMesh,
+        config: CameraConfig | None = None,
+        *,
+        lighting: Lighting = "auto",
+        surface_hook: SurfaceHook | None = None,
+        hook_faces: np.ndarray | None = None,
+        caster: RayCaster | None = None,
+    ) -> None:
         """``hook_faces`` (bool [F]): the faces ``surface_hook`` changes, so only their hits
         are passed to it (None: every hit)."""
         if lighting not in get_args(Lighting):
             raise ValueError(f"MeshRenderer lighting {lighting!r}: use one of {get_args(Lighting)}")
         self.mesh = mesh
         self.config = c = config or CameraConfig()
-        self.lighting: Lighting = ("flat" if mesh.textured else "lambert") if lighting == "auto" \
-            else lighting  # fmt: skip
+        self.lighting: Lighting = (
+            ("flat" if mesh.textured else "lambert") if lighting == "auto" else lighting
+        )
         self._hook = surface_hook
         self._hook_faces = None if hook_faces is None else _pad(np.asarray(hook_faces, bool), 0)
         self.caster = caster or RayCaster(mesh.vertices, mesh.faces)
@@ -299,15 +315,19 @@ class MeshRenderer:
         self._rays = _rays(t, c.rgb_size, float(c.hfov_deg))
         threads = c.threads or min(2, os.cpu_count() or 1)
         self.threads = max(1, min(threads, NUM_VIEWS))
-        self._groups = [slice(i * NUM_VIEWS // self.threads, (i + 1) * NUM_VIEWS // self.threads)
-                        for i in range(self.threads)]  # fmt: skip
+        self._groups = [
+            slice(i * NUM_VIEWS // self.threads, (i + 1) * NUM_VIEWS // self.threads)
+            for i in range(self.threads)
+        ]
         # per view group: ray directions (y fixed, x and z set per heading) and origins, reused:
         # fresh 10 MB arrays per render cost as much again in page faults
         self._buffers = {
-            g.start: (self._rays.template[g.start * t * t : g.stop * t * t].copy(),
-                      np.empty(((g.stop - g.start) * t * t, 3), np.float32))
+            g.start: (
+                self._rays.template[g.start * t * t : g.stop * t * t].copy(),
+                np.empty(((g.stop - g.start) * t * t, 3), np.float32),
+            )
             for g in self._groups
-        }  # fmt: skip
+        }
         self._render_lock = threading.Lock()  # the buffers serve one render at a time
         # per view group: each shading pixel's row in the group's trace (None: the same sizes)
         self._to_trace: dict[int, np.ndarray] = {}
@@ -372,12 +392,26 @@ class MeshRenderer:
             else:
                 for _ in _pool(len(jobs)).map(lambda job: self._render_views(*job), jobs):
                     pass
-        return Panorama(rgb=rgb, depth=depth, semantic=sem, labels=self._labels,
-                        hfov_deg=cfg.hfov_deg, max_depth=cfg.max_depth)  # fmt: skip
+        return Panorama(
+            rgb=rgb,
+            depth=depth,
+            semantic=sem,
+            labels=self._labels,
+            hfov_deg=cfg.hfov_deg,
+            max_depth=cfg.max_depth,
+        )
 
-    def _render_views(self, views: slice, eye: np.ndarray, c: float, s: float,
-                      lit: np.ndarray | None, rgb_out: np.ndarray, depth_out: np.ndarray,
-                      sem_out: np.ndarray | None) -> None:  # fmt: skip
+    def _render_views(
+        self,
+        views: slice,
+        eye: np.ndarray,
+        c: float,
+        s: float,
+        lit: np.ndarray | None,
+        rgb_out: np.ndarray,
+        depth_out: np.ndarray,
+        sem_out: np.ndarray | None,
+    ) -> None:
         """Trace, shade and resample a group of views, writing into the output arrays."""
         cfg = self.config
         t = self.trace_size
@@ -411,8 +445,7 @@ class MeshRenderer:
             if self._tex_ids is not None:
                 u, v = np.take(u, to_trace), np.take(v, to_trace)
         r = cfg.rgb_size
-        rgb_out[views] = self._shade(eye, dirs, to_trace, tt, prim, u, v, lit).reshape(
-            nv, r, r, 3)  # fmt: skip
+        rgb_out[views] = self._shade(eye, dirs, to_trace, tt, prim, u, v, lit).reshape(nv, r, r, 3)
 
     def _lit_faces(self, eye: np.ndarray) -> np.ndarray:
         """[F + 1, 3] lit colour (0..255) of every face seen from ``eye`` (last row: a miss).
@@ -423,14 +456,18 @@ class MeshRenderer:
         n = self._normals
         towards = np.einsum("ij,ij->i", n, self._centroids - eye) < 0  # normal faces the eye
         nf = np.where(towards[:, None], n, -n)
-        light = (AMBIENT + SUN * np.maximum(nf @ SUN_DIRECTION, 0.0)
-                 + FILL * np.maximum(nf @ FILL_DIRECTION, 0.0))  # fmt: skip
+        light = (
+            AMBIENT
+            + SUN * np.maximum(nf @ SUN_DIRECTION, 0.0)
+            + FILL * np.maximum(nf @ FILL_DIRECTION, 0.0)
+        )
         out = np.zeros((len(n) + 1, 3), np.float32)
         out[:-1] = self._table[:-1, :3] * light[:, None]
         return out
 
-    def _surface_colour(self, rows: np.ndarray, prim: np.ndarray, u: np.ndarray,
-                        v: np.ndarray) -> np.ndarray:  # fmt: skip
+    def _surface_colour(
+        self, rows: np.ndarray, prim: np.ndarray, u: np.ndarray, v: np.ndarray
+    ) -> np.ndarray:
         """Base colour 0..255 of each hit: the face colour, times the texture where it has one."""
         img = np.ascontiguousarray(rows[:, :3])
         if self._tex_ids is None:
@@ -453,9 +490,17 @@ class MeshRenderer:
             img[sel[ok]] *= texel
         return img
 
-    def _shade(self, eye: np.ndarray, dirs: np.ndarray, to_trace: np.ndarray | None,
-               tt: np.ndarray, prim: np.ndarray, u: np.ndarray, v: np.ndarray,
-               lit: np.ndarray | None) -> np.ndarray:  # fmt: skip
+    def _shade(
+        self,
+        eye: np.ndarray,
+        dirs: np.ndarray,
+        to_trace: np.ndarray | None,
+        tt: np.ndarray,
+        prim: np.ndarray,
+        u: np.ndarray,
+        v: np.ndarray,
+        lit: np.ndarray | None,
+    ) -> np.ndarray:
         """RGB 0..255 of the shading pixels; ``dirs`` are the trace's ray directions and
         ``to_trace`` each shading pixel's row in them (None: the same pixels)."""
         if lit is not None:  # "lambert_faces": colour x face light, then fog
@@ -487,9 +532,15 @@ class MeshRenderer:
         img += 0.5
         return img.astype(np.uint8)
 
-    def _apply_hook(self, light: np.ndarray, eye: np.ndarray, dirs: np.ndarray,
-                    to_trace: np.ndarray | None, tt: np.ndarray,
-                    prim: np.ndarray) -> None:  # fmt: skip
+    def _apply_hook(
+        self,
+        light: np.ndarray,
+        eye: np.ndarray,
+        dirs: np.ndarray,
+        to_trace: np.ndarray | None,
+        tt: np.ndarray,
+        prim: np.ndarray,
+    ) -> None:
         """Scale ``light`` in place by the surface hook's factor at its faces' hits."""
         if self._hook is None:
             return
@@ -502,6 +553,13 @@ class MeshRenderer:
 
 
 __all__ = [
-    "CameraConfig", "Lighting", "MeshRenderer", "RayCaster", "SurfaceHook", "SurfaceMesh",
-    "face_light", "nearest_index", "view_directions",
-]  # fmt: skip
+    "CameraConfig",
+    "Lighting",
+    "MeshRenderer",
+    "RayCaster",
+    "SurfaceHook",
+    "SurfaceMesh",
+    "face_light",
+    "nearest_index",
+    "view_directions",
+]

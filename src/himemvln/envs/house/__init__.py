@@ -29,10 +29,16 @@ from himemvln.envs.house.spec import (
 )
 
 _LAZY = {
-    "HouseEnv": "env", "HouseEnvConfig": "env", "house_spec_provider": "env",
-    "HouseMesh": "mesh", "build_mesh": "mesh", "export_glb": "mesh", "load_glb": "mesh",
-    "CameraConfig": "surfaces", "house_renderer": "surfaces",
-}  # fmt: skip
+    "HouseEnv": "env",
+    "HouseEnvConfig": "env",
+    "house_spec_provider": "env",
+    "HouseMesh": "mesh",
+    "build_mesh": "mesh",
+    "export_glb": "mesh",
+    "load_glb": "mesh",
+    "CameraConfig": "surfaces",
+    "house_renderer": "surfaces",
+}
 
 
 def __getattr__(name: str) -> Any:
@@ -42,8 +48,24 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
-    "CameraConfig", "DoorSpec", "GeodesicField", "HouseEnv", "HouseEnvConfig", "HouseMesh",
-    "HouseSpec", "Material", "NavGrid", "ObjectSpec", "RoomSpec", "build_mesh",
-    "export_glb", "generate_house", "house_renderer", "house_spec_provider", "load_glb",
-    "load_spec", "path_length", "save_spec",
-]  # fmt: skip
+    "CameraConfig",
+    "DoorSpec",
+    "GeodesicField",
+    "HouseEnv",
+    "HouseEnvConfig",
+    "HouseMesh",
+    "HouseSpec",
+    "Material",
+    "NavGrid",
+    "ObjectSpec",
+    "RoomSpec",
+    "build_mesh",
+    "export_glb",
+    "generate_house",
+    "house_renderer",
+    "house_spec_provider",
+    "load_glb",
+    "load_spec",
+    "path_length",
+    "save_spec",
+]

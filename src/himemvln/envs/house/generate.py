@@ -495,14 +495,19 @@ class _Furnisher:
         if CATALOGUE[o.category].placement == "wall_mounted":
             # hung above the floor: only what reaches up to it is in the way
             return not any(
-                p.room_id == room.room_id and p.category != "rug"
+                p.room_id == room.room_id
+                and p.category != "rug"
                 and p.position[1] + p.size[1] > o.position[1]
-                and _rect_overlap(fp, p.footprint(), 0.02) for p in self.objects
-            )  # fmt: skip
+                and _rect_overlap(fp, p.footprint(), 0.02)
+                for p in self.objects
+            )
         return not any(
-            p.category not in NON_BLOCKING and p.position[1] <= 0.5 and p.object_id not in allow
-            and _rect_overlap(fp, p.footprint(), 0.03) for p in self.objects
-        )  # fmt: skip
+            p.category not in NON_BLOCKING
+            and p.position[1] <= 0.5
+            and p.object_id not in allow
+            and _rect_overlap(fp, p.footprint(), 0.03)
+            for p in self.objects
+        )
 
     def _connected(self, extra: np.ndarray) -> bool:
         nav = erode(self.structure & ~extra, self.radius, self.cell)

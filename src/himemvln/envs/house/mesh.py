@@ -419,15 +419,37 @@ def _armchair(w: float, h: float, d: float, c: Colour) -> list[Part]:
 
 
 SHAPES: dict[str, Callable[[float, float, float, Colour], list[Part]]] = {
-    "table": _table, "desk": _desk, "chair": _chair, "office_chair": _office_chair,
-    "sofa": _sofa, "armchair": _armchair, "bed": _bed, "cabinet": _cabinet,
-    "low_cabinet": _low_cabinet, "wardrobe": _wardrobe, "dresser": _dresser,
-    "bookshelf": _bookshelf, "fridge": _fridge, "stove": _stove, "sink": _sink,
-    "counter": _counter, "tv": _tv, "rug": _rug, "plant": _plant, "floor_lamp": _floor_lamp,
-    "piano": _piano, "fireplace": _fireplace, "mirror": _mirror, "painting": _painting,
-    "toilet": _toilet, "bathtub": _bathtub, "shower": _shower,
-    "washing_machine": _washing_machine, "trash_can": _trash_can, "coat_rack": _coat_rack,
-}  # fmt: skip
+    "table": _table,
+    "desk": _desk,
+    "chair": _chair,
+    "office_chair": _office_chair,
+    "sofa": _sofa,
+    "armchair": _armchair,
+    "bed": _bed,
+    "cabinet": _cabinet,
+    "low_cabinet": _low_cabinet,
+    "wardrobe": _wardrobe,
+    "dresser": _dresser,
+    "bookshelf": _bookshelf,
+    "fridge": _fridge,
+    "stove": _stove,
+    "sink": _sink,
+    "counter": _counter,
+    "tv": _tv,
+    "rug": _rug,
+    "plant": _plant,
+    "floor_lamp": _floor_lamp,
+    "piano": _piano,
+    "fireplace": _fireplace,
+    "mirror": _mirror,
+    "painting": _painting,
+    "toilet": _toilet,
+    "bathtub": _bathtub,
+    "shower": _shower,
+    "washing_machine": _washing_machine,
+    "trash_can": _trash_can,
+    "coat_rack": _coat_rack,
+}
 
 
 def object_parts(obj: ObjectSpec) -> list[Part]:

@@ -99,8 +99,9 @@ class NavGrid(NavigableGrid):
         self.free = stamp_objects(free, self.frame, spec.objects)
         navigable = erode(self.free, self.agent_radius, cell)
         # components, geodesic fields and their cache: the shared grid
-        super().__init__(self.frame, navigable, name=f"house {spec.house_id}",
-                         cache_size=cache_size)  # fmt: skip
+        super().__init__(
+            self.frame, navigable, name=f"house {spec.house_id}", cache_size=cache_size
+        )
         self.room_map = self._rasterise_rooms()
         self._clearance: np.ndarray | None = None
 
@@ -250,9 +251,13 @@ class NavGrid(NavigableGrid):
         return float(self.clearance()[cells].min())
 
     def clear_path(
-        self, a: Point, b: Point, *, margin: float = CLEAR_PATH_MARGIN,
+        self,
+        a: Point,
+        b: Point,
+        *,
+        margin: float = CLEAR_PATH_MARGIN,
         slowdown: float = CLEAR_PATH_SLOWDOWN,
-    ) -> list[tuple[float, float]]:  # fmt: skip
+    ) -> list[tuple[float, float]]:
         """A near-shortest navigable polyline from a to b that keeps ``margin`` metres of
         clearance beyond the agent radius wherever the floor allows; [] when unreachable.
 

@@ -26,9 +26,15 @@ SPEC_VERSION = 1
 
 # Room kinds the generator produces (the label a room carries in ObjectLabel.room).
 ROOM_KINDS: tuple[str, ...] = (
-    "living room", "kitchen", "bedroom", "bathroom", "dining room", "office", "hallway",
+    "living room",
+    "kitchen",
+    "bedroom",
+    "bathroom",
+    "dining room",
+    "office",
+    "hallway",
     "laundry room",
-)  # fmt: skip
+)
 
 # Procedural surface patterns the renderer knows (render.PATTERN_IDS).
 PATTERNS: tuple[str, ...] = ("plain", "tiles", "wood", "carpet", "stripes", "checker")
@@ -83,9 +89,12 @@ class RoomSpec:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "id": self.room_id, "kind": self.kind, "bounds": list(self.bounds),
-            "floor": self.floor.to_json(), "wall": self.wall.to_json(),
-        }  # fmt: skip
+            "id": self.room_id,
+            "kind": self.kind,
+            "bounds": list(self.bounds),
+            "floor": self.floor.to_json(),
+            "wall": self.wall.to_json(),
+        }
 
 
 @dataclass(frozen=True)
@@ -127,9 +136,13 @@ class DoorSpec:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "id": self.door_id, "rooms": list(self.rooms), "center": list(self.center),
-            "axis": self.axis, "width": self.width, "height": self.height,
-        }  # fmt: skip
+            "id": self.door_id,
+            "rooms": list(self.rooms),
+            "center": list(self.center),
+            "axis": self.axis,
+            "width": self.width,
+            "height": self.height,
+        }
 
 
 @dataclass(frozen=True)
@@ -165,10 +178,15 @@ class ObjectSpec:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "id": self.object_id, "category": self.category, "room": self.room_id,
-            "position": list(self.position), "size": list(self.size), "yaw": self.yaw,
-            "colour": list(self.colour), "variant": self.variant,
-        }  # fmt: skip
+            "id": self.object_id,
+            "category": self.category,
+            "room": self.room_id,
+            "position": list(self.position),
+            "size": list(self.size),
+            "yaw": self.yaw,
+            "colour": list(self.colour),
+            "variant": self.variant,
+        }
 
 
 @dataclass(frozen=True)
@@ -192,9 +210,11 @@ class HouseSpec:
     def bounds(self) -> Rect:
         """The footprint (x0, z0, x1, z1) along the outer walls' centre lines."""
         return (
-            min(r.bounds[0] for r in self.rooms), min(r.bounds[1] for r in self.rooms),
-            max(r.bounds[2] for r in self.rooms), max(r.bounds[3] for r in self.rooms),
-        )  # fmt: skip
+            min(r.bounds[0] for r in self.rooms),
+            min(r.bounds[1] for r in self.rooms),
+            max(r.bounds[2] for r in self.rooms),
+            max(r.bounds[3] for r in self.rooms),
+        )
 
     def room(self, room_id: int) -> RoomSpec:
         for r in self.rooms:
@@ -225,9 +245,15 @@ class HouseSpec:
 
     def with_objects(self, objects: Iterable[ObjectSpec]) -> HouseSpec:
         return HouseSpec(
-            self.house_id, self.seed, self.rooms, self.doors, tuple(objects),
-            self.wall_height, self.wall_thickness, self.version,
-        )  # fmt: skip
+            self.house_id,
+            self.seed,
+            self.rooms,
+            self.doors,
+            tuple(objects),
+            self.wall_height,
+            self.wall_thickness,
+            self.version,
+        )
 
     # -- JSON -------------------------------------------------------------------------------
 

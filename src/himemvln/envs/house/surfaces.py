@@ -26,9 +26,13 @@ def surface_mesh(mesh: HouseMesh) -> SurfaceMesh:
     f = mesh.num_faces
     return SurfaceMesh(
         np.ascontiguousarray(mesh.triangles.reshape(-1, 3), np.float32),
-        np.arange(3 * f, dtype=np.int32).reshape(f, 3), mesh.colours, mesh.instance_ids,
-        dict(mesh.labels), name=mesh.house_id, normals=mesh.normals,
-    )  # fmt: skip
+        np.arange(3 * f, dtype=np.int32).reshape(f, 3),
+        mesh.colours,
+        mesh.instance_ids,
+        dict(mesh.labels),
+        name=mesh.house_id,
+        normals=mesh.normals,
+    )
 
 
 class HousePatterns:

@@ -76,10 +76,12 @@ def wall_segments(spec: HouseSpec) -> list[WallSegment]:
                 pieces.append([a, b, *sides])
         for a, b, below, above in pieces:
             doors = tuple(
-                d for d in spec.doors
-                if d.axis == axis and abs(d.wall_coordinate - coord) < 1e-4
+                d
+                for d in spec.doors
+                if d.axis == axis
+                and abs(d.wall_coordinate - coord) < 1e-4
                 and a - _EPS <= (d.span[0] + d.span[1]) / 2 <= b + _EPS
-            )  # fmt: skip
+            )
             segments.append(WallSegment(axis, coord, a, b, below, above, doors))
     return segments
 
