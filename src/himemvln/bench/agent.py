@@ -96,8 +96,9 @@ def measure(split: str, episode_index: int, steps: int) -> dict[str, Any]:
     builder = PromptBuilder(vision=False)
     assert recorder.episode is not None
     report = [s for s in REPORT_STEPS if s <= len(recorder.contexts)]
-    texts = {s: prompt_text(builder.messages(recorder.episode, recorder.contexts[s - 1]))
-             for s in report}  # fmt: skip
+    texts = {
+        s: prompt_text(builder.messages(recorder.episode, recorder.contexts[s - 1])) for s in report
+    }
     prefix_tokens = tokenizer.count(os.path.commonprefix(list(texts.values())))
     tokens = {s: tokenizer.count(t) for s, t in texts.items()}
     env.close()
@@ -130,17 +131,25 @@ def run(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"agent on {args.split} episode {result['episode']}, "
-                  f"{result['decision_steps']} steps, {result['localer_nodes']} Localer nodes")  # fmt: skip
+    table = Table(
+        title=f"agent on {args.split} episode {result['episode']}, "
+        f"{result['decision_steps']} steps, {result['localer_nodes']} Localer nodes"
+    )
     for col in ("figure", "value", "target"):
         table.add_column(col)
     for step, n in result["prompt_tokens"].items():
         table.add_row(f"prompt tokens at step {step}", str(n), "bounded")
-    table.add_row("identical prefix (min share)", f"{result['prefix_share_min']:.1%}",
-                  f">= {TARGET_PREFIX_SHARE:.0%}")  # fmt: skip
+    table.add_row(
+        "identical prefix (min share)",
+        f"{result['prefix_share_min']:.1%}",
+        f">= {TARGET_PREFIX_SHARE:.0%}",
+    )
     own = result["agent_ms_excluding_encoder"]
-    table.add_row("agent ms/step w/o encoder (median, p95)",
-                  f"{own['median']:.1f}, {own['p95']:.1f}", f"<= {TARGET_AGENT_MS:.0f}")  # fmt: skip
+    table.add_row(
+        "agent ms/step w/o encoder (median, p95)",
+        f"{own['median']:.1f}, {own['p95']:.1f}",
+        f"<= {TARGET_AGENT_MS:.0f}",
+    )
     for key, ms in result["stage_median_ms"].items():
         table.add_row(f"  {key.removesuffix('_s')} (median ms)", f"{ms:.1f}", "")
     Console().print(table)

@@ -37,11 +37,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--split", default="house-val")
     p.add_argument("--limit", type=int, default=6, help="episodes per measurement")
     p.add_argument("--workers", type=int, default=2, help="W to compare with 1")
-    p.add_argument("--backends", default=None, metavar="A,B",
-                   help="encoder backends to compare at W workers, e.g. torch,onnxruntime")  # fmt: skip
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="ray: the same episodes at W workers on the local executor, then on Ray "
-                   "actors (a local Ray instance); target: Ray within 10 %% of local")  # fmt: skip
+    p.add_argument(
+        "--backends",
+        default=None,
+        metavar="A,B",
+        help="encoder backends to compare at W workers, e.g. torch,onnxruntime",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="ray: the same episodes at W workers on the local executor, then on Ray "
+        "actors (a local Ray instance); target: Ray within 10 %% of local",
+    )
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
@@ -111,8 +119,9 @@ def _compare_backends(args: argparse.Namespace, overrides: list[str], tmp: Path)
     backends = [b.strip() for b in args.backends.split(",") if b.strip()]
     runs, scores = [], []
     for backend in backends:
-        row, per_episode = _measure([*overrides, f"encoder.backend={backend}"], args.workers,
-                                    tmp / backend)  # fmt: skip
+        row, per_episode = _measure(
+            [*overrides, f"encoder.backend={backend}"], args.workers, tmp / backend
+        )
         runs.append({"backend": backend, **row})
         scores.append(per_episode)
     base = runs[0]["episodes_per_s"]
@@ -133,14 +142,21 @@ def _print_backends(result: dict[str, Any], limit: int) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"eval throughput on {result['split']} ({limit} episodes, "
-                  f"{result['workers']} workers) per encoder backend")  # fmt: skip
+    table = Table(
+        title=f"eval throughput on {result['split']} ({limit} episodes, "
+        f"{result['workers']} workers) per encoder backend"
+    )
     for col in ("backend", "episodes", "steps", "wall (s)", "episodes/min", "speedup"):
         table.add_column(col, justify="right")
     for r in result["runs"]:
-        table.add_row(r["backend"], str(r["episodes"]), f"{r['decision_steps']:.0f}",
-                      f"{r['wall_s']:.1f}", f"{r['episodes_per_min']:.2f}",
-                      f"{result['speedups'][r['backend']]:.2f}x")  # fmt: skip
+        table.add_row(
+            r["backend"],
+            str(r["episodes"]),
+            f"{r['decision_steps']:.0f}",
+            f"{r['wall_s']:.1f}",
+            f"{r['episodes_per_min']:.2f}",
+            f"{result['speedups'][r['backend']]:.2f}x",
+        )
     console = Console()
     console.print(table)
     for pair, diffs in result["metric_differences"].items():
@@ -165,8 +181,9 @@ def run(args: argparse.Namespace) -> int:
         from himemvln.perception.encoders.runtime import check_backend
 
         if len(backends) < 2 or len(set(backends)) < len(backends):
-            raise ConfigError("bench eval: --backends needs two or more different ones, e.g. "
-                              "torch,onnxruntime")  # fmt: skip
+            raise ConfigError(
+                "bench eval: --backends needs two or more different ones, e.g. torch,onnxruntime"
+            )
         for backend in backends:
             check_backend(backend)
         for backend in backends:  # export outside the timing
@@ -221,9 +238,14 @@ def run(args: argparse.Namespace) -> int:
     for col in ("workers", "episodes", "steps", "wall (s)", "episodes/min", "steps/s"):
         table.add_column(col, justify="right")
     for r in (one, many):
-        table.add_row(str(r["workers"]), str(r["episodes"]), f"{r['decision_steps']:.0f}",
-                      f"{r['wall_s']:.1f}", f"{r['episodes_per_min']:.2f}",
-                      f"{r['steps_per_s']:.2f}")  # fmt: skip
+        table.add_row(
+            str(r["workers"]),
+            str(r["episodes"]),
+            f"{r['decision_steps']:.0f}",
+            f"{r['wall_s']:.1f}",
+            f"{r['episodes_per_min']:.2f}",
+            f"{r['steps_per_s']:.2f}",
+        )
     console = Console()
     console.print(table)
     verdict = ""

@@ -41,8 +41,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--episodes", type=int, default=2000, help="N stand-in episodes")
     p.add_argument("--executor", choices=("local", "ray", "both"), default="both")
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--line-kb", type=float, default=60.0,
-                   help="size of a stand-in line (a house line with 15 steps: ~60)")  # fmt: skip
+    p.add_argument(
+        "--line-kb",
+        type=float,
+        default=60.0,
+        help="size of a stand-in line (a house line with 15 steps: ~60)",
+    )
     p.add_argument("--ray-address", default=None, help="join this Ray cluster ('auto')")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
@@ -52,15 +56,22 @@ def stand_in_line(episode_id: str, line_kb: float) -> dict[str, Any]:
     """A finished line's shape with a step log of ``line_kb`` kilobytes."""
     if _PAYLOAD.get("kb") != line_kb:
         _PAYLOAD.update(kb=line_kb, log={"steps": ["x" * 1000] * max(0, int(line_kb))})
-    return {"episode_id": episode_id, "status": "finished", "error": None, "seed": 0,
-            "wall_s": 0.0, "log": _PAYLOAD["log"]}  # fmt: skip
+    return {
+        "episode_id": episode_id,
+        "status": "finished",
+        "error": None,
+        "seed": 0,
+        "wall_s": 0.0,
+        "log": _PAYLOAD["log"],
+    }
 
 
 class StandInWorker:
     """The Ray actor body of the benchmark: no environment, no agent."""
 
-    def __init__(self, config_data: dict[str, Any], dataset: Any, required: list[str],
-                 threads: int) -> None:  # fmt: skip
+    def __init__(
+        self, config_data: dict[str, Any], dataset: Any, required: list[str], threads: int
+    ) -> None:
         self.node = socket.gethostname()
         self.line_kb = _line_kb(dataset)
 
@@ -115,7 +126,7 @@ def _dataset(n: int, line_kb: float) -> Any:
             (),
             Instruction("stand in"),
             0.0,
-        )  # fmt: skip
+        )
         for i in range(n)
     )
     return EvalDataset(
@@ -123,13 +134,13 @@ def _dataset(n: int, line_kb: float) -> Any:
     )
 
 
-def measure(kind: str, n: int, workers: int, line_kb: float, address: str | None,
-            out: Path) -> dict[str, Any]:  # fmt: skip
+def measure(
+    kind: str, n: int, workers: int, line_kb: float, address: str | None, out: Path
+) -> dict[str, Any]:
     from himemvln.eval.config import load_config
     from himemvln.eval.results import ResultWriter
 
-    overrides = [f"run.workers={workers}",
-                 f"executor.kind={kind}", f"executor.workers={workers}"]  # fmt: skip
+    overrides = [f"run.workers={workers}", f"executor.kind={kind}", f"executor.workers={workers}"]
     if address:
         overrides.append(f"executor.ray_address={address}")
     config = load_config(None, overrides)
@@ -176,22 +187,29 @@ def run(args: argparse.Namespace) -> int:
         for kind in kinds:
             out = Path(tmp) / kind
             out.mkdir()
-            rows.append(measure(kind, args.episodes, args.workers, args.line_kb,
-                                args.ray_address, out))  # fmt: skip
+            rows.append(
+                measure(kind, args.episodes, args.workers, args.line_kb, args.ray_address, out)
+            )
     if args.json:
         print_json({"runs": rows})
         return 0
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"executor overhead: {args.episodes} zero-cost episodes, "
-                  f"{args.workers} workers, {args.line_kb:.0f} KB lines")  # fmt: skip
+    table = Table(
+        title=f"executor overhead: {args.episodes} zero-cost episodes, "
+        f"{args.workers} workers, {args.line_kb:.0f} KB lines"
+    )
     for col in ("executor", "start-up (s)", "ms / episode", "episodes/s", "target"):
         table.add_column(col, justify="right")
     for r in rows:
         verdict = "met" if r["meets_target"] else "NOT met"
-        table.add_row(r["executor"], f"{r['startup_s']:.1f}",
-                      f"{r['overhead_ms_per_episode']:.2f}", f"{r['episodes_per_s']:.0f}",
-                      f"<= {TARGET_MS:.0f} ms: {verdict}")  # fmt: skip
+        table.add_row(
+            r["executor"],
+            f"{r['startup_s']:.1f}",
+            f"{r['overhead_ms_per_episode']:.2f}",
+            f"{r['episodes_per_s']:.0f}",
+            f"<= {TARGET_MS:.0f} ms: {verdict}",
+        )
     Console().print(table)
     return 0

@@ -53,10 +53,14 @@ def register(subparsers: Any) -> None:
         default="0.3.4",
         help="habitat-sim API the double follows (0.1.7, 0.2.5, 0.3.3, 0.3.4)",
     )
-    parser.add_argument("--habitat-python", metavar="PYTHON",
-                        help="the sidecar's interpreter (default: this one)")  # fmt: skip
-    parser.add_argument("--socket-only", action="store_true",
-                        help="send panoramas through the socket, not shared memory")  # fmt: skip
+    parser.add_argument(
+        "--habitat-python", metavar="PYTHON", help="the sidecar's interpreter (default: this one)"
+    )
+    parser.add_argument(
+        "--socket-only",
+        action="store_true",
+        help="send panoramas through the socket, not shared memory",
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)
 
@@ -96,18 +100,25 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
 
     folder = _double_dir(args.double)
     rig = RigConfig(rgb_size=args.rgb_size, depth_size=args.depth_size, semantic=args.semantic)
-    env_vars = dict(os.environ, PYTHONPATH=str(folder),
-                    HABITAT_SIM_DOUBLE_VERSION=args.double_version)  # fmt: skip
+    env_vars = dict(
+        os.environ, PYTHONPATH=str(folder), HABITAT_SIM_DOUBLE_VERSION=args.double_version
+    )
     limit = args.steps + WARMUP + 1
     episode = Episode(
-        episode_id="bench", trajectory_id=0, scene_id="mp3d/bench/bench.glb",
-        start_position=(0.0, 0.0, 0.0), start_rotation=quaternion_from_heading(0.0),
-        goals=(Goal((3.0, 0.0, 1.0), 3.0),), instruction=Instruction("bench"),
+        episode_id="bench",
+        trajectory_id=0,
+        scene_id="mp3d/bench/bench.glb",
+        start_position=(0.0, 0.0, 0.0),
+        start_rotation=quaternion_from_heading(0.0),
+        goals=(Goal((3.0, 0.0, 1.0), 3.0),),
+        instruction=Instruction("bench"),
         geodesic_distance=math.hypot(3.0, 1.0),
-    )  # fmt: skip
+    )
     rng = random.Random(0)
-    actions = [MoveTo(rng.random() * 2 * math.pi, 0.25 * rng.randint(1, 8))
-               for _ in range(args.steps + WARMUP)]  # fmt: skip
+    actions = [
+        MoveTo(rng.random() * 2 * math.pi, 0.25 * rng.randint(1, 8))
+        for _ in range(args.steps + WARMUP)
+    ]
     keys = ("in_process", "sidecar", "render", "overhead", "transport", "request", "reply", "copy")
     times: dict[str, list[float]] = {k: [] for k in keys}
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,8 +126,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         scene.parent.mkdir(parents=True)
         scene.write_bytes(b"glTF")
         backend = LocalBackend(_load_double(folder, args.double_version))
-        client = spawn_sidecar(args.habitat_python or sys.executable, env=env_vars,
-                               shared_memory=not args.socket_only)  # fmt: skip
+        client = spawn_sidecar(
+            args.habitat_python or sys.executable, env=env_vars, shared_memory=not args.socket_only
+        )
         local = HabitatEnv(tmp, backend=backend, rig=rig, max_decision_steps=limit)
         remote = HabitatEnv(tmp, backend=client, rig=rig, max_decision_steps=limit)
         try:
@@ -154,19 +166,30 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     bytes_per_step = 12 * (rig.rgb_size**2 * 3 + rig.depth_size**2 * 4)
     bytes_per_step += 12 * rig.depth_size**2 * 4 if rig.semantic else 0
     return {
-        "bench": "habitat", "steps": args.steps, "rgb_size": rig.rgb_size,
-        "depth_size": rig.depth_size, "semantic": rig.semantic, "panorama_bytes": bytes_per_step,
+        "bench": "habitat",
+        "steps": args.steps,
+        "rgb_size": rig.rgb_size,
+        "depth_size": rig.depth_size,
+        "semantic": rig.semantic,
+        "panorama_bytes": bytes_per_step,
         "transport": "socket" if args.socket_only else "shared memory",
-        "double": info.get("habitat_sim"), "sidecar_python": info.get("python"),
-        "render_ms": med["render"], "in_process_step_ms": med["in_process"],
-        "sidecar_step_ms": med["sidecar"], "overhead_ms": med["overhead"],
-        "overhead_p90_ms": over[int(0.9 * (len(over) - 1))], "overhead_mean_ms": mean["overhead"],
-        "transport_mean_ms": mean["transport"], "request_wait_mean_ms": mean["request"],
-        "reply_wait_mean_ms": mean["reply"], "copy_out_mean_ms": mean["copy"],
+        "double": info.get("habitat_sim"),
+        "sidecar_python": info.get("python"),
+        "render_ms": med["render"],
+        "in_process_step_ms": med["in_process"],
+        "sidecar_step_ms": med["sidecar"],
+        "overhead_ms": med["overhead"],
+        "overhead_p90_ms": over[int(0.9 * (len(over) - 1))],
+        "overhead_mean_ms": mean["overhead"],
+        "transport_mean_ms": mean["transport"],
+        "request_wait_mean_ms": mean["request"],
+        "reply_wait_mean_ms": mean["reply"],
+        "copy_out_mean_ms": mean["copy"],
         "target_ms": TARGET_MS,
-        "meets_target": med["overhead"] <= TARGET_MS, "identical_trajectories": same,
+        "meets_target": med["overhead"] <= TARGET_MS,
+        "identical_trajectories": same,
         "load_average": list(os.getloadavg()),
-    }  # fmt: skip
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -184,27 +207,43 @@ def run(args: argparse.Namespace) -> int:
         print_json(figures)
         return 0
     kind = "RGB-D + semantic" if figures["semantic"] else "RGB-D"
-    table = Table(title=f"habitat sidecar overhead per decision step (12-view {kind}, "
-                  f"{figures['rgb_size']}/{figures['depth_size']} px, "
-                  f"{figures['panorama_bytes'] / 1e6:.1f} MB; target <= {TARGET_MS:g} ms)")  # fmt: skip
-    for col in ("render ms", "in-process step ms", "sidecar step ms", "overhead ms",
-                "overhead p90 ms", "ok", "same trajectory"):  # fmt: skip
+    table = Table(
+        title=f"habitat sidecar overhead per decision step (12-view {kind}, "
+        f"{figures['rgb_size']}/{figures['depth_size']} px, "
+        f"{figures['panorama_bytes'] / 1e6:.1f} MB; target <= {TARGET_MS:g} ms)"
+    )
+    for col in (
+        "render ms",
+        "in-process step ms",
+        "sidecar step ms",
+        "overhead ms",
+        "overhead p90 ms",
+        "ok",
+        "same trajectory",
+    ):
         table.add_column(col, justify="right")
     table.add_row(
-        f"{figures['render_ms']:.1f}", f"{figures['in_process_step_ms']:.1f}",
-        f"{figures['sidecar_step_ms']:.1f}", f"{figures['overhead_ms']:.2f}",
-        f"{figures['overhead_p90_ms']:.2f}", "yes" if figures["meets_target"] else "NO",
+        f"{figures['render_ms']:.1f}",
+        f"{figures['in_process_step_ms']:.1f}",
+        f"{figures['sidecar_step_ms']:.1f}",
+        f"{figures['overhead_ms']:.2f}",
+        f"{figures['overhead_p90_ms']:.2f}",
+        "yes" if figures["meets_target"] else "NO",
         "yes" if figures["identical_trajectories"] else "NO",
-    )  # fmt: skip
+    )
     Console().print(table)
     load = ", ".join(f"{x:.1f}" for x in figures["load_average"])
-    Console().print(f"means: overhead {figures['overhead_mean_ms']:.2f} ms, of it transport "
-                    f"{figures['transport_mean_ms']:.2f} ms = request "
-                    f"{figures['request_wait_mean_ms']:.2f} + reply "
-                    f"{figures['reply_wait_mean_ms']:.2f} + copy-out "
-                    f"{figures['copy_out_mean_ms']:.2f} ms (+ the sidecar's own bookkeeping)")  # fmt: skip
-    Console().print(f"panoramas by {figures['transport']}; double habitat-sim "
-                    f"{figures['double']}, sidecar Python "
-                    f"{figures['sidecar_python']}; {figures['steps']} steps; load average "
-                    f"{load} (a busy machine reads slower)")  # fmt: skip
+    Console().print(
+        f"means: overhead {figures['overhead_mean_ms']:.2f} ms, of it transport "
+        f"{figures['transport_mean_ms']:.2f} ms = request "
+        f"{figures['request_wait_mean_ms']:.2f} + reply "
+        f"{figures['reply_wait_mean_ms']:.2f} + copy-out "
+        f"{figures['copy_out_mean_ms']:.2f} ms (+ the sidecar's own bookkeeping)"
+    )
+    Console().print(
+        f"panoramas by {figures['transport']}; double habitat-sim "
+        f"{figures['double']}, sidecar Python "
+        f"{figures['sidecar_python']}; {figures['steps']} steps; load average "
+        f"{load} (a busy machine reads slower)"
+    )
     return 0

@@ -40,10 +40,15 @@ def register(subparsers: Any) -> None:
         "the waypoint predictor and the candidate descriptions.",
     )
     parser.add_argument("--encoder", default="efficientnet-lite0", help="encoder name")
-    parser.add_argument("--backends", default=None, metavar="A,B",
-                        help="encoder backends to time (default: every installed one)")  # fmt: skip
-    parser.add_argument("--batch", type=int, default=None,
-                        help="views per runtime call (default: the encoder's)")  # fmt: skip
+    parser.add_argument(
+        "--backends",
+        default=None,
+        metavar="A,B",
+        help="encoder backends to time (default: every installed one)",
+    )
+    parser.add_argument(
+        "--batch", type=int, default=None, help="views per runtime call (default: the encoder's)"
+    )
     parser.add_argument("--panoramas", type=int, default=4, help="house panoramas cycled")
     parser.add_argument("--waypoints", default="depth", help="waypoint predictor name")
     parser.add_argument("--tagger", default="sim", help="tagger name (default: sim)")
@@ -94,14 +99,18 @@ def _cosines(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def measure_encoders(
-    backends: list[str], panoramas: list[np.ndarray], repeats: int,
-    threads: int | None = None, batch: int | None = None,
-) -> dict[str, dict[str, Any]]:  # fmt: skip
+    backends: list[str],
+    panoramas: list[np.ndarray],
+    repeats: int,
+    threads: int | None = None,
+    batch: int | None = None,
+) -> dict[str, dict[str, Any]]:
     """Time the EfficientNet-Lite0 backends interleaved on the same panoramas."""
     from himemvln.perception.encoders.efficientnet import EfficientNetLiteEncoder
 
-    encoders = {b: EfficientNetLiteEncoder(backend=b, threads=threads, batch=batch)
-                for b in backends}  # fmt: skip
+    encoders = {
+        b: EfficientNetLiteEncoder(backend=b, threads=threads, batch=batch) for b in backends
+    }
     reference = None
     if "torch" in encoders:
         reference = [encoders["torch"].encode(p) for p in panoramas]
@@ -120,12 +129,15 @@ def measure_encoders(
     for name, enc in encoders.items():
         median, p90 = _median_p90(wall[name])
         row: dict[str, Any] = {
-            "median_ms": median, "p90_ms": p90, "cpu_ms": statistics.median(cpu[name]),
+            "median_ms": median,
+            "p90_ms": p90,
+            "cpu_ms": statistics.median(cpu[name]),
             "threads": enc.threads,
-        }  # fmt: skip
+        }
         if reference is not None:
-            cos = np.concatenate([_cosines(enc.encode(p), r) for p, r in
-                                  zip(panoramas, reference, strict=True)])  # fmt: skip
+            cos = np.concatenate(
+                [_cosines(enc.encode(p), r) for p, r in zip(panoramas, reference, strict=True)]
+            )
             row["min_cosine"] = float(cos.min())
             row["speedup_vs_torch"] = torch_median / median if torch_median else None
         out[name] = row
@@ -133,10 +145,15 @@ def measure_encoders(
 
 
 def measure(
-    encoder: str = "efficientnet-lite0", waypoints: str = "depth", tagger: str = "sim",
-    repeats: int = 10, threads: int | None = None, backends: list[str] | None = None,
-    batch: int | None = None, panoramas: int = 4,
-) -> dict[str, Any]:  # fmt: skip
+    encoder: str = "efficientnet-lite0",
+    waypoints: str = "depth",
+    tagger: str = "sim",
+    repeats: int = 10,
+    threads: int | None = None,
+    backends: list[str] | None = None,
+    batch: int | None = None,
+    panoramas: int = 4,
+) -> dict[str, Any]:
     """Time every encoder backend on house panoramas, then the other stages."""
     from himemvln.core import DEPTH_SIZE, RGB_SIZE
     from himemvln.errors import ConfigError
@@ -146,8 +163,10 @@ def measure(
     from himemvln.perception.synthetic import demo_scene, render_panorama
 
     if encoder != "efficientnet-lite0":
-        raise ConfigError(f"bench perception times efficientnet-lite0's backends, not {encoder!r}"
-                          " (open_clip encoders run on torch only)")  # fmt: skip
+        raise ConfigError(
+            f"bench perception times efficientnet-lite0's backends, not {encoder!r}"
+            " (open_clip encoders run on torch only)"
+        )
     chosen = backends or [b for b in BACKENDS if backend_installed(b)]
     for b in chosen:
         check_backend(b)
@@ -155,8 +174,7 @@ def measure(
     encoders = measure_encoders(chosen, views, repeats, threads, batch)
     timed = DEFAULT_BACKEND if DEFAULT_BACKEND in encoders else chosen[0]  # the stage row
 
-    pano = render_panorama(demo_scene(), (0.0, 0.0), 0.3, depth_size=DEPTH_SIZE,
-                           rgb_size=RGB_SIZE)  # fmt: skip
+    pano = render_panorama(demo_scene(), (0.0, 0.0), 0.3, depth_size=DEPTH_SIZE, rgb_size=RGB_SIZE)
     predictor = make_waypoint_predictor(waypoints)
     tag = make_tagger(tagger)
     wps = predictor.predict(pano)
@@ -204,19 +222,28 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("bench perception: --repeats and --panoramas must be >= 1")
     if args.batch is not None and args.batch < 1:
         raise ConfigError("bench perception: --batch must be >= 1")
-    backends = [b.strip() for b in args.backends.split(",") if b.strip()] if args.backends \
-        else None  # fmt: skip
+    backends = [b.strip() for b in args.backends.split(",") if b.strip()] if args.backends else None
     with Console(stderr=True).status("timing perception stages"):
-        report = measure(args.encoder, args.waypoints, args.tagger, args.repeats, args.threads,
-                         backends, args.batch, args.panoramas)  # fmt: skip
+        report = measure(
+            args.encoder,
+            args.waypoints,
+            args.tagger,
+            args.repeats,
+            args.threads,
+            backends,
+            args.batch,
+            args.panoramas,
+        )
     if args.json:
         print_json(report)
         return 0
     console = Console()
-    enc = Table(title=f"encode 12 views, {report['encoder']} ({report['repeats']} interleaved "
-                f"runs over {args.panoramas} house panoramas)",
-                caption="* the default backend; speedup and min cos (lowest cosine of a view's "
-                "embedding) against torch")  # fmt: skip
+    enc = Table(
+        title=f"encode 12 views, {report['encoder']} ({report['repeats']} interleaved "
+        f"runs over {args.panoramas} house panoramas)",
+        caption="* the default backend; speedup and min cos (lowest cosine of a view's "
+        "embedding) against torch",
+    )
     # short headers: the table fits 80 columns (a log file, a CI page)
     for col in ("backend", "threads", "median ms", "p90 ms", "CPU ms", "speedup", "min cos"):
         enc.add_column(col, justify="right", no_wrap=True)
@@ -224,14 +251,25 @@ def run(args: argparse.Namespace) -> int:
         label = f"{name} *" if name == report["default_backend"] else name
         speed = f"{r['speedup_vs_torch']:.2f}x" if r.get("speedup_vs_torch") else "-"
         cos = f"{r['min_cosine']:.6f}" if "min_cosine" in r else "-"
-        enc.add_row(label, str(r["threads"]), f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}",
-                    f"{r['cpu_ms']:.1f}", speed, cos)  # fmt: skip
+        enc.add_row(
+            label,
+            str(r["threads"]),
+            f"{r['median_ms']:.1f}",
+            f"{r['p90_ms']:.1f}",
+            f"{r['cpu_ms']:.1f}",
+            speed,
+            cos,
+        )
     console.print(enc)
     verdict = "met" if report["meets_target"] else "NOT met"
-    console.print(f"target: {report['stage_backend']} <= {TARGET_ENCODE_MS:.0f} ms median, "
-                  f"cosine >= {TARGET_COSINE}: {verdict}")  # fmt: skip
-    table = Table(title=f"Perception per panorama (waypoints {report['waypoint_predictor']}, "
-                  f"encoder on {report['stage_backend']})")  # fmt: skip
+    console.print(
+        f"target: {report['stage_backend']} <= {TARGET_ENCODE_MS:.0f} ms median, "
+        f"cosine >= {TARGET_COSINE}: {verdict}"
+    )
+    table = Table(
+        title=f"Perception per panorama (waypoints {report['waypoint_predictor']}, "
+        f"encoder on {report['stage_backend']})"
+    )
     for col in ("stage", "median ms", "p90 ms"):
         table.add_column(col, justify="right")
     for stage, r in report["stages"].items():

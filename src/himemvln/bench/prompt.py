@@ -48,8 +48,16 @@ OBJECTS = (
     "desk", "clock", "vase", "curtain", "picture frame", "column", "archway",
 )  # fmt: skip
 ROOMS = ("hallway", "bedroom", "living room", "kitchen", "dining room", "bathroom", "office")
-DIRECTIONS = ("front", "front-left", "left", "back-left", "back", "back-right", "right",
-              "front-right")  # fmt: skip
+DIRECTIONS = (
+    "front",
+    "front-left",
+    "left",
+    "back-left",
+    "back",
+    "back-right",
+    "right",
+    "front-right",
+)
 
 
 def register(subparsers: Any) -> None:
@@ -65,9 +73,11 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="timed passes over the episode")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
-        "--similarity", choices=("minilm", "lexical"), default="minilm",
+        "--similarity",
+        choices=("minilm", "lexical"),
+        default="minilm",
         help="HeuristicNavigator text similarity (default minilm)",
-    )  # fmt: skip
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)
 
@@ -143,23 +153,39 @@ def synthetic_episode(num_steps: int, seed: int = 0) -> list[Any]:
             text = f"a {room} with a {objs[0][0]}" + (
                 f" and a {objs[1][0]}" if len(objs) > 1 else ""
             )
-            cands.append(CandidateInfo(
-                id=i, angle=float(angle), distance=round(float(rng.uniform(0.75, 3.0)), 2),
-                direction=direction_word(float(angle)), text=text, objects=objs, room=room,
-                image=image, novelty=round(float(rng.uniform()), 2),
-                priority={"high": 0.9, "normal": 0.5, "low": 0.1}[word], priority_word=word,
-                points_back=i == back,
-            ))  # fmt: skip
-        steps.append(StepContext(
-            step=k, candidates=tuple(cands), max_steps=num_steps,
-            localer_text=_localer_text(rng, k, places, cands),
-            globaler_text=_globaler_text(moves, came_from, back),
-            last_moves=tuple(moves[-HISTORY_WINDOW:]), came_from=came_from,
-            consistency={c.id: round(float(rng.uniform()), 2) for c in cands},
-            current_room=str(rng.choice(ROOMS)),
-            visible_objects=tuple((str(o), round(float(rng.uniform(0.5, 5.0)), 1))
-                                  for o in rng.choice(OBJECTS, size=6, replace=False)),
-        ))  # fmt: skip
+            cands.append(
+                CandidateInfo(
+                    id=i,
+                    angle=float(angle),
+                    distance=round(float(rng.uniform(0.75, 3.0)), 2),
+                    direction=direction_word(float(angle)),
+                    text=text,
+                    objects=objs,
+                    room=room,
+                    image=image,
+                    novelty=round(float(rng.uniform()), 2),
+                    priority={"high": 0.9, "normal": 0.5, "low": 0.1}[word],
+                    priority_word=word,
+                    points_back=i == back,
+                )
+            )
+        steps.append(
+            StepContext(
+                step=k,
+                candidates=tuple(cands),
+                max_steps=num_steps,
+                localer_text=_localer_text(rng, k, places, cands),
+                globaler_text=_globaler_text(moves, came_from, back),
+                last_moves=tuple(moves[-HISTORY_WINDOW:]),
+                came_from=came_from,
+                consistency={c.id: round(float(rng.uniform()), 2) for c in cands},
+                current_room=str(rng.choice(ROOMS)),
+                visible_objects=tuple(
+                    (str(o), round(float(rng.uniform(0.5, 5.0)), 1))
+                    for o in rng.choice(OBJECTS, size=6, replace=False)
+                ),
+            )
+        )
         chosen = cands[int(rng.integers(0, 5))]
         moves.append(f"{chosen.direction} {chosen.distance:.2f} m")
         came_from = DIRECTIONS[(DIRECTIONS.index(chosen.direction) + 4) % 8]
@@ -246,13 +272,16 @@ def measure_time(
         "heuristic_decide": _summary(_time_ms(decide, steps, repeats)),
         "heuristic_first_pass_s": cold_s,
         "llm_prompt_build_text": _summary(
-            _time_ms(lambda s: text_builder.messages(ctx, s), steps, repeats)),
+            _time_ms(lambda s: text_builder.messages(ctx, s), steps, repeats)
+        ),
         "llm_prompt_build_vision_5_jpeg": _summary(
-            _time_ms(lambda s: vision_builder.messages(ctx, s), steps, repeats)),
-        "llm_parse": _summary(_time_ms(lambda s: parse_answer(answer, s.candidate_ids), steps,
-                                       repeats)),
+            _time_ms(lambda s: vision_builder.messages(ctx, s), steps, repeats)
+        ),
+        "llm_parse": _summary(
+            _time_ms(lambda s: parse_answer(answer, s.candidate_ids), steps, repeats)
+        ),
         "similarity": similarity,
-    }  # fmt: skip
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -273,9 +302,13 @@ def run(args: argparse.Namespace) -> int:
         timing["llm_prompt_build_text"]["median_ms"] + timing["llm_parse"]["median_ms"],
     )
     result = {
-        "bench": "prompt", "steps": args.steps, "prompt": prompt, "time": timing,
+        "bench": "prompt",
+        "steps": args.steps,
+        "prompt": prompt,
+        "time": timing,
         "targets": {
-            "prefix_share": TARGET_PREFIX_SHARE, "step_ms": TARGET_STEP_MS,
+            "prefix_share": TARGET_PREFIX_SHARE,
+            "step_ms": TARGET_STEP_MS,
             "max_growth_last_over_10": MAX_GROWTH,
         },
         "meets_targets": {
@@ -283,7 +316,7 @@ def run(args: argparse.Namespace) -> int:
             "step_ms": worst_ms <= TARGET_STEP_MS,
             "bounded": prompt["bounded"],
         },
-    }  # fmt: skip
+    }
     if args.json:
         print_json(result)
         return 0

@@ -35,11 +35,12 @@ TARGETS_MS = {"panorama": 150.0, "step": None, "geodesic_field": 30.0, "fmm_floo
 
 def register(subparsers: Any) -> None:
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        "render", help="house world: panorama, step and geodesic field times",
+        "render",
+        help="house world: panorama, step and geodesic field times",
         description="Median milliseconds of one panorama (12 x 224 RGB + 12 x 256 depth + "
         "ids; target <= 150 ms), one env step (move + panorama + geodesic lookups) and one "
         "geodesic field on a 20 m x 20 m house (target <= 30 ms).",
-    )  # fmt: skip
+    )
     parser.add_argument("--repeats", type=int, default=15, help="timed runs per figure")
     parser.add_argument("--seed", type=int, default=7, help="house seed")
     parser.add_argument(

@@ -53,14 +53,20 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--stride", type=int, default=4, help="gt locations between positions")
     parser.add_argument("--predictor", default="depth", help="waypoint predictor name")
     parser.add_argument(
-        "--forward-bonus", type=float, default=None, metavar="W",
+        "--forward-bonus",
+        type=float,
+        default=None,
+        metavar="W",
         help="depth predictor: bonus of the directions ahead (default: the predictor's, 0)",
-    )  # fmt: skip
+    )
     parser.add_argument(
-        "--back-weight", type=float, default=None, metavar="W",
+        "--back-weight",
+        type=float,
+        default=None,
+        metavar="W",
         help="depth predictor: worth of covering the way back after a move, 0..1 (default: "
         "the predictor's, 0; 1 spreads the candidates evenly all round)",
-    )  # fmt: skip
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)
 
@@ -143,9 +149,13 @@ def _feasible(grid: Any, here: tuple[float, float], target: float) -> bool:
 
 
 def measure(
-    split: str, limit: int | None, stride: int, predictor_name: str,
-    forward_bonus: float | None = None, back_weight: float | None = None,
-) -> dict[str, Any]:  # fmt: skip
+    split: str,
+    limit: int | None,
+    stride: int,
+    predictor_name: str,
+    forward_bonus: float | None = None,
+    back_weight: float | None = None,
+) -> dict[str, Any]:
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
@@ -169,8 +179,12 @@ def measure(
     per_episode = []
     predict_ms: list[float] = []
     timed = _Timed(predictor, predict_ms)
-    columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-               TimeElapsedColumn())  # fmt: skip
+    columns = (
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
     try:
         with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
             task = bar.add_task(f"waypoints on {split}", total=len(episodes))
@@ -245,9 +259,13 @@ def run(args: argparse.Namespace) -> int:
             bound = f">= {low:g}" if high == math.inf else f"in [{low:g}, {high:g}]"
             raise ConfigError(f"bench waypoints: {flag} must be {bound}, got {value:g}")
     report = measure(
-        args.split, args.limit, args.stride, args.predictor, args.forward_bonus,
+        args.split,
+        args.limit,
+        args.stride,
+        args.predictor,
+        args.forward_bonus,
         args.back_weight,
-    )  # fmt: skip
+    )
     if args.json:
         print_json(report)
         return 0
