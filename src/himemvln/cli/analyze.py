@@ -20,10 +20,12 @@ def register(subparsers: Any) -> None:
         "for the house env, from distances elsewhere.",
     )
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="an eval --out folder")
-    p.add_argument("--protocol", choices=("vlnce", "opennav"),
-                   help="success protocol (default: the run's)")  # fmt: skip
-    p.add_argument("--out", type=Path,
-                   help="folder for analysis.md and analysis.json (default: RUN_DIR)")  # fmt: skip
+    p.add_argument(
+        "--protocol", choices=("vlnce", "opennav"), help="success protocol (default: the run's)"
+    )
+    p.add_argument(
+        "--out", type=Path, help="folder for analysis.md and analysis.json (default: RUN_DIR)"
+    )
     p.set_defaults(func=run)
 
 
@@ -45,8 +47,12 @@ def run(args: argparse.Namespace) -> int:
     for col in ("class", "episodes", "share (%)", "examples"):
         table.add_column(col, justify="right" if col in ("episodes", "share (%)") else "left")
     for k in FAILURE_CLASSES:
-        table.add_row(CLASS_LABELS[k], str(counts[k]), f"{100 * shares[k]:.1f}",
-                      ", ".join(analysis.examples(k)))  # fmt: skip
+        table.add_row(
+            CLASS_LABELS[k],
+            str(counts[k]),
+            f"{100 * shares[k]:.1f}",
+            ", ".join(analysis.examples(k)),
+        )
     Console().print(table)
     Console().print(f"wrote {out / 'analysis.md'} and {out / 'analysis.json'}")
     return 0

@@ -19,12 +19,18 @@ def register(subparsers: Any) -> None:
         "--unpaired). With --out, also write a Markdown report and a bar chart next to it.",
     )
     p.add_argument("runs", nargs="+", type=Path, metavar="DIR", help="eval output folders")
-    p.add_argument("--protocol", choices=("vlnce", "opennav"),
-                   help="protocol of the table (default: each run's own)")  # fmt: skip
+    p.add_argument(
+        "--protocol",
+        choices=("vlnce", "opennav"),
+        help="protocol of the table (default: each run's own)",
+    )
     p.add_argument("--out", type=Path, help="write a Markdown report here (chart beside it)")
-    p.add_argument("--unpaired", action="store_true",
-                   help="side by side only: no paired differences against the first run "
-                   "(needed for runs over different episodes)")  # fmt: skip
+    p.add_argument(
+        "--unpaired",
+        action="store_true",
+        help="side by side only: no paired differences against the first run "
+        "(needed for runs over different episodes)",
+    )
     p.set_defaults(func=run)
 
 
@@ -34,8 +40,11 @@ def _paired_table(comparison: Any) -> Any:
 
     from himemvln.eval.paired import PAIRED_HEADERS, paired_cells
 
-    table = Table(title=f"paired differences against {comparison.paired[0].base} "
-                  "(95 % bootstrap interval; * excludes 0)", box=box.SIMPLE_HEAD)  # fmt: skip
+    table = Table(
+        title=f"paired differences against {comparison.paired[0].base} "
+        "(95 % bootstrap interval; * excludes 0)",
+        box=box.SIMPLE_HEAD,
+    )
     for col in PAIRED_HEADERS:  # at 80 columns the cells wrap; nothing is cut to '…'
         table.add_column(col, justify="left" if col == "run" else "right", overflow="fold")
     for row in comparison.paired:
@@ -58,8 +67,11 @@ def _run_tables(rows: list[tuple[str, ...]]) -> list[Any]:
         t = Table(title=title, box=box.SIMPLE_HEAD, title_justify="left")
         t.add_column("#", justify="right")
         for col in columns:
-            t.add_column(col, justify="left" if col == "run" else "right",
-                         overflow="fold" if col == "run" else "ellipsis")  # fmt: skip
+            t.add_column(
+                col,
+                justify="left" if col == "run" else "right",
+                overflow="fold" if col == "run" else "ellipsis",
+            )
         return t
 
     runs = table(f"{len(rows)} runs", RUN_COLUMNS)

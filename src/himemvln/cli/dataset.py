@@ -42,8 +42,9 @@ def register(subparsers: Any) -> None:
         help="hand labels {episode_id: {target, accept, dir}} (repeatable)",
     )
     parse.add_argument("--limit", type=int, metavar="N", help="print only the first N rows")
-    parse.add_argument("--json", action="store_true", help="one JSON line per episode, then "
-                       "the totals")  # fmt: skip
+    parse.add_argument(
+        "--json", action="store_true", help="one JSON line per episode, then the totals"
+    )
     parse.set_defaults(func=_parse)
     parser.set_defaults(func=lambda args: print_help(parser))
 
@@ -70,8 +71,9 @@ def _coverage(stats: Any) -> str:
 
 def _listed(ids: Any, limit: int = 20) -> str:
     shown = ", ".join(ids[:limit])
-    return f"{len(ids)}: {shown}" + (f" ... (+{len(ids) - limit}; --json lists all)"
-                                     if len(ids) > limit else "")  # fmt: skip
+    return f"{len(ids)}: {shown}" + (
+        f" ... (+{len(ids) - limit}; --json lists all)" if len(ids) > limit else ""
+    )
 
 
 def _inspect(args: argparse.Namespace) -> int:
@@ -140,8 +142,13 @@ def _parse(args: argparse.Namespace) -> int:
     for row in rows:
         p = row.parsed
         head = p.target.head if p.target else "-"
-        table.add_row(row.episode_id, f"{p.final_target} ({head})", ", ".join(row.stop_target),
-                      p.primary_dir, str(len(p.subs)))  # fmt: skip
+        table.add_row(
+            row.episode_id,
+            f"{p.final_target} ({head})",
+            ", ".join(row.stop_target),
+            p.primary_dir,
+            str(len(p.subs)),
+        )
     console = Console(highlight=False)
     console.print(table)
     totals = report.totals()

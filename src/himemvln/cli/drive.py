@@ -35,15 +35,31 @@ def register(subparsers: Any) -> None:
     p.add_argument("--scenes-dir", help="house spec folder (default: next to the episodes)")
     p.add_argument("--seed", type=int, help="run seed (the episode's seed derives from it)")
     p.add_argument("--config", type=Path, help="YAML configuration (the env settings are used)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. env.rgb_size=64")  # fmt: skip
-    p.add_argument("--token-env", default="HIMEMVLN_SERVE_TOKEN",
-                   help="environment variable holding the bearer token")  # fmt: skip
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. env.rgb_size=64",
+    )
+    p.add_argument(
+        "--token-env",
+        default="HIMEMVLN_SERVE_TOKEN",
+        help="environment variable holding the bearer token",
+    )
     p.add_argument("--timeout", type=float, default=120.0, help="seconds per request")
-    p.add_argument("--form", choices=("npz", "images"), default="npz",
-                   help="npz (lossless, default) or images (JPEG + 16-bit PNG, no semantics)")  # fmt: skip
-    p.add_argument("--no-semantics", action="store_true",
-                   help="do not send semantic ids (as a real robot: geometry-only descriptions)")  # fmt: skip
+    p.add_argument(
+        "--form",
+        choices=("npz", "images"),
+        default="npz",
+        help="npz (lossless, default) or images (JPEG + 16-bit PNG, no semantics)",
+    )
+    p.add_argument(
+        "--no-semantics",
+        action="store_true",
+        help="do not send semantic ids (as a real robot: geometry-only descriptions)",
+    )
     p.add_argument("--json", action="store_true", help="print metrics and trajectory as JSON")
     p.set_defaults(func=run)
 
@@ -56,27 +72,39 @@ class DriveResult:
 
 
 def drive_episode(
-    client: Any, env: Any, episode: Any, *, seed: int, form: str = "npz",
+    client: Any,
+    env: Any,
+    episode: Any,
+    *,
+    seed: int,
+    form: str = "npz",
     send_semantics: bool = True,
-) -> DriveResult:  # fmt: skip
+) -> DriveResult:
     """Run ``episode`` in ``env`` with the server deciding; mirrors ``run_episode``."""
     from himemvln.core import FORWARD_STEP, MoveTo
 
     observation = env.reset(episode, seed=seed)
-    episode_id = client.create_episode(episode.instruction.text, seed=seed,
-                                       label=f"drive {episode.episode_id}")  # fmt: skip
+    episode_id = client.create_episode(
+        episode.instruction.text, seed=seed, label=f"drive {episode.episode_id}"
+    )
     result = DriveResult(record=None, server_episode_id=episode_id)
     server_done = False
     try:
         while True:
-            reply = client.step(episode_id, observation.panorama, pose=observation.pose,
-                                form=form, send_semantics=send_semantics)  # fmt: skip
+            reply = client.step(
+                episode_id,
+                observation.panorama,
+                pose=observation.pose,
+                form=form,
+                send_semantics=send_semantics,
+            )
             result.actions.append(dict(reply.raw["action"]))
             server_done = reply.done
             step = env.step(reply.action)
             if isinstance(reply.action, MoveTo) and not reply.done:
-                client.executed(episode_id, reply.action.angle,
-                                step.forward_steps_taken * FORWARD_STEP)  # fmt: skip
+                client.executed(
+                    episode_id, reply.action.angle, step.forward_steps_taken * FORWARD_STEP
+                )
             if step.done or reply.done:
                 break
             observation = step.observation
@@ -118,24 +146,33 @@ def run(args: argparse.Namespace) -> int:
     episode = by_id.get(str(args.house_episode))
     if episode is None:
         some = ", ".join(list(by_id)[:10])
-        raise ConfigError(f"--house-episode {args.house_episode}: not in {dataset.name} "
-                          f"({len(by_id)} episodes: {some}, ...)")  # fmt: skip
+        raise ConfigError(
+            f"--house-episode {args.house_episode}: not in {dataset.name} "
+            f"({len(by_id)} episodes: {some}, ...)"
+        )
     seed = episode_seed(config.run.seed, episode.episode_id)
     env = build_env(config, dataset)
     try:
         with NavigatorClient(args.server, token_env=args.token_env, timeout_s=args.timeout) as c:
-            result = drive_episode(c, env, episode, seed=seed, form=args.form,
-                                   send_semantics=not args.no_semantics)  # fmt: skip
+            result = drive_episode(
+                c, env, episode, seed=seed, form=args.form, send_semantics=not args.no_semantics
+            )
     finally:
         env.close()
     gt = dataset.gt[episode.episode_id].locations
     metrics = episode_metrics(result.record, episode, gt, config.run.protocol).as_dict()
     if args.json:
-        print_json({
-            "episode_id": episode.episode_id, "server_episode_id": result.server_episode_id,
-            "seed": seed, "protocol": config.run.protocol, "metrics": metrics,
-            "actions": result.actions, "trajectory": result.record.to_json(),
-        })  # fmt: skip
+        print_json(
+            {
+                "episode_id": episode.episode_id,
+                "server_episode_id": result.server_episode_id,
+                "seed": seed,
+                "protocol": config.run.protocol,
+                "metrics": metrics,
+                "actions": result.actions,
+                "trajectory": result.record.to_json(),
+            }
+        )
         return 0
     _print_table(episode.episode_id, result, metrics, config.run.protocol)
     return 0

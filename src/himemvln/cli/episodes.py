@@ -17,22 +17,28 @@ log = logging.getLogger(__name__)
 
 def register(subparsers: Any) -> None:
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        "episodes", help="generate R2R-CE episodes in procedural houses",
+        "episodes",
+        help="generate R2R-CE episodes in procedural houses",
         description="Episodes in the embedded house world, in the R2R-CE file format.",
-    )  # fmt: skip
+    )
     sub = parser.add_subparsers(dest="episodes_command", metavar="ACTION")
     gen = sub.add_parser(
-        "generate", help="generate episodes, their ground truth and the house specs",
+        "generate",
+        help="generate episodes, their ground truth and the house specs",
         description="Houses from seeds S, S+1, ... (a house that cannot give --per-house "
         "episodes is skipped); start and goal in different rooms, 5-20 m apart.",
-    )  # fmt: skip
+    )
     gen.add_argument("--houses", type=int, required=True, metavar="N", help="number of houses")
-    gen.add_argument("--per-house", type=int, default=5, metavar="M",
-                     help="episodes per house (default 5)")  # fmt: skip
+    gen.add_argument(
+        "--per-house", type=int, default=5, metavar="M", help="episodes per house (default 5)"
+    )
     gen.add_argument("--seed", type=int, default=0, metavar="S", help="first house seed")
     gen.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    gen.add_argument("--name", default="episodes",
-                     help="file name stem: NAME.json.gz, NAME_gt.json.gz (default episodes)")  # fmt: skip
+    gen.add_argument(
+        "--name",
+        default="episodes",
+        help="file name stem: NAME.json.gz, NAME_gt.json.gz (default episodes)",
+    )
     gen.add_argument("--json", action="store_true", help="print the summary as JSON")
     gen.set_defaults(func=run_generate)
     parser.set_defaults(func=lambda args: print_help(parser))
@@ -94,13 +100,18 @@ def run_generate(args: argparse.Namespace) -> int:
         raise ConfigError(f"--houses must be at least 1, got {args.houses}")
     if args.per_house < 1:
         raise ConfigError(f"--per-house must be at least 1, got {args.per_house}")
-    columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-               TimeElapsedColumn())  # fmt: skip
+    columns = (
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
     seeds = range(args.seed, args.seed + max(10 * args.houses, args.houses + 100))
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task("generating houses", total=args.houses)
-        split = generate_split(seeds, args.houses, args.per_house,
-                               progress=lambda n: bar.update(task, completed=n))  # fmt: skip
+        split = generate_split(
+            seeds, args.houses, args.per_house, progress=lambda n: bar.update(task, completed=n)
+        )
     paths = write_split(split, args.out, args.name)
     summary = _summary(split, paths)
     if args.json:

@@ -71,8 +71,9 @@ class EvalProgress:
             console=self.console,
         )
         self._progress.start()
-        self._task = self._progress.add_task("eval", total=total, completed=done,
-                                             stats=self._stats())  # fmt: skip
+        self._task = self._progress.add_task(
+            "eval", total=total, completed=done, stats=self._stats()
+        )
 
     def _account(self, line: dict[str, Any]) -> None:
         metrics = (line.get("metrics") or {}).get(self._protocol) or {}
@@ -113,15 +114,20 @@ class EvalProgress:
             self.out.print(main)
             self.out.print(amnesia)
         elif not summary["scored"]:
-            self.out.print(f"{summary['split']}: {summary['episodes']} of "
-                           f"{summary['episodes_selected']} episodes finished (an unscored "
-                           "split: no metrics)")  # fmt: skip
+            self.out.print(
+                f"{summary['split']}: {summary['episodes']} of "
+                f"{summary['episodes_selected']} episodes finished (an unscored "
+                "split: no metrics)"
+            )
         if outcome.predictions is not None:
             self.out.print(f"leaderboard predictions: {outcome.predictions}", soft_wrap=True)
         errored = errored_line(summary)
         if errored:
-            self.out.print(f"[bold red]{errored}[/bold red] See {outcome.out_dir}/run.log",
-                           highlight=False, soft_wrap=True)  # fmt: skip
+            self.out.print(
+                f"[bold red]{errored}[/bold red] See {outcome.out_dir}/run.log",
+                highlight=False,
+                soft_wrap=True,
+            )
         for warning in summary["warnings"]:  # after the table, where the eye lands
             self.out.print(f"[bold yellow]warning:[/bold yellow] {warning}", highlight=False)
         self.out.print(

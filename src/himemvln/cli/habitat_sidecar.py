@@ -26,8 +26,9 @@ def register(subparsers: Any) -> None:
     )
     action = parser.add_mutually_exclusive_group(required=True)
     action.add_argument("--print-path", action="store_true", help="print the file's path")
-    action.add_argument("--copy-to", metavar="DIR", type=Path,
-                        help="copy the file into DIR (as sidecar.py)")  # fmt: skip
+    action.add_argument(
+        "--copy-to", metavar="DIR", type=Path, help="copy the file into DIR (as sidecar.py)"
+    )
     parser.set_defaults(func=run)
 
 

@@ -18,8 +18,13 @@ def register(subparsers: Any) -> None:
         "finished. An eval on an unscored split writes RUN_DIR/predictions.json by itself.",
     )
     parser.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="an eval --out folder")
-    parser.add_argument("--out", type=Path, required=True, metavar="FILE",
-                        help="the predictions file to write (JSON)")  # fmt: skip
+    parser.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="FILE",
+        help="the predictions file to write (JSON)",
+    )
     parser.set_defaults(func=_predictions)
 
 

@@ -84,8 +84,10 @@ def _score(args: argparse.Namespace) -> int:
         )
     still_errored = sorted(set(errored) - scored)
     if still_errored:
-        notes.append(f"note: {len(still_errored)} errored episode(s) skipped (not results): "
-                     + ", ".join(still_errored[:10]))  # fmt: skip
+        notes.append(
+            f"note: {len(still_errored)} errored episode(s) skipped (not results): "
+            + ", ".join(still_errored[:10])
+        )
     note = "\n".join(notes)
     if args.json:
         print_json(report.to_json())

@@ -20,40 +20,102 @@ def register(subparsers: Any) -> None:
         "$HIMEMVLN_SERVE_TOKEN (or the variable --token-env names).",
     )
     p.add_argument("--config", type=Path, help="YAML configuration of the agent (as for eval)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. navigator.kind=llm")  # fmt: skip
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. navigator.kind=llm",
+    )
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
-    p.add_argument("--token-env", default="HIMEMVLN_SERVE_TOKEN",
-                   help="environment variable holding the bearer token")  # fmt: skip
-    p.add_argument("--log-dir", type=Path, default=Path("runs/serve"),
-                   help="per-episode JSONL logs (default runs/serve)")  # fmt: skip
-    p.add_argument("--idle-timeout", type=float, default=900.0, metavar="S",
-                   help="end episodes idle for S seconds (default 900)")  # fmt: skip
-    p.add_argument("--max-request-mb", type=float, default=32.0,
-                   help="largest request body, MiB (default 32)")  # fmt: skip
-    p.add_argument("--max-json-kb", type=float, default=64.0,
-                   help="largest JSON body (create, executed), KiB (default 64)")  # fmt: skip
-    p.add_argument("--max-part-mb", type=float, default=16.0,
-                   help="largest multipart part (an image or the NPZ), MiB (default 16)")  # fmt: skip
-    p.add_argument("--max-meta-mb", type=float, default=2.0,
-                   help="largest step metadata (pose, step, labels), MiB (default 2)")  # fmt: skip
-    p.add_argument("--max-episodes", type=int, default=8,
-                   help="live episodes at once; they share one set of models (default 8)")  # fmt: skip
-    p.add_argument("--header-timeout", type=float, default=10.0, metavar="S",
-                   help="close a connection whose request line and headers take over S s "
-                   "(default 10)")  # fmt: skip
-    p.add_argument("--body-timeout", type=float, default=15.0, metavar="S",
-                   help="answer 408 when a request body pauses over S s (default 15)")  # fmt: skip
-    p.add_argument("--keep-alive-timeout", type=float, default=5.0, metavar="S",
-                   help="close an idle keep-alive connection after S s (default 5)")  # fmt: skip
-    p.add_argument("--max-connections", type=int, default=64,
-                   help="open connections at once; more get 503 (default 64)")  # fmt: skip
-    p.add_argument("--max-concurrent-steps", type=int, metavar="N",
-                   help="agents deciding at once, other steps queue (default: CPU cores)")  # fmt: skip
-    p.add_argument("--allow-host", dest="allowed_hosts", action="append", metavar="NAME",
-                   help="a Host header value to accept (repeatable; default: loopback names "
-                   "without a token, any with one)")  # fmt: skip
+    p.add_argument(
+        "--token-env",
+        default="HIMEMVLN_SERVE_TOKEN",
+        help="environment variable holding the bearer token",
+    )
+    p.add_argument(
+        "--log-dir",
+        type=Path,
+        default=Path("runs/serve"),
+        help="per-episode JSONL logs (default runs/serve)",
+    )
+    p.add_argument(
+        "--idle-timeout",
+        type=float,
+        default=900.0,
+        metavar="S",
+        help="end episodes idle for S seconds (default 900)",
+    )
+    p.add_argument(
+        "--max-request-mb", type=float, default=32.0, help="largest request body, MiB (default 32)"
+    )
+    p.add_argument(
+        "--max-json-kb",
+        type=float,
+        default=64.0,
+        help="largest JSON body (create, executed), KiB (default 64)",
+    )
+    p.add_argument(
+        "--max-part-mb",
+        type=float,
+        default=16.0,
+        help="largest multipart part (an image or the NPZ), MiB (default 16)",
+    )
+    p.add_argument(
+        "--max-meta-mb",
+        type=float,
+        default=2.0,
+        help="largest step metadata (pose, step, labels), MiB (default 2)",
+    )
+    p.add_argument(
+        "--max-episodes",
+        type=int,
+        default=8,
+        help="live episodes at once; they share one set of models (default 8)",
+    )
+    p.add_argument(
+        "--header-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="close a connection whose request line and headers take over S s (default 10)",
+    )
+    p.add_argument(
+        "--body-timeout",
+        type=float,
+        default=15.0,
+        metavar="S",
+        help="answer 408 when a request body pauses over S s (default 15)",
+    )
+    p.add_argument(
+        "--keep-alive-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="close an idle keep-alive connection after S s (default 5)",
+    )
+    p.add_argument(
+        "--max-connections",
+        type=int,
+        default=64,
+        help="open connections at once; more get 503 (default 64)",
+    )
+    p.add_argument(
+        "--max-concurrent-steps",
+        type=int,
+        metavar="N",
+        help="agents deciding at once, other steps queue (default: CPU cores)",
+    )
+    p.add_argument(
+        "--allow-host",
+        dest="allowed_hosts",
+        action="append",
+        metavar="NAME",
+        help="a Host header value to accept (repeatable; default: loopback names "
+        "without a token, any with one)",
+    )
     p.set_defaults(func=run)
 
 
@@ -99,7 +161,11 @@ def run(args: argparse.Namespace) -> int:
         raise MissingExtraError("himemvln serve", "pip install 'himemvln[serve]'") from exc
     settings = settings_from_args(args)
     app = create_app(settings)  # refuses to start without a token off loopback
-    log.warning("serving on http://%s:%d (docs at /docs), logs in %s", settings.host,
-                settings.port, settings.log_dir)  # fmt: skip
+    log.warning(
+        "serving on http://%s:%d (docs at /docs), logs in %s",
+        settings.host,
+        settings.port,
+        settings.log_dir,
+    )
     uvicorn.Server(uvicorn_config(app, settings)).run()
     return 0

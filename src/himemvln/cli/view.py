@@ -20,12 +20,15 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="an eval --out folder")
     p.add_argument("--out", type=Path, help="site folder (default RUN_DIR/viewer)")
-    p.add_argument("--video", action="store_true",
-                   help="also one MP4 per episode (needs the 'video' extra)")  # fmt: skip
-    p.add_argument("--serve", action="store_true",
-                   help="serve the site on http://127.0.0.1:PORT until Ctrl-C")  # fmt: skip
-    p.add_argument("--port", type=int, default=8765,
-                   help="port for --serve (default 8765; 0 picks a free one)")  # fmt: skip
+    p.add_argument(
+        "--video", action="store_true", help="also one MP4 per episode (needs the 'video' extra)"
+    )
+    p.add_argument(
+        "--serve", action="store_true", help="serve the site on http://127.0.0.1:PORT until Ctrl-C"
+    )
+    p.add_argument(
+        "--port", type=int, default=8765, help="port for --serve (default 8765; 0 picks a free one)"
+    )
     p.set_defaults(func=run)
 
 
