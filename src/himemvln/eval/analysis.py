@@ -41,9 +41,15 @@ FailureClass = Literal[
     "error",
 ]
 FAILURE_CLASSES: tuple[FailureClass, ...] = (
-    "success", "passed_not_stopped", "stopped_wrong_place", "stopped_early", "looped",
-    "never_reached_goal_room", "step_limit", "error",
-)  # fmt: skip
+    "success",
+    "passed_not_stopped",
+    "stopped_wrong_place",
+    "stopped_early",
+    "looped",
+    "never_reached_goal_room",
+    "step_limit",
+    "error",
+)
 CLASS_LABELS: Mapping[FailureClass, str] = {
     "success": "success",
     "passed_not_stopped": "passed within 3 m but did not stop there",
@@ -127,9 +133,17 @@ def diagnose_episode(
     else:
         inside = [d < GOAL_REGION_M for d in distances]
     diagnosis = EpisodeDiagnosis(
-        eid, "success", distances[-1], min(distances), steps, budget_spent,
-        _finite(metrics.get("revisit_rate")), inside[-1], any(inside), by,
-    )  # fmt: skip
+        eid,
+        "success",
+        distances[-1],
+        min(distances),
+        steps,
+        budget_spent,
+        _finite(metrics.get("revisit_rate")),
+        inside[-1],
+        any(inside),
+        by,
+    )
     return _with_class(diagnosis, metrics)
 
 
@@ -186,7 +200,7 @@ class RunAnalysis:
                     "examples": self.examples(k),
                 }
                 for k in FAILURE_CLASSES
-            },  # fmt: skip
+            },
             "per_episode": [d.to_json() for d in self.episodes],
         }
 
@@ -206,8 +220,15 @@ def analyse_run(
     for line in lines:
         episode = episodes[str(line["episode_id"])]
         room_of = room_of_scene(episode.scene_id) if room_of_scene is not None else None
-        out.append(diagnose_episode(line, episode, protocol=protocol,
-                                    max_decision_steps=max_decision_steps, room_of=room_of))  # fmt: skip
+        out.append(
+            diagnose_episode(
+                line,
+                episode,
+                protocol=protocol,
+                max_decision_steps=max_decision_steps,
+                room_of=room_of,
+            )
+        )
     return RunAnalysis(split, protocol, tuple(out))
 
 
@@ -257,10 +278,13 @@ def analyse_run_dir(run_dir: Path, protocol: str | None = None) -> RunAnalysis:
     if config.env.kind == "house" and dataset.scenes_dir is not None:
         rooms = house_rooms(Path(dataset.scenes_dir))
     return analyse_run(
-        lines, {e.episode_id: e for e in dataset.episodes}, split=dataset.name,
+        lines,
+        {e.episode_id: e for e in dataset.episodes},
+        split=dataset.name,
         protocol=protocol or config.run.protocol,
-        max_decision_steps=config.env.max_decision_steps, room_of_scene=rooms,
-    )  # fmt: skip
+        max_decision_steps=config.env.max_decision_steps,
+        room_of_scene=rooms,
+    )
 
 
 def _m(v: float | None) -> str:
@@ -295,6 +319,8 @@ def analysis_md(analysis: RunAnalysis, title: str) -> str:
     for d in analysis.episodes:
         revisit = "-" if d.revisit_rate is None else f"{100 * d.revisit_rate:.0f}"
         room = "-" if d.ended_in_goal_room is None else ("yes" if d.ended_in_goal_room else "no")
-        lines.append(f"| {d.episode_id} | {d.failure} | {_m(d.final_distance)} | "
-                     f"{_m(d.closest_distance)} | {d.steps} | {revisit} | {room} |")  # fmt: skip
+        lines.append(
+            f"| {d.episode_id} | {d.failure} | {_m(d.final_distance)} | "
+            f"{_m(d.closest_distance)} | {d.steps} | {revisit} | {room} |"
+        )
     return "\n".join(lines) + "\n"

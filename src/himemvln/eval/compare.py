@@ -85,11 +85,22 @@ class Comparison:
         rows: list[tuple[str, ...]] = []
         for i, run in enumerate(self.runs):
             m = self.metrics(i)
-            rows.append((
-                run.name, str(run.summary["episodes"]), self.protocols[i], _num(m["TL"]),
-                _num(m["NE"]), _pct(m["nDTW"]), _pct(m["OSR"]), _pct(m["SR"]), _pct(m["SPL"]),
-                _pct(m["revisit_rate"]), _num(m["loop_count"]), _pct(m["reversal_rate"]),
-            ))  # fmt: skip
+            rows.append(
+                (
+                    run.name,
+                    str(run.summary["episodes"]),
+                    self.protocols[i],
+                    _num(m["TL"]),
+                    _num(m["NE"]),
+                    _pct(m["nDTW"]),
+                    _pct(m["OSR"]),
+                    _pct(m["SR"]),
+                    _pct(m["SPL"]),
+                    _pct(m["revisit_rate"]),
+                    _num(m["loop_count"]),
+                    _pct(m["reversal_rate"]),
+                )
+            )
         return rows
 
     def write(self, path: Path) -> Path:

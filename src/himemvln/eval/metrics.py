@@ -55,8 +55,17 @@ _ZERO_MOVE = 1e-6  # metres: a move shorter than this has no heading
 
 # The keys of a score report (steps and collisions are in EpisodeMetrics but not reported).
 METRIC_KEYS: tuple[str, ...] = (
-    "TL", "NE", "nDTW", "OSR", "SR", "SPL", "SDTW", "revisit_rate", "loop_count", "reversal_rate",
-)  # fmt: skip
+    "TL",
+    "NE",
+    "nDTW",
+    "OSR",
+    "SR",
+    "SPL",
+    "SDTW",
+    "revisit_rate",
+    "loop_count",
+    "reversal_rate",
+)
 
 
 def _check_protocol(protocol: str) -> None:

@@ -83,8 +83,15 @@ def paired_cells(row: PairedRow) -> tuple[str, ...]:
     return (row.other, str(row.episodes), *(_cell(k, row.differences[k]) for k in INTERVAL_METRICS))
 
 
-PAIRED_HEADERS = ("run", "episodes", "ΔSR (pts)", "ΔSPL (pts)", "ΔnDTW (pts)", "ΔOSR (pts)",
-                  "ΔNE (m)")  # fmt: skip
+PAIRED_HEADERS = (
+    "run",
+    "episodes",
+    "ΔSR (pts)",
+    "ΔSPL (pts)",
+    "ΔnDTW (pts)",
+    "ΔOSR (pts)",
+    "ΔNE (m)",
+)
 
 
 def paired_table_md(rows: Sequence[PairedRow]) -> str:

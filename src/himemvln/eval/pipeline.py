@@ -98,8 +98,15 @@ def evaluate(
         + ("" if config.localer.enabled else ", no Localer")
         + ("" if config.globaler.enabled else ", no Globaler")
     )
-    write_report(out_dir / "report.md", summary, report, lines, title, errored=state.errored,
-                 step_limit=step_limit(config))  # fmt: skip
+    write_report(
+        out_dir / "report.md",
+        summary,
+        report,
+        lines,
+        title,
+        errored=state.errored,
+        step_limit=step_limit(config),
+    )
     predictions = None
     if report is not None:
         write_vlnce_stats(out_dir, dataset.name, report)

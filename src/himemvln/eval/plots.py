@@ -67,30 +67,48 @@ def house_outline(spec: Any) -> OutlineDrawer:
     def draw(ax: Any) -> None:
         for room in spec.rooms:
             x0, z0, x1, z1 = room.bounds
-            ax.add_patch(Rectangle((x0, z0), x1 - x0, z1 - z0, facecolor="0.96", lw=0,
-                                   zorder=0))  # fmt: skip
-            ax.text((x0 + x1) / 2, (z0 + z1) / 2, room.kind, ha="center", va="center",
-                    fontsize=7, color="0.45", zorder=1)  # fmt: skip
+            ax.add_patch(Rectangle((x0, z0), x1 - x0, z1 - z0, facecolor="0.96", lw=0, zorder=0))
+            ax.text(
+                (x0 + x1) / 2,
+                (z0 + z1) / 2,
+                room.kind,
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="0.45",
+                zorder=1,
+            )
         for obj in spec.objects:
             kind = placement(obj)
             corners = object_corners(obj)
             if kind in FLOOR_PLACEMENTS:
-                ax.add_patch(Polygon(corners, closed=True, facecolor="#efe6d2", edgecolor="none",
-                                     zorder=0.5))  # fmt: skip
+                ax.add_patch(
+                    Polygon(corners, closed=True, facecolor="#efe6d2", edgecolor="none", zorder=0.5)
+                )
             elif kind in WALL_PLACEMENTS:
                 # the long side of its footprint, a thick stroke on the wall it hangs on
                 (ax0, az0), (ax1, az1) = corners[0], corners[1]
-                ax.plot([ax0, ax1], [az0, az1], color="tab:orange", lw=3, zorder=2.5,
-                        solid_capstyle="butt")  # fmt: skip
+                ax.plot(
+                    [ax0, ax1],
+                    [az0, az1],
+                    color="tab:orange",
+                    lw=3,
+                    zorder=2.5,
+                    solid_capstyle="butt",
+                )
             else:
-                ax.add_patch(Polygon(corners, closed=True, facecolor="0.78", edgecolor="0.5",
-                                     lw=0.5, zorder=1.5))  # fmt: skip
+                ax.add_patch(
+                    Polygon(
+                        corners, closed=True, facecolor="0.78", edgecolor="0.5", lw=0.5, zorder=1.5
+                    )
+                )
         for box in wall_boxes(spec):
             if box.lo[1] > 0.0:
                 continue  # a lintel above a doorway: the way through stays open
             x0, z0, x1, z1 = box.footprint()
-            ax.add_patch(Rectangle((x0, z0), x1 - x0, z1 - z0, facecolor=WALL_COLOUR, lw=0,
-                                   zorder=2))  # fmt: skip
+            ax.add_patch(
+                Rectangle((x0, z0), x1 - x0, z1 - z0, facecolor=WALL_COLOUR, lw=0, zorder=2)
+            )
 
     return draw
 
@@ -154,12 +172,25 @@ def draw_episode_map(
     if outline is not None:
         outline(ax)
     if gt is not None and gt.locations:
-        ax.plot([p[0] for p in gt.locations], [p[2] for p in gt.locations], color="tab:green",
-                lw=2, alpha=0.7, label="ground truth", zorder=3)  # fmt: skip
+        ax.plot(
+            [p[0] for p in gt.locations],
+            [p[2] for p in gt.locations],
+            color="tab:green",
+            lw=2,
+            alpha=0.7,
+            label="ground truth",
+            zorder=3,
+        )
     positions = line.get("positions") or (line.get("walked") or {}).get("positions") or []
     if positions:
-        ax.plot([p[0] for p in positions], [p[2] for p in positions], color="tab:blue", lw=1.6,
-                label="agent", zorder=3)  # fmt: skip
+        ax.plot(
+            [p[0] for p in positions],
+            [p[2] for p in positions],
+            color="tab:blue",
+            lw=1.6,
+            label="agent",
+            zorder=3,
+        )
         ends = [positions[i] for i in line.get("decision_indices") or [] if i < len(positions)]
         ax.scatter([p[0] for p in ends], [p[2] for p in ends], s=12, color="tab:blue", zorder=3)
     log = line_log(line)
@@ -168,14 +199,23 @@ def draw_episode_map(
     ax.scatter([sx], [sz], marker="o", s=80, color="black", zorder=4, label="start")
     if positions:
         ex, _, ez = positions[-1]
-        ax.scatter([ex], [ez], marker="s", s=60, color="tab:blue", edgecolors="white",
-                   zorder=5, label="end")  # fmt: skip
+        ax.scatter(
+            [ex],
+            [ez],
+            marker="s",
+            s=60,
+            color="tab:blue",
+            edgecolors="white",
+            zorder=5,
+            label="end",
+        )
     if episode.goals:
         gx, _, gz = episode.goal_position
         radius = episode.goals[0].radius
         ax.scatter([gx], [gz], marker="*", s=160, color="tab:red", zorder=4, label="goal")
-        ax.add_patch(plt.Circle((gx, gz), radius, color="tab:red", fill=False, ls="--", lw=0.8,
-                                zorder=4))  # fmt: skip
+        ax.add_patch(
+            plt.Circle((gx, gz), radius, color="tab:red", fill=False, ls="--", lw=0.8, zorder=4)
+        )
     handles, labels = ax.get_legend_handles_labels()
     if episode.goals:
         handles.append(Line2D([], [], color="tab:red", ls="--", lw=0.8))
@@ -207,8 +247,9 @@ def _map_frame(fig: Any, ax: Any) -> MapFrame:
     width, height = (int(round(v)) for v in fig.canvas.get_width_height())
     (ax0, ay0), (ax1, ay1) = ax.transData.transform([(0.0, 0.0), (1.0, 1.0)])
     # matplotlib's display y grows upwards; image rows grow downwards
-    return MapFrame(width, height, float(ax0), float(ax1 - ax0), float(height - ay0),
-                    float(ay0 - ay1))  # fmt: skip
+    return MapFrame(
+        width, height, float(ax0), float(ax1 - ax0), float(height - ay0), float(ay0 - ay1)
+    )
 
 
 def _plot_localer(ax: Any, localer: LocalerState | None) -> None:
@@ -220,12 +261,27 @@ def _plot_localer(ax: Any, localer: LocalerState | None) -> None:
     xs = [n["position"][0] for n in nodes]
     zs = [n["position"][2] for n in nodes]
     visits = [n["visit_count"] for n in nodes]
-    ax.scatter(xs, zs, s=[30 + 40 * (v - 1) for v in visits], facecolors="none",
-               edgecolors="tab:purple", lw=1.0, zorder=3, label="Localer nodes")  # fmt: skip
+    ax.scatter(
+        xs,
+        zs,
+        s=[30 + 40 * (v - 1) for v in visits],
+        facecolors="none",
+        edgecolors="tab:purple",
+        lw=1.0,
+        zorder=3,
+        label="Localer nodes",
+    )
     revisited = [(x, z) for x, z, v in zip(xs, zs, visits, strict=True) if v > 1]
     if revisited:
-        ax.scatter([p[0] for p in revisited], [p[1] for p in revisited], marker="x", s=40,
-                   color="tab:purple", zorder=4, label="revisited")  # fmt: skip
+        ax.scatter(
+            [p[0] for p in revisited],
+            [p[1] for p in revisited],
+            marker="x",
+            s=40,
+            color="tab:purple",
+            zorder=4,
+            label="revisited",
+        )
 
 
 def plot_metric_bars(

@@ -41,16 +41,18 @@ def episode_states(line: Mapping[str, Any], episode: Episode) -> list[dict[str, 
     decisions: Sequence[int] = line.get("decision_indices") or [0]
     headings: Sequence[float] = line.get("headings") or []
     heading = heading_from_quaternion(episode.start_rotation)
-    states = [{"position": [float(v) for v in positions[0]], "heading": _wrap(heading),
-               "stop": False}]  # fmt: skip
+    states = [
+        {"position": [float(v) for v in positions[0]], "heading": _wrap(heading), "stop": False}
+    ]
     step = 0  # the decision whose move the position belongs to
     for i in range(1, len(positions)):
         while step + 1 < len(decisions) and decisions[step + 1] < i:
             step += 1
         if step < len(headings):
             heading = headings[step]
-        states.append({"position": [float(v) for v in positions[i]], "heading": _wrap(heading),
-                       "stop": False})  # fmt: skip
+        states.append(
+            {"position": [float(v) for v in positions[i]], "heading": _wrap(heading), "stop": False}
+        )
     if line.get("stopped"):
         last = dict(states[-1])
         if headings:
@@ -65,8 +67,11 @@ def predictions_of(
 ) -> dict[str, list[dict[str, Any]]]:
     """``{episode_id: states}`` in the episodes' order, for every finished line given."""
     by_line = {str(line["episode_id"]): line for line in lines}
-    return {e.episode_id: episode_states(by_line[e.episode_id], e)
-            for e in episodes if e.episode_id in by_line}  # fmt: skip
+    return {
+        e.episode_id: episode_states(by_line[e.episode_id], e)
+        for e in episodes
+        if e.episode_id in by_line
+    }
 
 
 def write_predictions(

@@ -101,8 +101,9 @@ def _heuristic_files() -> dict[str, Path]:
     from himemvln.navigator.text_similarity import model_dir
 
     folder = model_dir()
-    return {f"navigator.text_model/{name}": folder / name
-            for name in ("model.safetensors", "vocab.txt")}  # fmt: skip
+    return {
+        f"navigator.text_model/{name}": folder / name for name in ("model.safetensors", "vocab.txt")
+    }
 
 
 def build_provenance(

@@ -87,8 +87,10 @@ def intervals_md(summary: Mapping[str, Any]) -> list[str]:
     ]
     for name, iv in intervals.items():
         fmt = _num if name == "NE" else _pct
-        out.append(f"| {name}{' (m)' if name == 'NE' else ' (%)'} | {fmt(iv['mean'])} | "
-                   f"{fmt(iv['low'])} | {fmt(iv['high'])} |")  # fmt: skip
+        out.append(
+            f"| {name}{' (m)' if name == 'NE' else ' (%)'} | {fmt(iv['mean'])} | "
+            f"{fmt(iv['low'])} | {fmt(iv['high'])} |"
+        )
     return [*out, ""]
 
 
@@ -173,8 +175,11 @@ def write_report(
     if report is not None and summary["metrics"]:
         parts += _scored_sections(summary, report, lines, step_limit)
     elif not summary.get("scored", True):
-        parts += ["An unscored (leaderboard) split: no metrics; the predictions file is what "
-                  "the leaderboard scores.", ""]  # fmt: skip
+        parts += [
+            "An unscored (leaderboard) split: no metrics; the predictions file is what "
+            "the leaderboard scores.",
+            "",
+        ]
     parts += _llm_section(summary)
     parts += _errored_section(errored or {})
     path.write_text("\n".join(parts) + "\n", encoding="utf-8")
@@ -192,7 +197,7 @@ def _scored_sections(
     parts = [
         metrics_table_md(
             [(protocol, metrics), (other, summary["metrics"][other])], first="protocol"
-        ),  # fmt: skip
+        ),
         "",
         *intervals_md(summary),
         "## Navigation amnesia",

@@ -35,13 +35,22 @@ if TYPE_CHECKING:
     from rich.table import Table
 
 __all__ = [
-    "ScoreReport", "check_records", "read_trajectories", "record_from_json", "score_run",
+    "ScoreReport",
+    "check_records",
+    "read_trajectories",
+    "record_from_json",
+    "score_run",
     "score_tables",
-]  # fmt: skip
+]
 
 REQUIRED_KEYS: tuple[str, ...] = (
-    "episode_id", "positions", "geodesic_distances", "stopped", "collisions", "steps",
-)  # fmt: skip
+    "episode_id",
+    "positions",
+    "geodesic_distances",
+    "stopped",
+    "collisions",
+    "steps",
+)
 
 
 def _describe(value: Any) -> str:
@@ -350,14 +359,22 @@ def score_tables(report: ScoreReport, title: str | None = None) -> tuple[Table, 
     for name in ("TL (m)", "NE (m)", "nDTW (%)", "OSR (%)", "SR (%)", "SPL (%)", "SDTW (%)"):
         main.add_column(name, justify="right")
     main.add_row(
-        _fmt(m["TL"]), _fmt(m["NE"]), _fmt(m["nDTW"], 100), _fmt(m["OSR"], 100),
-        _fmt(m["SR"], 100), _fmt(m["SPL"], 100), _fmt(m["SDTW"], 100),
-    )  # fmt: skip
+        _fmt(m["TL"]),
+        _fmt(m["NE"]),
+        _fmt(m["nDTW"], 100),
+        _fmt(m["OSR"], 100),
+        _fmt(m["SR"], 100),
+        _fmt(m["SPL"], 100),
+        _fmt(m["SDTW"], 100),
+    )
     amnesia = Table(title="navigation amnesia (episode means)")
     for name in ("revisit rate (%)", "loops", "reversal rate (%)", "steps", "collisions"):
         amnesia.add_column(name, justify="right")
     amnesia.add_row(
-        _fmt(m["revisit_rate"], 100), _fmt(m["loop_count"]), _fmt(m["reversal_rate"], 100),
-        _fmt(m["steps"], digits=1), _fmt(m["collisions"], digits=1),
-    )  # fmt: skip
+        _fmt(m["revisit_rate"], 100),
+        _fmt(m["loop_count"]),
+        _fmt(m["reversal_rate"], 100),
+        _fmt(m["steps"], digits=1),
+        _fmt(m["collisions"], digits=1),
+    )
     return main, amnesia

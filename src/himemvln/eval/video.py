@@ -74,8 +74,10 @@ def render_frame(
     scale = PANE / max(frame.width, frame.height)
     shown = map_image.resize((round(frame.width * scale), round(frame.height * scale)))
     draw_map = ImageDraw.Draw(shown)
-    points = [((frame.x0_px + frame.sx * x) * scale, (frame.z0_px + frame.sz * z) * scale)
-              for x, z in path]  # fmt: skip
+    points = [
+        ((frame.x0_px + frame.sx * x) * scale, (frame.z0_px + frame.sz * z) * scale)
+        for x, z in path
+    ]
     if len(points) > 1:
         draw_map.line(points, fill=(214, 39, 40), width=2)
     if points:
@@ -96,13 +98,15 @@ def write_episode_video(
     imageio_ffmpeg = ffmpeg_module()
     steps = data["steps"]
     if not steps or not all(s.get("view_strip") for s in steps):
-        log.warning("episode %s: no view images recorded (run.step_images=0?): no video",
-                    data["id"])  # fmt: skip
+        log.warning(
+            "episode %s: no view images recorded (run.step_images=0?): no video", data["id"]
+        )
         return None
     map_image = Image.open(map_png).convert("RGB")
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = imageio_ffmpeg.write_frames(str(path), FRAME_SIZE, fps=FPS, macro_block_size=16,
-                                         output_params=["-loglevel", "error"])  # fmt: skip
+    writer = imageio_ffmpeg.write_frames(
+        str(path), FRAME_SIZE, fps=FPS, macro_block_size=16, output_params=["-loglevel", "error"]
+    )
     writer.send(None)  # start the encoder
     ends = data["decision_ends"]
     try:

@@ -168,8 +168,10 @@ def _copy_frames(run_dir: Path, out: Path, line: dict[str, Any]) -> list[dict[st
             step["view_strip"] = None
             continue
         if not name.startswith(f"{FRAMES_DIR}/"):
-            raise ConfigError(f"{run_dir / 'episodes.jsonl'}: view_strip {name!r} is outside "
-                              f"{FRAMES_DIR}/; the line was edited by hand?")  # fmt: skip
+            raise ConfigError(
+                f"{run_dir / 'episodes.jsonl'}: view_strip {name!r} is outside "
+                f"{FRAMES_DIR}/; the line was edited by hand?"
+            )
         dst = out / name
         if dst.resolve() != src.resolve():
             dst.parent.mkdir(parents=True, exist_ok=True)
@@ -271,8 +273,9 @@ def write_run_videos(
             episode = by_id[eid]
             png = Path(tmp) / "map.png"
             metrics = (line.get("metrics") or {}).get("vlnce")
-            frame = draw_episode_map(png, line, episode, dataset.gt.get(eid),
-                                     outline_of(episode), metrics)  # fmt: skip
+            frame = draw_episode_map(
+                png, line, episode, dataset.gt.get(eid), outline_of(episode), metrics
+            )
             entry = index_entry(line, episode.instruction.text, eid, step_limit(config))
             steps = list((line.get("log") or {}).get("steps") or [])
             data = episode_data(line, entry, frame, steps)
