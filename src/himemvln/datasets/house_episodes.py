@@ -117,9 +117,14 @@ class SplitPaths:
 
 
 def follow_path(
-    path: np.ndarray, start_heading: float, grid: NavGrid | None = None, *,
-    step: float = GT_STEP, max_gap: float = GT_STEP, lookahead: float = 0.5,
-) -> tuple[np.ndarray, list[int]] | None:  # fmt: skip
+    path: np.ndarray,
+    start_heading: float,
+    grid: NavGrid | None = None,
+    *,
+    step: float = GT_STEP,
+    max_gap: float = GT_STEP,
+    lookahead: float = 0.5,
+) -> tuple[np.ndarray, list[int]] | None:
     """VLN-CE's gt along a path: the (x, z) locations and the actions of a follower that walks
     it in 15-degree turns and ``step`` forward moves, and STOPs where one more move would not
     bring it nearer the end (about 0.15 m from it at most). None when it cannot: a move would
@@ -239,8 +244,9 @@ def _footprint_distance(obj: ObjectSpec, pts: np.ndarray) -> np.ndarray:
 class _HouseSampler:
     """Draws episodes in one house."""
 
-    def __init__(self, spec: HouseSpec, grid: NavGrid, cfg: EpisodeConfig,
-                 rng: np.random.Generator) -> None:  # fmt: skip
+    def __init__(
+        self, spec: HouseSpec, grid: NavGrid, cfg: EpisodeConfig, rng: np.random.Generator
+    ) -> None:
         self.spec, self.grid, self.cfg, self.rng = spec, grid, cfg, rng
         cells = grid.navigable_cells(main_only=True)
         self.cells = cells
@@ -295,8 +301,9 @@ class _HouseSampler:
         self.seen.add((si, gi))
         return obj, goal, path, float(geo)
 
-    def _path(self, start: tuple[float, float], goal: tuple[float, float],
-              geo: float) -> np.ndarray:  # fmt: skip
+    def _path(
+        self, start: tuple[float, float], goal: tuple[float, float], geo: float
+    ) -> np.ndarray:
         """The clear path, or the shortest one where keeping clear costs too much length."""
         if self.cfg.path_margin > 0:
             clear = np.asarray(
@@ -307,8 +314,7 @@ class _HouseSampler:
         return np.asarray(self.grid.shortest_path(start, goal), dtype=float)
 
 
-def _check_lengths(locations: np.ndarray, goal: np.ndarray, geo: float,
-                   cfg: EpisodeConfig) -> bool:  # fmt: skip
+def _check_lengths(locations: np.ndarray, goal: np.ndarray, geo: float, cfg: EpisodeConfig) -> bool:
     """The gt path to the goal (its locations, then the last short gap, as :func:`gt_length`
     with ``goal``) is within ``max_length_mismatch`` of the geodesic."""
     gt_len = path_length(locations) + math.dist(tuple(locations[-1]), tuple(goal))
@@ -316,9 +322,13 @@ def _check_lengths(locations: np.ndarray, goal: np.ndarray, geo: float,
 
 
 def _build(
-    spec: HouseSpec, grid: NavGrid, drawn: tuple[ObjectSpec, np.ndarray, np.ndarray, float],
-    episode_id: int, rng: np.random.Generator, cfg: EpisodeConfig,
-) -> GeneratedEpisode | None:  # fmt: skip
+    spec: HouseSpec,
+    grid: NavGrid,
+    drawn: tuple[ObjectSpec, np.ndarray, np.ndarray, float],
+    episode_id: int,
+    rng: np.random.Generator,
+    cfg: EpisodeConfig,
+) -> GeneratedEpisode | None:
     obj, goal, path, geo = drawn
     if grid.room_at(tuple(path[0])) == grid.room_at(tuple(goal)):
         return None
@@ -371,9 +381,13 @@ def _build(
 
 
 def house_episodes(
-    spec: HouseSpec, count: int, *, first_id: int = 0, grid: NavGrid | None = None,
+    spec: HouseSpec,
+    count: int,
+    *,
+    first_id: int = 0,
+    grid: NavGrid | None = None,
     cfg: EpisodeConfig | None = None,
-) -> list[GeneratedEpisode]:  # fmt: skip
+) -> list[GeneratedEpisode]:
     """``count`` episodes in one house, ids from ``first_id``; fewer if the house cannot give
     them (too small for 5 m between rooms)."""
     cfg = cfg or EpisodeConfig()
@@ -400,11 +414,14 @@ def _default_generate(seed: int) -> HouseSpec:
 
 
 def generate_split(
-    house_seeds: Iterable[int], num_houses: int, per_house: int, *,
+    house_seeds: Iterable[int],
+    num_houses: int,
+    per_house: int,
+    *,
     cfg: EpisodeConfig | None = None,
     generate: Callable[[int], HouseSpec] | None = None,
     progress: Callable[[int], None] | None = None,
-) -> GeneratedSplit:  # fmt: skip
+) -> GeneratedSplit:
     """Episodes in the first ``num_houses`` houses of ``house_seeds`` that give ``per_house``
     each (a house that cannot is skipped, with a log line); ``progress(n)`` after each house."""
     make = generate or _default_generate
@@ -417,8 +434,13 @@ def generate_split(
         spec = make(seed)
         got = house_episodes(spec, per_house, first_id=len(episodes), cfg=cfg)
         if len(got) < per_house:
-            log.info("house %s (seed %d) gave %d of %d episodes; skipped", spec.house_id, seed,
-                     len(got), per_house)  # fmt: skip
+            log.info(
+                "house %s (seed %d) gave %d of %d episodes; skipped",
+                spec.house_id,
+                seed,
+                len(got),
+                per_house,
+            )
             continue
         houses[spec.house_id] = spec
         for g in got:

@@ -204,29 +204,83 @@ CONTINUE_VERBS = ("continue", "keep walking", "keep going", "walk", "go", "head"
 STOP_VERBS = ("stop", "wait", "stand", "come to a stop", "stop and wait")
 
 TURN_PHRASES: dict[str, tuple[str, ...]] = {
-    "left": ("turn left", "take a left", "make a left", "turn to your left", "go left",
-             "turn to the left", "make a left turn", "hang a left"),
-    "right": ("turn right", "take a right", "make a right", "turn to your right", "go right",
-              "turn to the right", "make a right turn", "hang a right"),
-    "slight_left": ("bear left", "veer left", "turn slightly left", "go slightly left",
-                    "make a slight left", "turn slight left", "curve to the left"),
-    "slight_right": ("bear right", "veer right", "turn slightly right", "go slightly right",
-                     "make a slight right", "turn slight right", "curve to the right"),
-    "sharp_left": ("make a sharp left", "turn sharply left", "make a hard left",
-                   "take a sharp left", "turn hard left"),
-    "sharp_right": ("make a sharp right", "turn sharply right", "make a hard right",
-                    "take a sharp right", "turn hard right"),
-    "around": ("turn around", "turn all the way around", "turn back around",
-               "turn around to face the other way", "face the other way",
-               "spin around", "make a u-turn"),
-    "straight": ("go straight", "walk straight ahead", "head forward", "walk forward",
-                 "go forward", "move straight ahead"),
-}  # fmt: skip
+    "left": (
+        "turn left",
+        "take a left",
+        "make a left",
+        "turn to your left",
+        "go left",
+        "turn to the left",
+        "make a left turn",
+        "hang a left",
+    ),
+    "right": (
+        "turn right",
+        "take a right",
+        "make a right",
+        "turn to your right",
+        "go right",
+        "turn to the right",
+        "make a right turn",
+        "hang a right",
+    ),
+    "slight_left": (
+        "bear left",
+        "veer left",
+        "turn slightly left",
+        "go slightly left",
+        "make a slight left",
+        "turn slight left",
+        "curve to the left",
+    ),
+    "slight_right": (
+        "bear right",
+        "veer right",
+        "turn slightly right",
+        "go slightly right",
+        "make a slight right",
+        "turn slight right",
+        "curve to the right",
+    ),
+    "sharp_left": (
+        "make a sharp left",
+        "turn sharply left",
+        "make a hard left",
+        "take a sharp left",
+        "turn hard left",
+    ),
+    "sharp_right": (
+        "make a sharp right",
+        "turn sharply right",
+        "make a hard right",
+        "take a sharp right",
+        "turn hard right",
+    ),
+    "around": (
+        "turn around",
+        "turn all the way around",
+        "turn back around",
+        "turn around to face the other way",
+        "face the other way",
+        "spin around",
+        "make a u-turn",
+    ),
+    "straight": (
+        "go straight",
+        "walk straight ahead",
+        "head forward",
+        "walk forward",
+        "go forward",
+        "move straight ahead",
+    ),
+}
 
 TURN_AT_LANDMARK = (
-    "{turn} at the {lm}", "{turn} when you reach the {lm}", "{turn} once you get to the {lm}",
+    "{turn} at the {lm}",
+    "{turn} when you reach the {lm}",
+    "{turn} once you get to the {lm}",
     "{turn} by the {lm}",
-)  # fmt: skip
+)
 TURN_INTO_ROOM = (
     "{turn} into the {room}",
     "{turn} and enter the {room}",
@@ -366,8 +420,11 @@ WORDS_MEAN, WORDS_SD = 24.0, 8.0  # R2R val-unseen: 25 words on average, 8-43
 # (odds of naming a landmark where one could be, odds of leaving a slight turn out, most
 # landmark phrases in one instruction)
 REGISTERS: tuple[tuple[float, float, int], ...] = (
-    (0.0, 0.4, 0), (0.5, 0.3, 1), (0.6, 0.2, 2), (0.8, 0.1, 3),
-)  # fmt: skip
+    (0.0, 0.4, 0),
+    (0.5, 0.3, 1),
+    (0.6, 0.2, 2),
+    (0.8, 0.1, 3),
+)
 
 
 class _Pick:

@@ -44,16 +44,33 @@ from himemvln.core.types import Episode, Goal, GroundTruthPath, Instruction
 from himemvln.errors import DatasetError, where
 
 __all__ = [
-    "DatasetStats", "EpisodeFile", "Summary", "dataset_statistics", "episode_from_json",
-    "episode_to_json", "is_scored", "load_episode_file", "load_episodes", "load_ground_truth",
-    "save_episode_file", "save_episodes", "save_ground_truth",
-]  # fmt: skip
+    "DatasetStats",
+    "EpisodeFile",
+    "Summary",
+    "dataset_statistics",
+    "episode_from_json",
+    "episode_to_json",
+    "is_scored",
+    "load_episode_file",
+    "load_episodes",
+    "load_ground_truth",
+    "save_episode_file",
+    "save_episodes",
+    "save_ground_truth",
+]
 
 # Keys of an episode, in the order the VLN-CE files write them.
 EPISODE_KEYS: tuple[str, ...] = (
-    "episode_id", "trajectory_id", "scene_id", "start_position", "start_rotation", "info",
-    "goals", "instruction", "reference_path",
-)  # fmt: skip
+    "episode_id",
+    "trajectory_id",
+    "scene_id",
+    "start_position",
+    "start_rotation",
+    "info",
+    "goals",
+    "instruction",
+    "reference_path",
+)
 # What a scored split has and an unscored (leaderboard) split leaves out.
 SCORING_KEYS: tuple[str, ...] = ("info", "goals", "reference_path")
 INSTRUCTION_KEYS: tuple[str, ...] = ("instruction_text", "instruction_tokens")

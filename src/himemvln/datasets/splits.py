@@ -51,11 +51,16 @@ SPLITS: dict[str, SplitDefinition] = {
     d.name: d
     for d in (
         SplitDefinition("house-train", 0, 100, 10, description="1000 episodes, 100 houses"),
-        SplitDefinition("house-val", 1_000_000, 20, 5,
-                        description="100 episodes, 20 houses (the size of Open-Nav's subset)"),
+        SplitDefinition(
+            "house-val",
+            1_000_000,
+            20,
+            5,
+            description="100 episodes, 20 houses (the size of Open-Nav's subset)",
+        ),
         SplitDefinition("house-test", 2_000_000, 40, 5, description="200 episodes, 40 houses"),
     )
-}  # fmt: skip
+}
 
 
 @dataclass(frozen=True)
@@ -85,8 +90,9 @@ def split_definition(name: str) -> SplitDefinition:
 
 
 def _files(directory: Path, name: str) -> SplitFiles:
-    return SplitFiles(directory / f"{name}.json.gz", directory / f"{name}_gt.json.gz",
-                      directory / "houses")  # fmt: skip
+    return SplitFiles(
+        directory / f"{name}.json.gz", directory / f"{name}_gt.json.gz", directory / "houses"
+    )
 
 
 def _is_current(directory: Path, name: str, stamp: str) -> bool:
@@ -109,21 +115,28 @@ def _progress_generate(definition: SplitDefinition) -> Callable[[Path], None]:
 
         from himemvln.datasets.house_episodes import generate_split, write_split
 
-        columns = ("[progress.description]{task.description}", BarColumn(),
-                   MofNCompleteColumn(), TimeElapsedColumn())  # fmt: skip
+        columns = (
+            "[progress.description]{task.description}",
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+        )
         with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
             task = bar.add_task(f"generating {definition.name}", total=definition.num_houses)
             split = generate_split(
-                definition.seeds(), definition.num_houses, definition.per_house,
+                definition.seeds(),
+                definition.num_houses,
+                definition.per_house,
                 progress=lambda n: bar.update(task, completed=n),
-            )  # fmt: skip
+            )
         write_split(split, directory, definition.name)
 
     return run
 
 
-def resolve_split(name: str, *, cache_dir: str | Path | None = None,
-                  regenerate: bool = False) -> SplitFiles:  # fmt: skip
+def resolve_split(
+    name: str, *, cache_dir: str | Path | None = None, regenerate: bool = False
+) -> SplitFiles:
     """The files of a built-in split, generating them first if missing or stale.
 
     Unknown names raise :class:`UnknownNameError` listing the built-in splits.
