@@ -28,9 +28,23 @@ from himemvln.perception.registry import (
 from himemvln.perception.waypoints import DepthWaypointPredictor, WaypointPredictor
 
 __all__ = [
-    "ENCODERS", "TAGGERS", "WAYPOINT_PREDICTORS", "CandidateDescription",
-    "DepthWaypointPredictor", "ImageEncoder", "ObjectLister", "SimSemanticsTagger",
-    "SpatialDescriber", "Tagger", "VLMTagger", "ViewTags", "VisibleObject", "WaypointPredictor",
-    "candidates_text", "describe_candidates", "make_encoder", "make_tagger",
+    "ENCODERS",
+    "TAGGERS",
+    "WAYPOINT_PREDICTORS",
+    "CandidateDescription",
+    "DepthWaypointPredictor",
+    "ImageEncoder",
+    "ObjectLister",
+    "SimSemanticsTagger",
+    "SpatialDescriber",
+    "Tagger",
+    "VLMTagger",
+    "ViewTags",
+    "VisibleObject",
+    "WaypointPredictor",
+    "candidates_text",
+    "describe_candidates",
+    "make_encoder",
+    "make_tagger",
     "make_waypoint_predictor",
-]  # fmt: skip
+]

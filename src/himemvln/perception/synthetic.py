@@ -162,9 +162,14 @@ def _render_view(
 
 
 def _hit_top(
-    top: Top, origin: np.ndarray, dirs: np.ndarray, slope: np.ndarray, camera_height: float,
-    rng: np.ndarray, inst: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    top: Top,
+    origin: np.ndarray,
+    dirs: np.ndarray,
+    slope: np.ndarray,
+    camera_height: float,
+    rng: np.ndarray,
+    inst: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Where a descending ray meets the top face before anything else, it hits the top."""
     with np.errstate(divide="ignore"):
         r = np.where(slope > 0, (camera_height - top.height) / slope, np.inf)
@@ -232,9 +237,13 @@ def render_panorama(
     labels.setdefault(FLOOR_ID, ObjectLabel("floor"))
     labels.setdefault(CEILING_ID, ObjectLabel("ceiling"))
     return Panorama(
-        rgb=rgb, depth=depth, semantic=semantic, labels=labels,
-        hfov_deg=hfov_deg, max_depth=max_depth,
-    )  # fmt: skip
+        rgb=rgb,
+        depth=depth,
+        semantic=semantic,
+        labels=labels,
+        hfov_deg=hfov_deg,
+        max_depth=max_depth,
+    )
 
 
 def demo_scene() -> Scene:
@@ -257,17 +266,25 @@ def demo_scene() -> Scene:
     segs += box(1.0, -6.95, 2.0, -6.8, 1.2, 23)  # tv
     segs += box(2.4, -3.0, 2.8, -2.6, 1.0, 24)  # plant
     labels = {
-        10: ObjectLabel("wall", "kitchen"), 11: ObjectLabel("wall", "kitchen"),
-        12: ObjectLabel("wall", "kitchen"), 13: ObjectLabel("wall", "kitchen"),
-        14: ObjectLabel("wall", "living room"), 15: ObjectLabel("wall", "living room"),
-        16: ObjectLabel("wall", "living room"), 17: ObjectLabel("wall", "living room"),
+        10: ObjectLabel("wall", "kitchen"),
+        11: ObjectLabel("wall", "kitchen"),
+        12: ObjectLabel("wall", "kitchen"),
+        13: ObjectLabel("wall", "kitchen"),
+        14: ObjectLabel("wall", "living room"),
+        15: ObjectLabel("wall", "living room"),
+        16: ObjectLabel("wall", "living room"),
+        17: ObjectLabel("wall", "living room"),
         18: ObjectLabel("wall", "living room"),
-        20: ObjectLabel("fridge", "kitchen", 20), 21: ObjectLabel("counter", "kitchen", 21),
-        22: ObjectLabel("sofa", "living room", 22), 23: ObjectLabel("tv", "living room", 23),
+        20: ObjectLabel("fridge", "kitchen", 20),
+        21: ObjectLabel("counter", "kitchen", 21),
+        22: ObjectLabel("sofa", "living room", 22),
+        23: ObjectLabel("tv", "living room", 23),
         24: ObjectLabel("plant", "living room", 24),
-        30: ObjectLabel("floor", "kitchen"), 31: ObjectLabel("floor", "living room"),
-        FLOOR_ID: ObjectLabel("floor"), CEILING_ID: ObjectLabel("ceiling"),
-    }  # fmt: skip
+        30: ObjectLabel("floor", "kitchen"),
+        31: ObjectLabel("floor", "living room"),
+        FLOOR_ID: ObjectLabel("floor"),
+        CEILING_ID: ObjectLabel("ceiling"),
+    }
     floors = (FloorRegion(-2.0, -2.0, 2.0, 2.0, 30), FloorRegion(-3.0, -7.0, 3.0, -2.0, 31))
     tops = (box_top(1.3, -1.0, 1.9, 1.0, 0.9, 21), box_top(-2.5, -6.9, -0.5, -6.0, 0.8, 22))
     return Scene(tuple(segs), labels, floors, tops=tops)

@@ -17,7 +17,16 @@ from himemvln.perception.describe.taggers import (
 )
 
 __all__ = [
-    "CandidateDescription", "ObjectLister", "RAMTagger", "SimSemanticsTagger",
-    "SpatialDescriber", "SpatialFact", "Tagger", "VLMTagger", "ViewTags", "VisibleObject",
-    "candidates_text", "describe_candidates",
-]  # fmt: skip
+    "CandidateDescription",
+    "ObjectLister",
+    "RAMTagger",
+    "SimSemanticsTagger",
+    "SpatialDescriber",
+    "SpatialFact",
+    "Tagger",
+    "VLMTagger",
+    "ViewTags",
+    "VisibleObject",
+    "candidates_text",
+    "describe_candidates",
+]

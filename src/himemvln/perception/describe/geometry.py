@@ -38,11 +38,13 @@ class GeometryDescriber:
     step_max: float = 0.3
 
     def profile(self, panorama: Panorama) -> np.ndarray:
-        return free_range_profile(panorama.depth, panorama.hfov_deg, panorama.max_depth,
-                                  self.free_space)  # fmt: skip
+        return free_range_profile(
+            panorama.depth, panorama.hfov_deg, panorama.max_depth, self.free_space
+        )
 
-    def facts(self, panorama: Panorama, waypoint: Waypoint,
-              free: np.ndarray | None = None) -> tuple[str, ...]:  # fmt: skip
+    def facts(
+        self, panorama: Panorama, waypoint: Waypoint, free: np.ndarray | None = None
+    ) -> tuple[str, ...]:
         """Short phrases about one candidate, most telling first."""
         free = self.profile(panorama) if free is None else free
         n = free.shape[0]
@@ -79,8 +81,10 @@ class GeometryDescriber:
         r_left, r_right = float(free[(k + left) % n]), float(free[(k - right) % n])
         # the jambs' positions in the plane: the gap is the distance between them
         a_l, a_r = left * bin_rad, -right * bin_rad
-        width = math.hypot(r_left * math.cos(a_l) - r_right * math.cos(a_r),
-                           r_left * math.sin(a_l) - r_right * math.sin(a_r))  # fmt: skip
+        width = math.hypot(
+            r_left * math.cos(a_l) - r_right * math.cos(a_r),
+            r_left * math.sin(a_l) - r_right * math.sin(a_r),
+        )
         at = 0.5 * (r_left * math.cos(a_l) + r_right * math.cos(a_r))
         if width > 3.0 or at <= 0:
             return None
@@ -121,8 +125,9 @@ class GeometryDescriber:
         h = self.free_space.camera_height - z * v_over_f[:, None]
         valid = z > 0
         floor_z = self.free_space.camera_height / v_over_f
-        no_return = (~valid | (z >= 0.99 * panorama.max_depth)) & \
-            (floor_z < 0.99 * panorama.max_depth)[:, None]  # fmt: skip
+        no_return = (~valid | (z >= 0.99 * panorama.max_depth)) & (
+            floor_z < 0.99 * panorama.max_depth
+        )[:, None]
         if no_return.mean() > 0.3:
             return "drop-off"
         hv = h[valid & (z < 0.99 * panorama.max_depth)]

@@ -78,8 +78,9 @@ class IdRuns:
             table, entry = np.unique(keys, return_inverse=True)
             counts = np.bincount(entry, weights=lengths, minlength=table.size)
         # sums of ints below 2**53 are exact in float64
-        return cls(w, starts, lengths, entry, table // span, table % span + lo,
-                   counts.astype(np.int64))  # fmt: skip
+        return cls(
+            w, starts, lengths, entry, table // span, table % span + lo, counts.astype(np.int64)
+        )
 
     def view_entries(self, view: int) -> range:
         """The table rows of one view."""
@@ -140,8 +141,9 @@ class SpatialDescriber:
             bearing = self.column_bearing(col, w, hfov_deg)
             return SpatialFact(None, bearing, self.relation(bearing))
         bearing = self.column_bearing(float(np.median(cols)), w, hfov_deg)
-        return SpatialFact(self._median_range(depth, rows, cols, hfov_deg), bearing,
-                           self.relation(bearing))  # fmt: skip
+        return SpatialFact(
+            self._median_range(depth, rows, cols, hfov_deg), bearing, self.relation(bearing)
+        )
 
     def locate_ids(
         self, depth: np.ndarray, ids: np.ndarray, instances: Sequence[int], hfov_deg: float
@@ -152,11 +154,17 @@ class SpatialDescriber:
         runs = IdRuns.of(_resample_mask(ids, (h, w))[None])
         found = {int(i): k for k, i in enumerate(runs.ids.tolist())}
         present = [inst for inst in dict.fromkeys(instances) if inst in found]  # distinct
-        facts = dict(zip(present, self.locate_runs(
-            depth[None], runs, [found[i] for i in present], hfov_deg), strict=True))  # fmt: skip
+        facts = dict(
+            zip(
+                present,
+                self.locate_runs(depth[None], runs, [found[i] for i in present], hfov_deg),
+                strict=True,
+            )
+        )
         # an id lost at depth resolution (a sliver): locate's own fallback
-        return [facts[i] if i in facts else self.locate(depth, ids == i, hfov_deg)
-                for i in instances]  # fmt: skip
+        return [
+            facts[i] if i in facts else self.locate(depth, ids == i, hfov_deg) for i in instances
+        ]
 
     def locate_runs(
         self, depth: np.ndarray, runs: IdRuns, entries: Sequence[int], hfov_deg: float
@@ -195,8 +203,9 @@ class SpatialDescriber:
         r0, r1 = h // 3, 2 * h // 3  # around the horizon: objects, not floor or ceiling
         rows, cols = np.mgrid[r0:r1, c0:c1]
         bearing = self.column_bearing((c0 + c1 - 1) / 2.0, w, hfov_deg)
-        return SpatialFact(self._median_range(depth, rows.ravel(), cols.ravel(), hfov_deg),
-                           bearing, relation)  # fmt: skip
+        return SpatialFact(
+            self._median_range(depth, rows.ravel(), cols.ravel(), hfov_deg), bearing, relation
+        )
 
     @staticmethod
     def _median_range(

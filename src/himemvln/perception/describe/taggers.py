@@ -143,18 +143,22 @@ class SimSemanticsTagger:
             facts = self.describer.locate_runs(depth, runs, rows, panorama.hfov_deg)
         else:  # located at the depth's resolution, one view at a time
             facts = [
-                fact for view, picked in enumerate(picks)
+                fact
+                for view, picked in enumerate(picks)
                 for fact in self.describer.locate_ids(
-                    depth[view], sem[view], [inst for inst, *_ in picked], panorama.hfov_deg)
-            ]  # fmt: skip
+                    depth[view], sem[view], [inst for inst, *_ in picked], panorama.hfov_deg
+                )
+            ]
         objects, done = [], 0
         for picked in picks:
             view_facts = facts[done : done + len(picked)]
             done += len(picked)
-            objects.append(tuple(
-                VisibleObject(name, fact.distance, fact.relation, share, inst)
-                for (inst, name, share, _), fact in zip(picked, view_facts, strict=True)
-            ))  # fmt: skip
+            objects.append(
+                tuple(
+                    VisibleObject(name, fact.distance, fact.relation, share, inst)
+                    for (inst, name, share, _), fact in zip(picked, view_facts, strict=True)
+                )
+            )
         return objects
 
     def _pick(
@@ -260,9 +264,11 @@ class _PanoramaCache:
             table = np.zeros(max(labels) + 1, bool)
             table[floor_ids] = True
         return cls(
-            weakref.ref(panorama), {i: lab.room for i, lab in labels.items() if lab.room},
-            floor_ids, floor_table=table,
-        )  # fmt: skip
+            weakref.ref(panorama),
+            {i: lab.room for i, lab in labels.items() if lab.room},
+            floor_ids,
+            floor_table=table,
+        )
 
     def is_floor(self, ids: np.ndarray) -> np.ndarray:
         """``np.isin(ids, floor_ids)``; a table look-up where every id falls inside the
@@ -358,11 +364,14 @@ class VLMTagger:
     def messages(self, image: np.ndarray) -> list[dict[str, Any]]:
         return [
             {"role": "system", "content": VLM_SYSTEM},
-            {"role": "user", "content": [
-                {"type": "text", "text": VLM_PROMPT.format(max_objects=self.max_objects)},
-                {"type": "image_url", "image_url": {"url": png_data_url(image)}},
-            ]},
-        ]  # fmt: skip
+            {
+                "role": "user",
+                "content": [
+                    {"type": "text", "text": VLM_PROMPT.format(max_objects=self.max_objects)},
+                    {"type": "image_url", "image_url": {"url": png_data_url(image)}},
+                ],
+            },
+        ]
 
     def tag(self, panorama: Panorama, view: int, target: Waypoint | None = None) -> ViewTags:
         if self._panorama is None or self._panorama() is not panorama:

@@ -165,11 +165,15 @@ class EfficientNetLiteEncoder:
             raise ConfigError(f"EfficientNetLiteEncoder: batch must be >= 1, got {batch}")
         if backend != "torch":
             if device != "cpu":
-                raise ConfigError(f"encoder backend {backend} runs on the CPU; for "
-                                  f"device={device!r} use backend=torch")  # fmt: skip
+                raise ConfigError(
+                    f"encoder backend {backend} runs on the CPU; for "
+                    f"device={device!r} use backend=torch"
+                )
             if not fuse:
-                raise ConfigError(f"fuse=False is a torch-backend option (backend {backend} "
-                                  "runs the folded export)")  # fmt: skip
+                raise ConfigError(
+                    f"fuse=False is a torch-backend option (backend {backend} "
+                    "runs the folded export)"
+                )
             if not backend_installed(backend):
                 raise MissingExtraError(f"encoder backend {backend}", INSTALL[backend])
         path = Path(weights) if weights is not None else default_weights_path()
@@ -190,9 +194,13 @@ class EfficientNetLiteEncoder:
             self.threads = threads if threads is not None else usable_cpus()
             sample = np.zeros((1, IMAGE_SIZE, IMAGE_SIZE, 3), np.float32)
             onnx_path = cached_export(
-                self.name, path, EXPORT_GRAPH, lambda: pooled_module(load_model(path)), sample,
+                self.name,
+                path,
+                EXPORT_GRAPH,
+                lambda: pooled_module(load_model(path)),
+                sample,
                 Path(cache_dir) if cache_dir is not None else None,
-            )  # fmt: skip
+            )
             self._compiled = load_compiled(backend, onnx_path, self.threads)
         self._projection = (
             orthogonal_projection(FEATURE_DIM, projection_dim, seed) if projection_dim else None
@@ -220,8 +228,13 @@ class EfficientNetLiteEncoder:
             x = torch.from_numpy(np.ascontiguousarray(images)).to(self.device)
             x = x.permute(0, 3, 1, 2).float() / 255.0
             if x.shape[-2:] != (IMAGE_SIZE, IMAGE_SIZE):
-                x = F.interpolate(x, size=(IMAGE_SIZE, IMAGE_SIZE), mode="bilinear",
-                                  antialias=True, align_corners=False)  # fmt: skip
+                x = F.interpolate(
+                    x,
+                    size=(IMAGE_SIZE, IMAGE_SIZE),
+                    mode="bilinear",
+                    antialias=True,
+                    align_corners=False,
+                )
             x = (x - self._mean) / self._std
             # extract_features + mean pool, not forward(): forward adds the ImageNet classifier.
             pooled = self._model.extract_features(x).mean(dim=(2, 3))
@@ -242,6 +255,7 @@ def _resize_255(images: np.ndarray) -> np.ndarray:
 
     with torch.inference_mode():
         x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float()
-        x = F.interpolate(x, size=(IMAGE_SIZE, IMAGE_SIZE), mode="bilinear", antialias=True,
-                          align_corners=False)  # fmt: skip
+        x = F.interpolate(
+            x, size=(IMAGE_SIZE, IMAGE_SIZE), mode="bilinear", antialias=True, align_corners=False
+        )
         return np.ascontiguousarray(x.permute(0, 2, 3, 1).numpy())

@@ -53,8 +53,9 @@ class CompiledModel(Protocol):
 
 def check_backend(backend: str) -> str:
     if backend not in BACKENDS:
-        raise ConfigError(f"encoder backend {backend!r} is unknown; choose one of "
-                          f"{', '.join(BACKENDS)}")  # fmt: skip
+        raise ConfigError(
+            f"encoder backend {backend!r} is unknown; choose one of {', '.join(BACKENDS)}"
+        )
     return backend
 
 
@@ -140,11 +141,15 @@ def cached_export(
         # the legacy exporter's deprecation and constant-folding notes are not the user's
         warnings.simplefilter("ignore")
         torch.onnx.export(
-            module, (torch.from_numpy(sample),), str(tmp), dynamo=False,
-            input_names=["images"], output_names=["features"],
+            module,
+            (torch.from_numpy(sample),),
+            str(tmp),
+            dynamo=False,
+            input_names=["images"],
+            output_names=["features"],
             dynamic_axes={"images": {0: "batch"}, "features": {0: "batch"}},
             opset_version=OPSET,
-        )  # fmt: skip
+        )
     manifest = {"identity": identity, "onnx_sha256": file_sha256(tmp)}
     tmp_manifest = manifest_path.with_name(f"{manifest_path.stem}.{os.getpid()}.tmp.json")
     tmp_manifest.write_text(json.dumps(manifest, indent=2), encoding="utf-8")

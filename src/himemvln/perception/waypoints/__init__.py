@@ -16,6 +16,13 @@ from himemvln.perception.waypoints.depth import DepthWaypointConfig, DepthWaypoi
 from himemvln.perception.waypoints.freespace import FreeSpaceConfig
 
 __all__ = [
-    "ANGLE_BIN", "DISTANCES", "MAX_CANDIDATES", "NUM_ANGLES", "NUM_DISTANCES",
-    "DepthWaypointConfig", "DepthWaypointPredictor", "FreeSpaceConfig", "WaypointPredictor",
-]  # fmt: skip
+    "ANGLE_BIN",
+    "DISTANCES",
+    "MAX_CANDIDATES",
+    "NUM_ANGLES",
+    "NUM_DISTANCES",
+    "DepthWaypointConfig",
+    "DepthWaypointPredictor",
+    "FreeSpaceConfig",
+    "WaypointPredictor",
+]

@@ -153,13 +153,15 @@ class CWPWaypointPredictor:
         if state is not None:
             load_strict(self.head, state, str(checkpoint))
         self.depth_encoder = DDPPODepthEncoder()
-        self._load_trunk(self.depth_encoder, depth_checkpoint, "depth", require_weights,
-                         trust_checkpoint)  # fmt: skip
+        self._load_trunk(
+            self.depth_encoder, depth_checkpoint, "depth", require_weights, trust_checkpoint
+        )
         self.rgb_trunk: ResNet50Trunk | None = None
         if self.variant == "rgbd":
             self.rgb_trunk = ResNet50Trunk()
-            self._load_trunk(self.rgb_trunk, rgb_checkpoint, "rgb", require_weights,
-                             trust_checkpoint)  # fmt: skip
+            self._load_trunk(
+                self.rgb_trunk, rgb_checkpoint, "rgb", require_weights, trust_checkpoint
+            )
         for module in self._modules():
             module.to(self.device).eval()
 
@@ -198,8 +200,13 @@ class CWPWaypointPredictor:
             rgb = torch.from_numpy(np.ascontiguousarray(panorama.rgb[order])).to(self.device)
             rgb = rgb.permute(0, 3, 1, 2).float() / 255.0
             if rgb.shape[-2:] != (RGB_INPUT, RGB_INPUT):
-                rgb = F.interpolate(rgb, size=(RGB_INPUT, RGB_INPUT), mode="bilinear",
-                                    antialias=True, align_corners=False)  # fmt: skip
+                rgb = F.interpolate(
+                    rgb,
+                    size=(RGB_INPUT, RGB_INPUT),
+                    mode="bilinear",
+                    antialias=True,
+                    align_corners=False,
+                )
             mean = torch.tensor(IMAGENET_MEAN, device=self.device).view(1, 3, 1, 1)
             std = torch.tensor(IMAGENET_STD, device=self.device).view(1, 3, 1, 1)
             rgb_feats = self.rgb_trunk((rgb - mean) / std)

@@ -34,9 +34,13 @@ class GNBottleneck(nn.Module):
     expansion = 4
 
     def __init__(
-        self, inplanes: int, planes: int, ngroups: int, stride: int = 1,
+        self,
+        inplanes: int,
+        planes: int,
+        ngroups: int,
+        stride: int = 1,
         downsample: nn.Module | None = None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         super().__init__()
         out = planes * self.expansion
         self.convs = nn.Sequential(
@@ -61,9 +65,12 @@ class GNResNet(nn.Module):
     """habitat-baselines' ``ResNet`` with ``conv1`` as a Sequential(conv, GroupNorm, ReLU)."""
 
     def __init__(
-        self, in_channels: int, base_planes: int, ngroups: int,
+        self,
+        in_channels: int,
+        base_planes: int,
+        ngroups: int,
         layers: tuple[int, ...] = RESNET50_LAYERS,
-    ) -> None:  # fmt: skip
+    ) -> None:
         super().__init__()
         self.conv1 = nn.Sequential(
             nn.Conv2d(in_channels, base_planes, kernel_size=7, stride=2, padding=3, bias=False),
