@@ -237,7 +237,7 @@ class GlobalerState:
             came_from=data["came_from"],
             origin=Origin(
                 str(origin["direction"]), float(origin["distance"]), float(origin["angle"])
-            ),  # fmt: skip
+            ),
             recent_moves=tuple((float(a), float(d)) for a, d in data["recent_moves"]),
             moves=int(data["moves"]),
             stats=GlobalerStats(**data["stats"]),
