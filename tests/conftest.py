@@ -32,8 +32,20 @@ def r2r_gt_path(r2r_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def mini_split(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("mini_split")
-    argv = ["episodes", "generate", "--houses", "2", "--per-house", "2", "--seed", "4242",
-            "--out", str(out), "--name", "mini"]  # fmt: skip
+    argv = [
+        "episodes",
+        "generate",
+        "--houses",
+        "2",
+        "--per-house",
+        "2",
+        "--seed",
+        "4242",
+        "--out",
+        str(out),
+        "--name",
+        "mini",
+    ]
     assert main(argv) == 0
     return {
         "episodes": out / "mini.json.gz",

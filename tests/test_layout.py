@@ -61,8 +61,12 @@ def _module_name(path: Path) -> str:
 
 def _type_checking_only(tree: ast.Module) -> set[ast.AST]:
     """The nodes under ``if TYPE_CHECKING:`` (imports that never run)."""
-    blocks = [n for n in ast.walk(tree) if isinstance(n, ast.If)
-              and ast.unparse(n.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")]  # fmt: skip
+    blocks = [
+        n
+        for n in ast.walk(tree)
+        if isinstance(n, ast.If)
+        and ast.unparse(n.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING")
+    ]
     return {inner for block in blocks for stmt in block.body for inner in ast.walk(stmt)}
 
 
@@ -129,12 +133,22 @@ def test_core_imports_numpy_only() -> None:
     for path in (SRC / "core").rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Import | ast.ImportFrom):
-                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [
-                    node.module or ""]  # fmt: skip
+                names = (
+                    [a.name for a in node.names]
+                    if isinstance(node, ast.Import)
+                    else [node.module or ""]
+                )
                 for name in names:
                     top = name.split(".")[0]
-                    assert top in {"numpy", "himemvln", "__future__", "math", "collections",
-                                   "dataclasses", "typing"}, (path, name)  # fmt: skip
+                    assert top in {
+                        "numpy",
+                        "himemvln",
+                        "__future__",
+                        "math",
+                        "collections",
+                        "dataclasses",
+                        "typing",
+                    }, (path, name)
 
 
 def test_test_modules_have_unique_basenames() -> None:

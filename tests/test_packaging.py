@@ -36,14 +36,27 @@ def wheel_names(tmp_path_factory: pytest.TempPathFactory) -> set[str]:
     tree = tmp_path_factory.mktemp("tree")
     shutil.copy(REPO_ROOT / "pyproject.toml", tree)
     shutil.copy(REPO_ROOT / "README.md", tree)
-    shutil.copytree(REPO_ROOT / "src", tree / "src",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))  # fmt: skip
+    shutil.copytree(
+        REPO_ROOT / "src", tree / "src", ignore=shutil.ignore_patterns("__pycache__", "*.egg-info")
+    )
     out = tmp_path_factory.mktemp("wheel")
     proc = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-         str(tree), "-w", str(out)],  # fmt: skip
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            str(tree),
+            "-w",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr
     (wheel,) = out.glob("himemvln-*.whl")
     with zipfile.ZipFile(wheel) as zf:
@@ -63,13 +76,20 @@ def _resource_lookups() -> list[tuple[Path, str, list[str]]]:
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-                    and node.func.attr == "joinpath"):  # fmt: skip
+            if not (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Attribute)
+                and node.func.attr == "joinpath"
+            ):
                 continue
             inner = node.func.value
-            if (isinstance(inner, ast.Call) and isinstance(inner.func, ast.Attribute)
-                    and inner.func.attr == "files" and inner.args
-                    and isinstance(inner.args[0], ast.Constant)):  # fmt: skip
+            if (
+                isinstance(inner, ast.Call)
+                and isinstance(inner.func, ast.Attribute)
+                and inner.func.attr == "files"
+                and inner.args
+                and isinstance(inner.args[0], ast.Constant)
+            ):
                 parts = [a.value for a in node.args if isinstance(a, ast.Constant)]
                 found.append((path, str(inner.args[0].value), [str(p) for p in parts]))
     return found

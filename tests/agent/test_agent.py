@@ -23,10 +23,16 @@ SMALL = ["env.rgb_size=64", "env.depth_size=64", "env.max_decision_steps=6"]
 
 
 def _config(split: dict[str, Path], *extra: str) -> EvalConfig:
-    return load_config(None, [
-        f"run.episodes={split['episodes']}", f"run.gt={split['gt']}",
-        f"env.scenes_dir={split['houses']}", *SMALL, *extra,
-    ])  # fmt: skip
+    return load_config(
+        None,
+        [
+            f"run.episodes={split['episodes']}",
+            f"run.gt={split['gt']}",
+            f"env.scenes_dir={split['houses']}",
+            *SMALL,
+            *extra,
+        ],
+    )
 
 
 def _run(config: EvalConfig, index: int = 0) -> tuple[Any, EpisodeLog]:
@@ -73,9 +79,9 @@ def test_full_agent_records_both_memories_each_step(mini_split: dict[str, Path])
 
 
 @pytest.mark.parametrize(
-    ("switch", "key"), [("localer.enabled=false", "localer_text"),
-                        ("globaler.enabled=false", "globaler_text")]
-)  # fmt: skip
+    ("switch", "key"),
+    [("localer.enabled=false", "localer_text"), ("globaler.enabled=false", "globaler_text")],
+)
 def test_ablations_remove_their_memory(mini_split: dict[str, Path], switch: str, key: str) -> None:
     _, log = _run(_config(mini_split, switch))
     assert all(getattr(step, key) is None for step in log.steps)
@@ -86,8 +92,13 @@ def test_ablations_remove_their_memory(mini_split: dict[str, Path], switch: str,
 def test_fixed_protocol_moves_exactly_n_times_and_ignores_early_stop(
     mini_split: dict[str, Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    config = _config(mini_split, "agent.stop_protocol=fixed", "agent.fixed_steps=3",
-                     "navigator.kind=llm", "env.max_decision_steps=10")  # fmt: skip
+    config = _config(
+        mini_split,
+        "agent.stop_protocol=fixed",
+        "agent.fixed_steps=3",
+        "navigator.kind=llm",
+        "env.max_decision_steps=10",
+    )
     # a navigator that wants to STOP at once: the fixed protocol has no early stop
     with ScriptedServer(default=Reply(json_answer("STOP"))) as server:
         config = config.model_copy(
@@ -102,8 +113,12 @@ def test_llm_navigator_gets_both_memories_in_a_cache_friendly_prompt(
     mini_split: dict[str, Path],
 ) -> None:
     # the format pinned, as a run's workers get it after negotiation: no probe is sent
-    config = _config(mini_split, "navigator.kind=llm", "env.max_decision_steps=4",
-                     "navigator.response_format=json_schema")  # fmt: skip
+    config = _config(
+        mini_split,
+        "navigator.kind=llm",
+        "env.max_decision_steps=4",
+        "navigator.response_format=json_schema",
+    )
     with ScriptedServer(default=Reply(json_answer(0))) as server:
         config = config.model_copy(
             update={"navigator": config.navigator.model_copy(update={"llm_url": server.url})}

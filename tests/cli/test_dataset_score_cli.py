@@ -102,13 +102,19 @@ def run_file(tmp_path: Path, r2r_episodes_path: Path, r2r_gt_path: Path) -> Path
         locs = gt[ep.episode_id].locations
         goal = np.asarray(ep.goal_position)
         euclid = [float(np.linalg.norm(np.asarray(p) - goal)) for p in locs]
-        lines.append(json.dumps({
-            "episode_id": ep.episode_id,
-            "positions": [list(p) for p in locs],
-            "geodesic_distances": [d * ep.geodesic_distance / euclid[0] for d in euclid],
-            "stopped": i < 2, "collisions": 0, "steps": 3,
-            "decision_indices": [0, len(locs) // 2, len(locs) - 1],
-        }))  # fmt: skip
+        lines.append(
+            json.dumps(
+                {
+                    "episode_id": ep.episode_id,
+                    "positions": [list(p) for p in locs],
+                    "geodesic_distances": [d * ep.geodesic_distance / euclid[0] for d in euclid],
+                    "stopped": i < 2,
+                    "collisions": 0,
+                    "steps": 3,
+                    "decision_indices": [0, len(locs) // 2, len(locs) - 1],
+                }
+            )
+        )
     path = tmp_path / "run.jsonl"
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -152,8 +158,12 @@ def test_score_json_and_protocols(
     assert list(data["per_episode"]) == ["7", "11", "13"]
     assert "97 of the 100" in captured.err  # the note stays off the JSON
 
-    assert main(_score_args(r2r_episodes_path, r2r_gt_path, run_file, "--json",
-                            "--protocol", "opennav")) == 0  # fmt: skip
+    assert (
+        main(
+            _score_args(r2r_episodes_path, r2r_gt_path, run_file, "--json", "--protocol", "opennav")
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out)
     assert data["protocol"] == "opennav" and data["metrics"]["SR"] == 1.0
 
@@ -245,8 +255,12 @@ def test_score_skips_error_lines_and_says_so(
     r2r_gt_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    error = {"episode_id": "17", "status": "error", "walked": None,
-             "error": {"type": "LLMError", "message": "server down", "traceback": ""}}  # fmt: skip
+    error = {
+        "episode_id": "17",
+        "status": "error",
+        "walked": None,
+        "error": {"type": "LLMError", "message": "server down", "traceback": ""},
+    }
     with_error = tmp_path / "with_error.jsonl"
     with_error.write_text(run_file.read_text() + json.dumps(error) + "\n")
     assert main(_score_args(r2r_episodes_path, r2r_gt_path, with_error, "--json")) == 0

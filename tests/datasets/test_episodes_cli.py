@@ -30,11 +30,25 @@ def test_registered_in_the_himemvln_command() -> None:
     assert "himemvln.cli.episodes" in cli_main.COMMAND_MODULES
 
 
-def test_generate_writes_files_and_a_summary(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:  # fmt: skip
+def test_generate_writes_files_and_a_summary(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "eps"
-    argv = ["episodes", "generate", "--houses", "2", "--per-house", "2", "--seed", "7",
-            "--out", str(out), "--name", "mini", "--json"]  # fmt: skip
+    argv = [
+        "episodes",
+        "generate",
+        "--houses",
+        "2",
+        "--per-house",
+        "2",
+        "--seed",
+        "7",
+        "--out",
+        str(out),
+        "--name",
+        "mini",
+        "--json",
+    ]
     assert main(argv) == 0
     summary = json.loads(capsys.readouterr().out)
     episodes = load_episodes(out / "mini.json.gz")

@@ -62,8 +62,9 @@ def _footprint_distance(rect, x: float, z: float) -> float:
 
 
 def _mentioned(text: str) -> set[str]:
-    names = sorted(((n, c) for c, ns in CATEGORY_NAMES.items() for n in ns),
-                   key=lambda t: -len(t[0]))  # fmt: skip
+    names = sorted(
+        ((n, c) for c, ns in CATEGORY_NAMES.items() for n in ns), key=lambda t: -len(t[0])
+    )
     found, rest = set(), text.lower()
     for name, cat in names:
         pattern = rf"\b{re.escape(name)}\b"
@@ -193,8 +194,11 @@ def test_follower_stops_near_the_end_and_closes_the_loop() -> None:
     assert actions[:6] == [RIGHT] * 6
     assert math.dist(locs[-1], path[-1]) <= 0.16  # one more step would not get nearer
     corner = np.array([0.0, -3.0])
-    off = [min(abs(x), abs(z + 3.0)) if np.linalg.norm(p - corner) < 3.1 else 9 for p in locs
-           for x, z in [p]]  # fmt: skip
+    off = [
+        min(abs(x), abs(z + 3.0)) if np.linalg.norm(p - corner) < 3.1 else 9
+        for p in locs
+        for x, z in [p]
+    ]
     assert max(off) < 0.25  # no further from one of the legs than a step
     assert abs(len(locs) - 1 - 24) <= 2  # about 6 m in 0.25 m steps
 

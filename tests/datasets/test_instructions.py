@@ -31,17 +31,36 @@ def _route_mixed() -> RouteDescription:
     return RouteDescription(
         start_room="bedroom",
         segments=(
-            RouteSegment("around", "bedroom", 3.2, "hallway",
-                         (Landmark("wardrobe", "left"), Landmark("bed", "right"))),
-            RouteSegment("left", "hallway", 4.0, "kitchen", (Landmark("plant", "right"),),
-                         turn_landmark=Landmark("lamp", "ahead")),
-            RouteSegment("slight_right", "kitchen", 2.0, None,
-                         (Landmark("counter", "left"), Landmark("stove", "left"),
-                          Landmark("dining table", "ahead"))),
+            RouteSegment(
+                "around",
+                "bedroom",
+                3.2,
+                "hallway",
+                (Landmark("wardrobe", "left"), Landmark("bed", "right")),
+            ),
+            RouteSegment(
+                "left",
+                "hallway",
+                4.0,
+                "kitchen",
+                (Landmark("plant", "right"),),
+                turn_landmark=Landmark("lamp", "ahead"),
+            ),
+            RouteSegment(
+                "slight_right",
+                "kitchen",
+                2.0,
+                None,
+                (
+                    Landmark("counter", "left"),
+                    Landmark("stove", "left"),
+                    Landmark("dining table", "ahead"),
+                ),
+            ),
             RouteSegment("right", "kitchen", 1.5),
         ),
         target=TargetDescription("fridge", "kitchen", "in_front_of"),
-    )  # fmt: skip
+    )
 
 
 def _route_right_only() -> RouteDescription:
@@ -49,14 +68,19 @@ def _route_right_only() -> RouteDescription:
     return RouteDescription(
         start_room="living room",
         segments=(
-            RouteSegment("right", "living room", 4.0, "hallway",
-                         (Landmark("sofa", "right"), Landmark("piano", "right"))),
+            RouteSegment(
+                "right",
+                "living room",
+                4.0,
+                "hallway",
+                (Landmark("sofa", "right"), Landmark("piano", "right")),
+            ),
             RouteSegment("sharp_right", "hallway", 0.5),
             RouteSegment("straight", "hallway", 3.0, "office", (Landmark("mirror", "right"),)),
             RouteSegment("slight_right", "office", 2.5, None, (Landmark("desk", "ahead"),)),
         ),
         target=TargetDescription("bookshelf", "office", "next_to"),
-    )  # fmt: skip
+    )
 
 
 def _route_short() -> RouteDescription:
@@ -68,7 +92,7 @@ def _route_short() -> RouteDescription:
             RouteSegment("straight", "dining room", 2.0),
         ),
         target=TargetDescription("dining table", "dining room", "between", "plant"),
-    )  # fmt: skip
+    )
 
 
 ROUTES = (_route_mixed(), _route_right_only(), _route_short())
@@ -76,8 +100,9 @@ ROUTES = (_route_mixed(), _route_right_only(), _route_short())
 
 def _mentioned_categories(text: str) -> set[str]:
     """Object classes named in a text, longest names first ('coffee table' before 'table')."""
-    names = sorted(((n, c) for c, ns in CATEGORY_NAMES.items() for n in ns),
-                   key=lambda t: -len(t[0]))  # fmt: skip
+    names = sorted(
+        ((n, c) for c, ns in CATEGORY_NAMES.items() for n in ns), key=lambda t: -len(t[0])
+    )
     found, rest = set(), text.lower()
     for name, cat in names:
         pattern = rf"\b{re.escape(name)}\b"
@@ -141,8 +166,13 @@ def test_phrasing_varies() -> None:
     assert len(first_words) >= 10, first_words
     assert max(first_words.values()) < 0.35 * len(texts), first_words
     # sentence forms: the text with every room and object name blanked out
-    blank = re.compile("|".join(sorted({re.escape(n) for ns in CATEGORY_NAMES.values()
-                                        for n in ns}, key=len, reverse=True)))  # fmt: skip
+    blank = re.compile(
+        "|".join(
+            sorted(
+                {re.escape(n) for ns in CATEGORY_NAMES.values() for n in ns}, key=len, reverse=True
+            )
+        )
+    )
     forms = {blank.sub("X", t.lower()) for t in texts}
     assert len(forms) >= 120
     sentences = Counter(t.count(".") for t in texts)
@@ -194,10 +224,12 @@ def test_description_must_chain_rooms() -> None:
     with pytest.raises(ValueError, match="must chain"):
         RouteDescription(
             "bedroom",
-            (RouteSegment("straight", "bedroom", 2.0, "hallway"),
-             RouteSegment("left", "kitchen", 2.0)),
+            (
+                RouteSegment("straight", "bedroom", 2.0, "hallway"),
+                RouteSegment("left", "kitchen", 2.0),
+            ),
             TargetDescription("sink", "kitchen"),
-        )  # fmt: skip
+        )
     with pytest.raises(ValueError, match="turn"):
         RouteSegment("backflip", "bedroom", 1.0)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="other_category"):

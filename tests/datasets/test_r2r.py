@@ -128,9 +128,13 @@ def test_partial_gt_coverage(episode_file: EpisodeFile, r2r_gt_path: Path) -> No
 
 
 def test_round_trip_of_the_real_files(
-    tmp_path: Path, episode_file: EpisodeFile, r2r_episodes_path: Path, r2r_gt_path: Path,
-    raw_episodes: dict[str, Any], raw_gt: dict[str, Any],
-) -> None:  # fmt: skip
+    tmp_path: Path,
+    episode_file: EpisodeFile,
+    r2r_episodes_path: Path,
+    r2r_gt_path: Path,
+    raw_episodes: dict[str, Any],
+    raw_gt: dict[str, Any],
+) -> None:
     out = tmp_path / "copy.json.gz"
     save_episode_file(out, episode_file)
     again = load_episode_file(out)
@@ -314,9 +318,12 @@ EPISODE_CORRUPTIONS = [
     [pytest.param(e, f, w, id=name) for name, e, f, w in EPISODE_CORRUPTIONS],
 )
 def test_corrupted_episode_raises_one_error_naming_file_episode_field(
-    tmp_path: Path, raw_episodes: dict[str, Any], edit: Callable[[dict[str, Any]], None],
-    field: str, words: list[str],
-) -> None:  # fmt: skip
+    tmp_path: Path,
+    raw_episodes: dict[str, Any],
+    edit: Callable[[dict[str, Any]], None],
+    field: str,
+    words: list[str],
+) -> None:
     data = dict(raw_episodes)  # the vocabulary is shared, only the episodes are copied
     data["episodes"] = copy.deepcopy(raw_episodes["episodes"])
     victim = data["episodes"][3]
@@ -424,9 +431,12 @@ GT_CORRUPTIONS = [
     [pytest.param(e, f, w, id=name) for name, e, f, w in GT_CORRUPTIONS],
 )
 def test_corrupted_gt_raises_one_error_naming_file_episode_field(
-    tmp_path: Path, raw_gt: dict[str, Any], edit: Callable[[dict[str, Any]], Any], field: str,
+    tmp_path: Path,
+    raw_gt: dict[str, Any],
+    edit: Callable[[dict[str, Any]], Any],
+    field: str,
     words: list[str],
-) -> None:  # fmt: skip
+) -> None:
     data = copy.deepcopy(raw_gt)
     key = list(data)[5]
     edit(data[key])

@@ -81,10 +81,17 @@ def test_geometry_helpers() -> None:
 
 @pytest.mark.parametrize(
     ("deg", "initial", "word"),
-    [(10, False, "straight"), (-40, False, "slight_right"), (45, False, "slight_left"),
-     (90, False, "left"), (-90, False, "right"), (170, False, "sharp_left"),
-     (-170, True, "around"), (150, True, "around")],
-)  # fmt: skip
+    [
+        (10, False, "straight"),
+        (-40, False, "slight_right"),
+        (45, False, "slight_left"),
+        (90, False, "left"),
+        (-90, False, "right"),
+        (170, False, "sharp_left"),
+        (-170, True, "around"),
+        (150, True, "around"),
+    ],
+)
 def test_classify_turn(deg: float, initial: bool, word: str) -> None:
     assert classify_turn(math.radians(deg), RouteConfig(), initial=initial) == word
 

@@ -35,8 +35,9 @@ def test_definitions() -> None:
         assert a.stop <= b.start  # no house in two splits
 
 
-def test_cache_root_follows_the_environment(monkeypatch: pytest.MonkeyPatch,
-                                            tmp_path: Path) -> None:  # fmt: skip
+def test_cache_root_follows_the_environment(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
     monkeypatch.setenv("HIMEMVLN_CACHE", str(tmp_path))
     assert cache_root() == tmp_path
     monkeypatch.delenv("HIMEMVLN_CACHE")

@@ -12,16 +12,30 @@ from himemvln.eval.results import RunLines, read_result_lines
 LATENCY_KEYS = ("latency_s", "latency_per_step_s")
 
 SMALL = [
-    "--set", "env.rgb_size=64", "--set", "env.depth_size=64", "--set",
+    "--set",
+    "env.rgb_size=64",
+    "--set",
+    "env.depth_size=64",
+    "--set",
     "env.max_decision_steps=8",
-]  # fmt: skip
+]
 
 
 def eval_argv(split: dict[str, Path], out: Path, *extra: str) -> list[str]:
     return [
-        "eval", "--episodes", str(split["episodes"]), "--gt", str(split["gt"]),
-        "--scenes-dir", str(split["houses"]), "--out", str(out), "--quiet", *SMALL, *extra,
-    ]  # fmt: skip
+        "eval",
+        "--episodes",
+        str(split["episodes"]),
+        "--gt",
+        str(split["gt"]),
+        "--scenes-dir",
+        str(split["houses"]),
+        "--out",
+        str(out),
+        "--quiet",
+        *SMALL,
+        *extra,
+    ]
 
 
 def read_summary(out: Path) -> dict[str, Any]:

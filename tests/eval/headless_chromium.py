@@ -20,10 +20,17 @@ from typing import Any
 
 CHROMIUM = Path("/usr/bin/chromium")
 FLAGS = (
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--allow-file-access-from-files", "--window-size=1400,1000",
-)  # fmt: skip
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--allow-file-access-from-files",
+    "--window-size=1400,1000",
+)
 
 
 def chromium_path() -> Path | None:
@@ -37,10 +44,17 @@ class HeadlessChromium:
         self.timeout_s = timeout_s
         self._profile = tempfile.mkdtemp(prefix="himemvln-chromium-")
         self._proc = subprocess.Popen(
-            [str(binary), *FLAGS, f"--user-data-dir={self._profile}",
-             "--remote-debugging-port=0", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            [
+                str(binary),
+                *FLAGS,
+                f"--user-data-dir={self._profile}",
+                "--remote-debugging-port=0",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         port = self._read_port()
         page = self._page_target(port)
         self._ws = websocket.create_connection(page, timeout=timeout_s, suppress_origin=True)

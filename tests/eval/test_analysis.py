@@ -16,25 +16,41 @@ from himemvln.eval.results import read_result_lines
 
 GOAL = (10.0, 0.0, 0.0)
 EPISODE = Episode(
-    episode_id="1", trajectory_id=1, scene_id="house/x", start_position=(0.0, 0.0, 0.0),
-    start_rotation=(0.0, 0.0, 0.0, 1.0), goals=(Goal(GOAL, 3.0),),
-    instruction=Instruction("walk to the kitchen"), geodesic_distance=10.0,
-)  # fmt: skip
+    episode_id="1",
+    trajectory_id=1,
+    scene_id="house/x",
+    start_position=(0.0, 0.0, 0.0),
+    start_rotation=(0.0, 0.0, 0.0, 1.0),
+    goals=(Goal(GOAL, 3.0),),
+    instruction=Instruction("walk to the kitchen"),
+    geodesic_distance=10.0,
+)
 
 
 def room_of(p: Any) -> int:
     return 1 if p[0] >= 6.0 else 0  # the goal's room is x >= 6
 
 
-def line(xs: list[float], *, steps: int, sr: float = 0.0, osr: float = 0.0,
-         revisit: float = 0.0, truncated: bool = False) -> dict[str, Any]:  # fmt: skip
+def line(
+    xs: list[float],
+    *,
+    steps: int,
+    sr: float = 0.0,
+    osr: float = 0.0,
+    revisit: float = 0.0,
+    truncated: bool = False,
+) -> dict[str, Any]:
     metrics = {"SR": sr, "OSR": osr, "revisit_rate": revisit, "NE": abs(GOAL[0] - xs[-1])}
     return {
-        "episode_id": "1", "positions": [[x, 0.0, 0.0] for x in xs],
-        "geodesic_distances": [abs(GOAL[0] - x) for x in xs], "steps": steps,
-        "truncated": truncated, "stopped": not truncated, "error": None,
+        "episode_id": "1",
+        "positions": [[x, 0.0, 0.0] for x in xs],
+        "geodesic_distances": [abs(GOAL[0] - x) for x in xs],
+        "steps": steps,
+        "truncated": truncated,
+        "stopped": not truncated,
+        "error": None,
         "metrics": {"vlnce": metrics},
-    }  # fmt: skip
+    }
 
 
 @pytest.mark.parametrize(
@@ -52,19 +68,16 @@ def line(xs: list[float], *, steps: int, sr: float = 0.0, osr: float = 0.0,
     ],
 )
 def test_each_class(record: dict[str, Any], expected: str) -> None:
-    d = diagnose_episode(record, EPISODE, protocol="vlnce", max_decision_steps=15,
-                         room_of=room_of)  # fmt: skip
+    d = diagnose_episode(record, EPISODE, protocol="vlnce", max_decision_steps=15, room_of=room_of)
     assert d.failure == expected
     assert d.goal_room_by == "rooms"
 
 
 def test_without_rooms_the_goal_region_is_a_distance() -> None:
     # ends 4 m from the goal: inside the 5 m region, so the wrong place, not early
-    d = diagnose_episode(line([0, 3, 6], steps=5), EPISODE, protocol="vlnce",
-                         max_decision_steps=15)  # fmt: skip
+    d = diagnose_episode(line([0, 3, 6], steps=5), EPISODE, protocol="vlnce", max_decision_steps=15)
     assert (d.failure, d.goal_room_by) == ("stopped_wrong_place", "distance")
-    d = diagnose_episode(line([0, 3, 4], steps=5), EPISODE, protocol="vlnce",
-                         max_decision_steps=15)  # fmt: skip
+    d = diagnose_episode(line([0, 3, 4], steps=5), EPISODE, protocol="vlnce", max_decision_steps=15)
     assert d.failure == "stopped_early"
 
 
@@ -75,8 +88,12 @@ def test_totals_shares_and_examples() -> None:
     analysis = analyse_run(lines, episodes, split="s", protocol="vlnce", max_decision_steps=15)
     out = analysis.to_json()
     assert list(out["totals"]) == list(FAILURE_CLASSES)
-    assert out["totals"]["success"] == {"label": "success", "count": 1, "share": 0.5,
-                                        "examples": ["1"]}  # fmt: skip
+    assert out["totals"]["success"] == {
+        "label": "success",
+        "count": 1,
+        "share": 0.5,
+        "examples": ["1"],
+    }
     assert out["totals"]["stopped_early"]["examples"] == ["2"]
     assert sum(t["count"] for t in out["totals"].values()) == 2
 

@@ -91,12 +91,19 @@ def test_an_endpoint_that_refuses_connections_is_dead_and_gets_no_worker(
 def test_several_endpoints_are_a_list_and_the_local_executor_refuses_them() -> None:
     from himemvln.eval.pipeline import _check_endpoints
 
-    config = load_config(None, ["navigator.kind=llm",
-                                "navigator.llm_url=[http://a:8000/v1, http://b:8001/v1]"])  # fmt: skip
+    config = load_config(
+        None, ["navigator.kind=llm", "navigator.llm_url=[http://a:8000/v1, http://b:8001/v1]"]
+    )
     assert endpoints(config.navigator) == ["http://a:8000/v1", "http://b:8001/v1"]
     with pytest.raises(ConfigError, match="several endpoints need --executor ray"):
         _check_endpoints(config)
-    ray = load_config(None, ["navigator.kind=llm", "executor.kind=ray",
-                             "navigator.llm_url=[http://a:8000/v1, http://b:8001/v1]"])  # fmt: skip
+    ray = load_config(
+        None,
+        [
+            "navigator.kind=llm",
+            "executor.kind=ray",
+            "navigator.llm_url=[http://a:8000/v1, http://b:8001/v1]",
+        ],
+    )
     _check_endpoints(ray)  # pinned per actor: accepted
     assert ray.fingerprint() == load_config(None, ["navigator.kind=llm"]).fingerprint()

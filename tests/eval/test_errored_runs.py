@@ -102,8 +102,18 @@ def test_keys_that_do_not_change_results_may_change_on_resume(
 ) -> None:
     out = tmp_path / "run"
     assert main(eval_argv(mini_split, out, "--limit", "1")) == 0
-    moved = ["--llm-url", "http://10.0.0.7:8001/v1", "--api-key-env", "OTHER_KEY",
-             "--max-consecutive-errors", "5", "--workers", "2", "--protocol", "opennav"]  # fmt: skip
+    moved = [
+        "--llm-url",
+        "http://10.0.0.7:8001/v1",
+        "--api-key-env",
+        "OTHER_KEY",
+        "--max-consecutive-errors",
+        "5",
+        "--workers",
+        "2",
+        "--protocol",
+        "opennav",
+    ]
     assert main(eval_argv(mini_split, out, "--limit", "1", *moved)) == 0
     assert "1 of 1 episodes already finished" in capsys.readouterr().err
     assert len(read_result_lines(out / "episodes.jsonl")) == 1
@@ -117,8 +127,9 @@ def test_a_folder_resumed_with_another_feature_space_file_is_refused(
     space_file = tmp_path / "space.features.npz"
     space_file.write_bytes(shipped_path.read_bytes())
     out = tmp_path / "run"
-    argv = eval_argv(mini_split, out, "--limit", "1",
-                     "--set", f"localer.feature_space={space_file}")  # fmt: skip
+    argv = eval_argv(
+        mini_split, out, "--limit", "1", "--set", f"localer.feature_space={space_file}"
+    )
     assert main(argv) == 0
     provenance = json.loads((out / "provenance.json").read_text())
     assert provenance["files"]["localer.feature_space"]["path"] == str(space_file)
@@ -169,8 +180,16 @@ def test_a_missing_shipped_data_file_is_an_error_naming_the_file_and_the_fix(
 def test_gt_is_still_required_for_a_scored_episodes_file(
     mini_split: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["eval", "--episodes", str(mini_split["episodes"]), "--out", str(tmp_path / "r"),
-            "--scenes-dir", str(mini_split["houses"]), "--quiet"]  # fmt: skip
+    argv = [
+        "eval",
+        "--episodes",
+        str(mini_split["episodes"]),
+        "--out",
+        str(tmp_path / "r"),
+        "--scenes-dir",
+        str(mini_split["houses"]),
+        "--quiet",
+    ]
     assert main(argv) == 2
     assert "needs its ground truth" in capsys.readouterr().err
     assert load_ground_truth(mini_split["gt"])  # the fixture's gt exists: the flag was missing
@@ -195,8 +214,12 @@ def test_a_killed_worker_errors_its_episodes_and_the_run_goes_on(
     mini_split: dict[str, Path], tmp_path: Path
 ) -> None:
     out = tmp_path / "run"
-    argv = [sys.executable, "-m", "himemvln.cli.main",
-            *eval_argv(mini_split, out, "--workers", "2", "--no-plots")]  # fmt: skip
+    argv = [
+        sys.executable,
+        "-m",
+        "himemvln.cli.main",
+        *eval_argv(mini_split, out, "--workers", "2", "--no-plots"),
+    ]
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     results = out / "episodes.jsonl"
     killed = None

@@ -54,8 +54,10 @@ def test_every_output_is_written_and_parseable(full_run: Path) -> None:
     assert summary["errors"]["count"] == 0
     assert {"vlnce", "opennav"} == set(summary["metrics"])
     report = (full_run / "report.md").read_text()
-    assert ("| protocol | TL (m) | NE (m) | nDTW (%) | OSR (%) | SR (%) | SPL (%) | SDTW (%) |"
-            in report)  # fmt: skip
+    assert (
+        "| protocol | TL (m) | NE (m) | nDTW (%) | OSR (%) | SR (%) | SPL (%) | SDTW (%) |"
+        in report
+    )
     for name in ("stats_ep_mini.json", "stats_mini.json"):
         stats = json.loads((full_run / name).read_text())
         assert stats
@@ -72,8 +74,18 @@ def test_every_output_is_written_and_parseable(full_run: Path) -> None:
 def test_score_of_the_episodes_file_equals_the_summary(
     full_run: Path, mini_split: dict[str, Path], protocol: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["score", "--episodes", str(mini_split["episodes"]), "--gt", str(mini_split["gt"]),
-            "--trajectories", str(full_run / "episodes.jsonl"), "--protocol", protocol, "--json"]  # fmt: skip
+    argv = [
+        "score",
+        "--episodes",
+        str(mini_split["episodes"]),
+        "--gt",
+        str(mini_split["gt"]),
+        "--trajectories",
+        str(full_run / "episodes.jsonl"),
+        "--protocol",
+        protocol,
+        "--json",
+    ]
     assert main(argv) == 0
     scored = json.loads(capsys.readouterr().out)
     summary = json.loads((full_run / "summary.json").read_text())
@@ -82,8 +94,9 @@ def test_score_of_the_episodes_file_equals_the_summary(
         assert scored["metrics"][key] == pytest.approx(value, nan_ok=True), key
 
 
-def test_rerun_resumes_without_running_anything(full_run: Path, mini_split: dict[str, Path],
-                                                 tmp_path: Path) -> None:  # fmt: skip
+def test_rerun_resumes_without_running_anything(
+    full_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
     before = json.loads((full_run / "summary.json").read_text())
     config = load_config(None, _overrides(mini_split))
     outcome = evaluate(config, full_run, plots=False)
@@ -133,12 +146,17 @@ def test_an_errored_episode_is_recorded_not_scored_and_the_run_goes_on(
     assert report.split("\n")[2].startswith("**1 episode errored")
 
 
-def test_killed_run_resumes_to_the_same_summary(full_run: Path, mini_split: dict[str, Path],
-                                                tmp_path: Path) -> None:  # fmt: skip
+def test_killed_run_resumes_to_the_same_summary(
+    full_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
     out = tmp_path / "killed"
     argv = [sys.executable, "-m", "himemvln.cli.main", *eval_argv(mini_split, out)]
-    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})  # fmt: skip
+    proc = subprocess.Popen(
+        argv,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     results = out / "episodes.jsonl"
     deadline = time.monotonic() + 240
     try:
@@ -160,8 +178,9 @@ def test_killed_run_resumes_to_the_same_summary(full_run: Path, mini_split: dict
     assert _deterministic(resumed) == _deterministic(uninterrupted)
 
 
-def test_two_workers_give_the_same_results(full_run: Path, mini_split: dict[str, Path],
-                                           tmp_path: Path) -> None:  # fmt: skip
+def test_two_workers_give_the_same_results(
+    full_run: Path, mini_split: dict[str, Path], tmp_path: Path
+) -> None:
     out = tmp_path / "parallel"
     assert main(eval_argv(mini_split, out, "--workers", "2")) == 0
     parallel = json.loads((out / "summary.json").read_text())
@@ -170,6 +189,9 @@ def test_two_workers_give_the_same_results(full_run: Path, mini_split: dict[str,
 
 
 def _overrides(split: dict[str, Path]) -> list[str]:
-    pairs = [f"run.episodes={split['episodes']}", f"run.gt={split['gt']}",
-             f"env.scenes_dir={split['houses']}"]  # fmt: skip
+    pairs = [
+        f"run.episodes={split['episodes']}",
+        f"run.gt={split['gt']}",
+        f"env.scenes_dir={split['houses']}",
+    ]
     return pairs + [s for s in SMALL if s != "--set"]

@@ -32,8 +32,17 @@ def _unscored_copy(mini_split: dict[str, Path], out: Path, n: int) -> Path:
 
 
 def _unscored_argv(episodes: Path, houses: Path, out: Path) -> list[str]:
-    return ["eval", "--episodes", str(episodes), "--scenes-dir", str(houses), "--out", str(out),
-            "--quiet", *SMALL]  # fmt: skip
+    return [
+        "eval",
+        "--episodes",
+        str(episodes),
+        "--scenes-dir",
+        str(houses),
+        "--out",
+        str(out),
+        "--quiet",
+        *SMALL,
+    ]
 
 
 def test_an_unscored_split_runs_and_writes_the_predictions_file(
@@ -123,13 +132,25 @@ def test_the_mesh_env_walks_an_episode_without_goals(tmp_path: Path) -> None:
         m.apply_translation(np.add(lo, hi) / 2)
         return m
 
-    walls = [box((-2.1, 0, -2.1), (2.1, 2.6, -2)), box((-2.1, 0, 2), (2.1, 2.6, 2.1)),
-             box((-2.1, 0, -2), (-2, 2.6, 2)), box((2, 0, -2), (2.1, 2.6, 2))]  # fmt: skip
+    walls = [
+        box((-2.1, 0, -2.1), (2.1, 2.6, -2)),
+        box((-2.1, 0, 2), (2.1, 2.6, 2.1)),
+        box((-2.1, 0, -2), (-2, 2.6, 2)),
+        box((2, 0, -2), (2.1, 2.6, 2)),
+    ]
     scene = trimesh.Scene([box((-2, -0.1, -2), (2, 0, 2)), *walls])
     path = tmp_path / "room.glb"
     path.write_bytes(scene.export(file_type="glb"))
-    episode = Episode("1", 1, "room.glb", (0.0, 0.0, 1.0), quaternion_from_heading(0.0), (),
-                      Instruction("walk ahead and stop"), math.nan)  # fmt: skip
+    episode = Episode(
+        "1",
+        1,
+        "room.glb",
+        (0.0, 0.0, 1.0),
+        quaternion_from_heading(0.0),
+        (),
+        Instruction("walk ahead and stop"),
+        math.nan,
+    )
     env = MeshEnv(path, MeshEnvConfig(rgb_size=8, depth_size=8))
     env.reset(episode)
     env.step(MoveTo(0.0, 1.0))

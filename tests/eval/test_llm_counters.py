@@ -15,8 +15,9 @@ from eval_helpers import deterministic_summary, eval_argv
 from himemvln.cli.main import main
 from scripted_server import Reply, ScriptedServer, auth_401_echo, json_answer
 
-SCHEMA_ANSWER = json.dumps({"PrimaryDir": "straight, then left", "FinalTarget": "the bed",
-                            "NavPattern": "hallway -> bed"})  # fmt: skip
+SCHEMA_ANSWER = json.dumps(
+    {"PrimaryDir": "straight, then left", "FinalTarget": "the bed", "NavPattern": "hallway -> bed"}
+)
 
 
 def mixed_server() -> Callable[[dict[str, Any]], Reply]:
@@ -40,10 +41,23 @@ def mixed_server() -> Callable[[dict[str, Any]], Reply]:
 
 
 def llm_argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
-    return eval_argv(split, out, "--navigator", "llm", "--llm-url", url, "--model",
-                     "scripted-model", "--no-plots", "--set", "globaler.extractor=llm",
-                     # no schema cache: every schema call reaches the server
-                     "--set", "globaler.schema_cache=''", *extra)  # fmt: skip
+    return eval_argv(
+        split,
+        out,
+        "--navigator",
+        "llm",
+        "--llm-url",
+        url,
+        "--model",
+        "scripted-model",
+        "--no-plots",
+        "--set",
+        "globaler.extractor=llm",
+        # no schema cache: every schema call reaches the server
+        "--set",
+        "globaler.schema_cache=''",
+        *extra,
+    )
 
 
 def _probes(summary: dict[str, Any]) -> int:
@@ -80,9 +94,10 @@ def test_summary_counts_what_the_server_saw_and_a_resumed_run_agrees(
 
 
 def test_a_run_of_fallbacks_says_so(
-    mini_split: dict[str, Path], tmp_path: Path,
+    mini_split: dict[str, Path],
+    tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
-) -> None:  # fmt: skip
+) -> None:
     out = tmp_path / "fallbacks"
     with ScriptedServer(default=Reply("I am not sure where to go.")) as server:
         main(llm_argv(mini_split, out, server.url, "--limit", "1"))
@@ -103,9 +118,12 @@ SECRET = "sk-run-3c1f9e-never-in-a-file"
 
 @pytest.mark.parametrize("refused_at", ["start", "first decision"])
 def test_an_echoed_key_reaches_no_file_and_no_terminal(
-    mini_split: dict[str, Path], tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], refused_at: str,
-) -> None:  # fmt: skip
+    mini_split: dict[str, Path],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    refused_at: str,
+) -> None:
     monkeypatch.setenv("HIMEMVLN_API_KEY", SECRET)
     probes = 0 if refused_at == "start" else 1
 

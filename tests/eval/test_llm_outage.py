@@ -18,8 +18,20 @@ EXIT_INCOMPLETE = 3
 
 
 def _argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
-    return eval_argv(split, out, "--navigator", "llm", "--llm-url", url, "--model",
-                     "scripted-model", "--no-plots", "--limit", "3", *extra)  # fmt: skip
+    return eval_argv(
+        split,
+        out,
+        "--navigator",
+        "llm",
+        "--llm-url",
+        url,
+        "--model",
+        "scripted-model",
+        "--no-plots",
+        "--limit",
+        "3",
+        *extra,
+    )
 
 
 def test_a_server_killed_mid_run_stops_it_and_the_rerun_ends_as_if_never_interrupted(

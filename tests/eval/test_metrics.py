@@ -39,10 +39,15 @@ GOAL: Vec3 = (3.0, 0.0, 4.0)
 def _episode(d0: float = 6.5, episode_id: str = "1") -> Episode:
     # d0 below the 7 m walked: the geodesic cuts the corner a little
     return Episode(
-        episode_id=episode_id, trajectory_id=1, scene_id="test", start_position=GT_L[0],
-        start_rotation=(0.0, 0.0, 0.0, 1.0), goals=(Goal(GOAL, 3.0),),
-        instruction=Instruction("walk"), geodesic_distance=d0,
-    )  # fmt: skip
+        episode_id=episode_id,
+        trajectory_id=1,
+        scene_id="test",
+        start_position=GT_L[0],
+        start_rotation=(0.0, 0.0, 0.0, 1.0),
+        goals=(Goal(GOAL, 3.0),),
+        instruction=Instruction("walk"),
+        geodesic_distance=d0,
+    )
 
 
 def _remaining(positions: Sequence[Vec3]) -> tuple[float, ...]:
@@ -53,15 +58,23 @@ def _remaining(positions: Sequence[Vec3]) -> tuple[float, ...]:
     return tuple(out)
 
 
-def _record(positions: Sequence[Vec3], dists: Sequence[float] | None = None, *,
-            stopped: bool = True, decision_indices: Sequence[int] = (),
-            episode_id: str = "1") -> TrajectoryRecord:  # fmt: skip
+def _record(
+    positions: Sequence[Vec3],
+    dists: Sequence[float] | None = None,
+    *,
+    stopped: bool = True,
+    decision_indices: Sequence[int] = (),
+    episode_id: str = "1",
+) -> TrajectoryRecord:
     return TrajectoryRecord(
-        episode_id=episode_id, positions=tuple(positions),
+        episode_id=episode_id,
+        positions=tuple(positions),
         geodesic_distances=tuple(dists if dists is not None else _remaining(positions)),
-        stopped=stopped, collisions=0, steps=len(decision_indices) or 1,
+        stopped=stopped,
+        collisions=0,
+        steps=len(decision_indices) or 1,
         decision_indices=tuple(decision_indices),
-    )  # fmt: skip
+    )
 
 
 def _naive_dtw(a: np.ndarray, b: np.ndarray) -> float:

@@ -90,9 +90,13 @@ def test_outline_draws_rugs_as_floor_wall_items_on_walls_and_solid_walls(house) 
 
 def test_map_legend_names_start_end_goal_success_circle_and_walls(house, tmp_path: Path) -> None:
     episode, spec = house
-    line = {"positions": [list(episode.start_position), [episode.start_position[0] + 1.0, 0.0,
-                                                          episode.start_position[2]]],
-            "decision_indices": [0, 1]}  # fmt: skip
+    line = {
+        "positions": [
+            list(episode.start_position),
+            [episode.start_position[0] + 1.0, 0.0, episode.start_position[2]],
+        ],
+        "decision_indices": [0, 1],
+    }
     captured = {}
     original = plt.Axes.legend
 

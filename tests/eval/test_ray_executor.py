@@ -129,8 +129,9 @@ def test_a_path_missing_on_a_node_stops_the_run_before_any_episode(
     local_ray: None, mini_split: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     missing = tmp_path / "not-on-this-node"
-    argv = eval_argv(mini_split, tmp_path / "ray", *RAY, "--set",
-                     f"executor.required_paths=[{missing}]")  # fmt: skip
+    argv = eval_argv(
+        mini_split, tmp_path / "ray", *RAY, "--set", f"executor.required_paths=[{missing}]"
+    )
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert f"node {socket.gethostname()}: {missing} does not exist there" in err
@@ -181,8 +182,9 @@ def test_a_dead_endpoint_moves_its_workers_to_the_other(
     alive = ScriptedServer().start()
     out = tmp_path / "ray"
     try:
-        argv = eval_argv(mini_split, out, *RAY, *llm, "--llm-url", dying.url,
-                         "--llm-url", alive.url)  # fmt: skip
+        argv = eval_argv(
+            mini_split, out, *RAY, *llm, "--llm-url", dying.url, "--llm-url", alive.url
+        )
         assert main(argv) == 0
     finally:
         dying.stop()
@@ -198,9 +200,11 @@ def test_a_dead_endpoint_moves_its_workers_to_the_other(
 
 
 def test_without_ray_installed_the_run_stops_naming_the_extra(
-    mini_split: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    mini_split: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
     monkeypatch: pytest.MonkeyPatch,
-) -> None:  # fmt: skip
+) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # as if the extra were not installed
     out = tmp_path / "ray"
     assert main(eval_argv(mini_split, out, *RAY)) == 2

@@ -102,10 +102,14 @@ def test_compare_pairs_runs_over_the_same_episodes(
     assert main(["compare", *map(str, two_runs), "--out", str(out)]) == 0
     text = out.read_text()
     assert "Paired differences against full" in text
-    full = {ln["episode_id"]: ln["metrics"]["vlnce"] for ln in
-            read_result_lines(two_runs[0] / "episodes.jsonl")}  # fmt: skip
-    amnesic = {ln["episode_id"]: ln["metrics"]["vlnce"] for ln in
-               read_result_lines(two_runs[1] / "episodes.jsonl")}  # fmt: skip
+    full = {
+        ln["episode_id"]: ln["metrics"]["vlnce"]
+        for ln in read_result_lines(two_runs[0] / "episodes.jsonl")
+    }
+    amnesic = {
+        ln["episode_id"]: ln["metrics"]["vlnce"]
+        for ln in read_result_lines(two_runs[1] / "episodes.jsonl")
+    }
     d_ne = np.mean([amnesic[k]["NE"] - full[k]["NE"] for k in full])
     paired = text[text.index("Paired differences") :]
     row = next(line for line in paired.splitlines() if line.startswith("| amnesic"))

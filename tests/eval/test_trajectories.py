@@ -34,8 +34,9 @@ def gt(r2r_gt_path: Path) -> dict[str, GroundTruthPath]:
     return load_ground_truth(r2r_gt_path)
 
 
-def follow_gt(ep: Episode, path: GroundTruthPath, *, stopped: bool = True,
-              every: int = 8) -> dict[str, Any]:  # fmt: skip
+def follow_gt(
+    ep: Episode, path: GroundTruthPath, *, stopped: bool = True, every: int = 8
+) -> dict[str, Any]:
     """A record that walks the gt exactly; decision ends every ``every`` sub-steps."""
     goal = np.asarray(ep.goal_position)
     locs = [list(p) for p in path.locations]
@@ -96,29 +97,57 @@ BAD_RECORDS = [
     ("stopped as text", lambda r: r.update(stopped="yes"), "stopped", ["true or false"]),
     ("negative collisions", lambda r: r.update(collisions=-1), "collisions", ["integer >= 0"]),
     ("float steps", lambda r: r.update(steps=2.5), "steps", ["integer >= 0"]),
-    ("short position", lambda r: r["positions"].__setitem__(3, [1.0, 2.0]), "positions[3]",
-     ["[x, y, z]"]),
-    ("mismatched lengths", lambda r: r["geodesic_distances"].pop(), "geodesic_distances",
-     ["one per position"]),
-    ("negative distance", lambda r: r["geodesic_distances"].__setitem__(0, -2), "geodesic_distances[0]",
-     [">= 0"]),
-    ("decision index out of range", lambda r: r["decision_indices"].append(999),
-     "decision_indices[5]", ["index into positions"]),
-    ("decreasing decision indices", lambda r: r.update(decision_indices=[0, 8, 4]),
-     "decision_indices[2]", ["non-decreasing"]),
+    (
+        "short position",
+        lambda r: r["positions"].__setitem__(3, [1.0, 2.0]),
+        "positions[3]",
+        ["[x, y, z]"],
+    ),
+    (
+        "mismatched lengths",
+        lambda r: r["geodesic_distances"].pop(),
+        "geodesic_distances",
+        ["one per position"],
+    ),
+    (
+        "negative distance",
+        lambda r: r["geodesic_distances"].__setitem__(0, -2),
+        "geodesic_distances[0]",
+        [">= 0"],
+    ),
+    (
+        "decision index out of range",
+        lambda r: r["decision_indices"].append(999),
+        "decision_indices[5]",
+        ["index into positions"],
+    ),
+    (
+        "decreasing decision indices",
+        lambda r: r.update(decision_indices=[0, 8, 4]),
+        "decision_indices[2]",
+        ["non-decreasing"],
+    ),
     ("bad headings", lambda r: r.update(headings="north"), "headings", ["radians"]),
-    ("unknown episode", lambda r: r.update(episode_id="no-such-episode"), "episode_id",
-     ["unknown episode"]),
-]  # fmt: skip
+    (
+        "unknown episode",
+        lambda r: r.update(episode_id="no-such-episode"),
+        "episode_id",
+        ["unknown episode"],
+    ),
+]
 
 
 @pytest.mark.parametrize(
     ("edit", "field", "words"), [pytest.param(e, f, w, id=n) for n, e, f, w in BAD_RECORDS]
 )
 def test_bad_record_names_file_line_and_field(
-    tmp_path: Path, episodes: list[Episode], gt: dict[str, GroundTruthPath], edit: Any,
-    field: str, words: list[str],
-) -> None:  # fmt: skip
+    tmp_path: Path,
+    episodes: list[Episode],
+    gt: dict[str, GroundTruthPath],
+    edit: Any,
+    field: str,
+    words: list[str],
+) -> None:
     first = follow_gt(episodes[0], gt[episodes[0].episode_id])
     bad = _good(episodes, gt)
     assert len(bad["decision_indices"]) == 5  # the out-of-range case appends the 6th

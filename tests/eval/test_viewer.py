@@ -47,8 +47,19 @@ def house_run(mini_split: dict[str, Path], tmp_path_factory: pytest.TempPathFact
 def llm_run(mini_split: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("viewer") / "llm"
     with ScriptedServer() as server:  # every answer: candidate 0, well-formed JSON
-        argv = eval_argv(mini_split, out, "--limit", "2", "--no-plots", "--navigator", "llm",
-                         "--llm-url", server.url, "--model", "scripted-model")  # fmt: skip
+        argv = eval_argv(
+            mini_split,
+            out,
+            "--limit",
+            "2",
+            "--no-plots",
+            "--navigator",
+            "llm",
+            "--llm-url",
+            server.url,
+            "--model",
+            "scripted-model",
+        )
         assert main(argv) == 0
     return out
 
@@ -129,8 +140,15 @@ def test_an_errored_episode_is_listed_with_its_error(
         "traceback_digest": "abc",
         "traceback": "Traceback: the simulator crashed",
     }
-    line = {"episode_id": third.episode_id, "status": "error", "error": error,
-            "walked": None, "seed": 1, "wall_s": 0.1, "log": {}}  # fmt: skip
+    line = {
+        "episode_id": third.episode_id,
+        "status": "error",
+        "error": error,
+        "walked": None,
+        "seed": 1,
+        "wall_s": 0.1,
+        "log": {},
+    }
     with (run / "episodes.jsonl").open("a") as handle:
         handle.write(json.dumps(line) + "\n")
     site = tmp_path / "site"
@@ -145,10 +163,22 @@ def test_an_errored_episode_is_listed_with_its_error(
 def test_view_serve_serves_the_site_on_loopback(house_run: Path, tmp_path: Path) -> None:
     site = tmp_path / "site"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "himemvln.cli.main", "view", str(house_run), "--out", str(site),
-         "--serve", "--port", "0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "himemvln.cli.main",
+            "view",
+            str(house_run),
+            "--out",
+            str(site),
+            "--serve",
+            "--port",
+            "0",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert proc.stdout is not None
         url = None
@@ -178,8 +208,10 @@ def _browser_or_skip() -> Path:
     if binary is None:
         if os.environ.get("CI"):
             pytest.fail("/usr/bin/chromium is missing in CI (.ci/run installs it)")
-        pytest.skip("headless Chromium (/usr/bin/chromium) is not installed: apt-get install "
-                    "chromium (.ci/run does)")  # fmt: skip
+        pytest.skip(
+            "headless Chromium (/usr/bin/chromium) is not installed: apt-get install "
+            "chromium (.ci/run does)"
+        )
     pytest.importorskip("websocket", reason="websocket-client (the dev extra) drives Chromium")
     return binary
 
@@ -199,15 +231,19 @@ def test_site_in_headless_chromium(house_run: Path, tmp_path: Path) -> None:
     with HeadlessChromium(binary) as browser:
         browser.open(url)
         assert browser.wait_for("document.querySelectorAll('#episode-list tbody tr').length") == 2
-        browser.evaluate("(() => { const f = document.getElementById('filter'); "
-                         f"f.value = {json.dumps(first['instruction'][:30])}; "
-                         "f.dispatchEvent(new Event('input')); })()")  # fmt: skip
+        browser.evaluate(
+            "(() => { const f = document.getElementById('filter'); "
+            f"f.value = {json.dumps(first['instruction'][:30])}; "
+            "f.dispatchEvent(new Event('input')); })()"
+        )
         assert browser.evaluate("document.querySelectorAll('#episode-list tbody tr').length") == 1
         browser.open(f"{url}#episode={first['id']}")
         title = browser.wait_for("document.getElementById('step-title')?.textContent")
         assert title.startswith("Step 0:")
-        assert browser.wait_for("document.querySelector('#map img').complete && "
-                                "document.querySelector('#map img').naturalWidth")  # fmt: skip
+        assert browser.wait_for(
+            "document.querySelector('#map img').complete && "
+            "document.querySelector('#map img').naturalWidth"
+        )
         shown = browser.evaluate(
             "(() => { const s = document.getElementById('step-slider'); s.value = 2; "
             "s.dispatchEvent(new Event('input')); return [document.getElementById('step-panel')"
@@ -249,13 +285,21 @@ def test_report_heads_protocols_shows_sdtw_and_how_each_episode_ended(house_run:
     report = (house_run / "report.md").read_text()
     assert "| protocol | TL (m) |" in report and "| SDTW (%) |" in report
     assert "| vlnce |" in report and "| run |" not in report.split("## Navigation amnesia")[0]
-    rows = {line.split("|")[1].strip(): line for line in report.splitlines()
-            if line.startswith("| ") and line.count("|") == 10}  # fmt: skip
+    rows = {
+        line.split("|")[1].strip(): line
+        for line in report.splitlines()
+        if line.startswith("| ") and line.count("|") == 10
+    }
     for line in _lines(house_run):
         row = rows[str(line["episode_id"])]
         ended = row.rstrip(" |").rsplit("|", 1)[1].strip()
-        assert ended == ("STOP at step limit" if line["steps"] >= 8 else "STOP"
-                         if line["stopped"] else "step limit")  # fmt: skip
+        assert ended == (
+            "STOP at step limit"
+            if line["steps"] >= 8
+            else "STOP"
+            if line["stopped"]
+            else "step limit"
+        )
         assert f"| {100 * line['metrics']['vlnce']['SDTW']:.2f} |" in row
 
 

@@ -101,6 +101,11 @@ def move_clearance(
         c, d = np.array(seg.start, dtype=float), np.array(seg.end, dtype=float)
         if _segments_cross(a, b, c, d):
             return 0.0
-        best = min(best, _point_segment(a, c, d), _point_segment(b, c, d),
-                   _point_segment(c, a, b), _point_segment(d, a, b))  # fmt: skip
+        best = min(
+            best,
+            _point_segment(a, c, d),
+            _point_segment(b, c, d),
+            _point_segment(c, a, b),
+            _point_segment(d, a, b),
+        )
     return best

@@ -18,9 +18,12 @@ RADIUS = 0.1
 
 
 def _predict(
-    scene: Scene, position: tuple[float, float], heading: float = 0.0,
-    came_from: float | None = None, **options: object,
-):  # fmt: skip
+    scene: Scene,
+    position: tuple[float, float],
+    heading: float = 0.0,
+    came_from: float | None = None,
+    **options: object,
+):
     pano = render_panorama(scene, position, heading, depth_size=128, rgb_size=16)
     pred = DepthWaypointPredictor(agent_radius=RADIUS, **options)
     return pred, pano, pred.predict(pano, came_from=came_from)
@@ -39,9 +42,11 @@ def test_free_range_profile_is_counter_clockwise() -> None:
     # Agent 0.5 m right of the centre of a 4 m room: the left wall (CCW 90) is 2.5 m away.
     scene = wall_ahead(2.0)
     scene = Scene(
-        scene.segments + tuple(box(-2.0, -2.0, -1.99, 2.0, 2.6, 20))
-        + tuple(box(1.99, -2.0, 2.0, 2.0, 2.6, 21)) + tuple(box(-2.0, 1.99, 2.0, 2.0, 2.6, 22)),
-    )  # fmt: skip
+        scene.segments
+        + tuple(box(-2.0, -2.0, -1.99, 2.0, 2.6, 20))
+        + tuple(box(1.99, -2.0, 2.0, 2.0, 2.6, 21))
+        + tuple(box(-2.0, 1.99, 2.0, 2.0, 2.6, 22)),
+    )
     pano = render_panorama(scene, (0.5, 0.0), 0.0, depth_size=128, rgb_size=16)
     free = free_range_profile(pano.depth, pano.hfov_deg, pano.max_depth, FreeSpaceConfig())
     per_deg = free.size / 360
@@ -100,8 +105,14 @@ def _open_room() -> Scene:
         range(10, 14),
         strict=True,
     ):
-        segs += box(min(a[0], b[0]), min(a[1], b[1]), max(a[0], b[0]) + 0.01,
-                    max(a[1], b[1]) + 0.01, 2.6, instance)  # fmt: skip
+        segs += box(
+            min(a[0], b[0]),
+            min(a[1], b[1]),
+            max(a[0], b[0]) + 0.01,
+            max(a[1], b[1]) + 0.01,
+            2.6,
+            instance,
+        )
     return Scene(tuple(segs))
 
 
@@ -191,9 +202,10 @@ def test_hidden_near_edge_of_a_low_table_is_assumed_closer() -> None:
     # meets its top at about 0.8 m, so the near edge is never seen.
     base = wall_ahead(5.0)
     scene = Scene(
-        base.segments + tuple(box(-0.5, -1.5, 0.5, -0.4, 0.45, 40)), base.labels,
+        base.segments + tuple(box(-0.5, -1.5, 0.5, -0.4, 0.45, 40)),
+        base.labels,
         tops=(box_top(-0.5, -1.5, 0.5, -0.4, 0.45, 40),),
-    )  # fmt: skip
+    )
     pano = render_panorama(scene, (0.0, 0.0), 0.0, depth_size=128, rgb_size=16)
     seen_only = FreeSpaceConfig(occluded_fraction=1.0)
     free_seen = free_range_profile(pano.depth, 90.0, 10.0, seen_only)

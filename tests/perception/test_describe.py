@@ -52,9 +52,21 @@ def hand_made_panorama() -> Panorama:
 
 @pytest.mark.parametrize(
     ("degrees", "view"),
-    [(0, 0), (3, 0), (357, 0), (14, 0), (16, 1), (27, 1), (33, 1), (44, 1), (46, 2), (180, 6),
-     (269, 9), (316, 11)],
-)  # fmt: skip
+    [
+        (0, 0),
+        (3, 0),
+        (357, 0),
+        (14, 0),
+        (16, 1),
+        (27, 1),
+        (33, 1),
+        (44, 1),
+        (46, 2),
+        (180, 6),
+        (269, 9),
+        (316, 11),
+    ],
+)
 def test_view_is_the_nearest_30_degree_view(degrees: float, view: int) -> None:
     pano = hand_made_panorama()
     [desc] = describe_candidates(pano, [Waypoint(math.radians(degrees), 1.0)])
@@ -64,10 +76,15 @@ def test_view_is_the_nearest_30_degree_view(degrees: float, view: int) -> None:
 
 def test_text_line() -> None:
     desc = CandidateDescription(
-        id=2, angle=math.radians(30), distance=2.25, direction="front-left", view=1,
-        image=np.zeros((4, 4, 3), np.uint8), room="kitchen",
+        id=2,
+        angle=math.radians(30),
+        distance=2.25,
+        direction="front-left",
+        view=1,
+        image=np.zeros((4, 4, 3), np.uint8),
+        room="kitchen",
         objects=(VisibleObject("fridge", 3.14, "ahead"), VisibleObject("counter", 2.4, "left")),
-    )  # fmt: skip
+    )
     assert (
         desc.text() == "[2] front-left 30°, 2.25 m: kitchen; fridge 3.1 m ahead, counter 2.4 m left"
     )
@@ -99,9 +116,11 @@ def test_sim_tagger_on_hand_made_panorama() -> None:
 def test_descriptions_end_to_end_render_prompt_lines() -> None:
     pano = hand_made_panorama()
     descs = describe_candidates(
-        pano, [Waypoint(math.radians(3), 2.25), Waypoint(math.radians(90), 1.0)],
-        SimSemanticsTagger(min_share=0.01), first_id=1,
-    )  # fmt: skip
+        pano,
+        [Waypoint(math.radians(3), 2.25), Waypoint(math.radians(90), 1.0)],
+        SimSemanticsTagger(min_share=0.01),
+        first_id=1,
+    )
     text = candidates_text(descs)
     lines = text.splitlines()
     assert lines[0].startswith("[1] front 3°, 2.25 m: kitchen; fridge 3.")
@@ -147,10 +166,15 @@ def test_vlm_tagger_asks_with_the_image_and_places_objects() -> None:
 
     def chat(messages: list[dict]) -> str:
         seen.append(messages)
-        answer = {"room": "Kitchen", "objects": [
-            {"name": "Fridge", "position": "left"}, {"name": "wall", "position": "ahead"},
-            {"name": "counter", "position": "right"}, {"name": "kettle"},
-        ]}  # fmt: skip
+        answer = {
+            "room": "Kitchen",
+            "objects": [
+                {"name": "Fridge", "position": "left"},
+                {"name": "wall", "position": "ahead"},
+                {"name": "counter", "position": "right"},
+                {"name": "kettle"},
+            ],
+        }
         return "Sure! " + json.dumps(answer)
 
     tagger = VLMTagger(chat)
@@ -201,8 +225,9 @@ def test_vlm_tagger_caches_each_view_of_the_same_panorama() -> None:
 
 def test_parse_vlm_objects_falls_back_to_a_list() -> None:
     assert parse_vlm_objects("chair, table\n- lamp") == (
-        None, [("chair", None), ("table", None), ("lamp", None)]
-    )  # fmt: skip
+        None,
+        [("chair", None), ("table", None), ("lamp", None)],
+    )
     room, items = parse_vlm_objects('{"objects": ["sofa", {"name": "tv", "position": "up"}]}')
     assert room is None and items == [("sofa", None), ("tv", None)]
 

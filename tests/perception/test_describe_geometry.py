@@ -41,6 +41,7 @@ def test_closed_floors_show_no_drop():
     for scene, pose in ((room_with_door(), ((0.0, 0.5), 1.0)), (corridor(), ((0.0, -3.0), 0.3))):
         pano = render_panorama(scene, *pose, depth_size=64)
         on = free_range_profile(pano.depth, pano.hfov_deg, pano.max_depth, FreeSpaceConfig())
-        off = free_range_profile(pano.depth, pano.hfov_deg, pano.max_depth,
-                                 FreeSpaceConfig(no_return_drops=False))  # fmt: skip
+        off = free_range_profile(
+            pano.depth, pano.hfov_deg, pano.max_depth, FreeSpaceConfig(no_return_drops=False)
+        )
         assert (on == off).all()

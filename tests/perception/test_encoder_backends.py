@@ -21,9 +21,11 @@ from himemvln.perception.encoders.runtime import BACKENDS, RUNTIMES, cached_expo
 INSTALLED = [b for b in RUNTIMES if importlib.util.find_spec(b) is not None]
 runtimes = pytest.mark.parametrize(
     "backend",
-    [pytest.param(b, marks=pytest.mark.skipif(b not in INSTALLED, reason=f"{b} not installed"))
-     for b in RUNTIMES],
-)  # fmt: skip
+    [
+        pytest.param(b, marks=pytest.mark.skipif(b not in INSTALLED, reason=f"{b} not installed"))
+        for b in RUNTIMES
+    ],
+)
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +37,12 @@ def house_views() -> np.ndarray:
     scene = HouseScene(generate_house(8), HouseEnvConfig())
     rng = random.Random(8)
     try:
-        return np.stack([scene.renderer.render(scene.grid.sample_point(rng), rng.uniform(0, 6.28)).rgb
-                         for _ in range(3)])  # fmt: skip
+        return np.stack(
+            [
+                scene.renderer.render(scene.grid.sample_point(rng), rng.uniform(0, 6.28)).rgb
+                for _ in range(3)
+            ]
+        )
     finally:
         scene.close()
 
@@ -71,8 +77,9 @@ def test_runtime_embeddings_agree_with_torch_per_view(backend, house_views, torc
 def test_batches_and_resizing_match_one_call(backend, house_views, torch_encoder):
     whole = EfficientNetLiteEncoder(backend=backend, threads=1)
     chunked = EfficientNetLiteEncoder(backend=backend, threads=1, batch=5)  # 5 + 5 + 2 views
-    np.testing.assert_allclose(chunked.features(house_views[0]), whole.features(house_views[0]),
-                               rtol=1e-4, atol=1e-4)  # fmt: skip
+    np.testing.assert_allclose(
+        chunked.features(house_views[0]), whole.features(house_views[0]), rtol=1e-4, atol=1e-4
+    )
     small = house_views[1][:, ::2, ::2]  # 112 px views are resized as the torch backend does
     assert _cosines(whole.encode(small), torch_encoder.encode(small)).min() >= 0.999
 

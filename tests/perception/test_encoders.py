@@ -16,10 +16,16 @@ from himemvln.perception.synthetic import demo_scene, render_panorama
 
 @pytest.fixture(
     scope="module",
-    params=[pytest.param(b, marks=pytest.mark.skipif(
-        b != "torch" and importlib.util.find_spec(b) is None, reason=f"{b} not installed"))
-        for b in ("torch", "onnxruntime", "openvino")],
-)  # fmt: skip
+    params=[
+        pytest.param(
+            b,
+            marks=pytest.mark.skipif(
+                b != "torch" and importlib.util.find_spec(b) is None, reason=f"{b} not installed"
+            ),
+        )
+        for b in ("torch", "onnxruntime", "openvino")
+    ],
+)
 def encoder(request):
     """The contract below runs on every encoder backend."""
     from himemvln.perception.encoders.efficientnet import EfficientNetLiteEncoder

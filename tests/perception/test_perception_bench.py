@@ -25,7 +25,7 @@ class FakeScene:
         self.renderer = SimpleNamespace(
             render=lambda here, heading: render_panorama(
                 scene, here, heading, depth_size=64, rgb_size=8
-            )  # fmt: skip
+            )
         )
 
         def segment_free(a, b) -> bool:

@@ -23,13 +23,17 @@ from himemvln.perception.waypoints.freespace import (
 
 LABELS = {
     0: ObjectLabel("nothing"),
-    1: ObjectLabel("floor", "kitchen"), 2: ObjectLabel("floor", "hallway"),
-    3: ObjectLabel("wall", "kitchen"), 4: ObjectLabel("wall", "hallway"),
+    1: ObjectLabel("floor", "kitchen"),
+    2: ObjectLabel("floor", "hallway"),
+    3: ObjectLabel("wall", "kitchen"),
+    4: ObjectLabel("wall", "hallway"),
     5: ObjectLabel("ceiling", "kitchen"),
-    **{i: ObjectLabel(f"thing{i % 7}", ("kitchen", "hallway", None)[i % 3], i)
-       for i in range(6, 30)},
+    **{
+        i: ObjectLabel(f"thing{i % 7}", ("kitchen", "hallway", None)[i % 3], i)
+        for i in range(6, 30)
+    },
     34: ObjectLabel("pole", None, 34),
-}  # fmt: skip
+}
 
 
 def _panorama(rng: np.random.Generator, sem_size: int, depth_size: int) -> Panorama:
@@ -55,8 +59,9 @@ def _ref_tag(
     sem = pano.semantic[view]
     ids, counts = np.unique(sem, return_counts=True)
     objects = []
-    for inst, count in sorted(zip(ids.tolist(), counts.tolist(), strict=True),
-                              key=lambda ic: -ic[1]):  # fmt: skip
+    for inst, count in sorted(
+        zip(ids.tolist(), counts.tolist(), strict=True), key=lambda ic: -ic[1]
+    ):
         label = pano.labels.get(int(inst))
         share = count / float(sem.size)
         if label is None or share < t.min_share or label.category.lower() in t.skip:
@@ -119,8 +124,12 @@ def test_room_ties_go_to_the_room_seen_first() -> None:
     sem = np.full((12, 8, 9), 3, np.int32)
     sem[:, 0, 3:6] = 2
     sem[:, 1, 3:6] = 1
-    pano = Panorama(rgb=np.zeros((12, 4, 4, 3), np.uint8), depth=np.ones((12, 8, 9), np.float32),
-                    semantic=sem, labels=LABELS)  # fmt: skip
+    pano = Panorama(
+        rgb=np.zeros((12, 4, 4, 3), np.uint8),
+        depth=np.ones((12, 8, 9), np.float32),
+        semantic=sem,
+        labels=LABELS,
+    )
     assert SimSemanticsTagger().tag(pano, 0).room == "hallway" == _ref_room(pano, 0, None)
     sem[:, 0, 3:6], sem[:, 1, 3:6] = 1, 2
     pano = Panorama(rgb=pano.rgb, depth=pano.depth, semantic=sem, labels=LABELS)
@@ -172,10 +181,13 @@ def _ref_free(depth: np.ndarray, hfov: float, max_depth: float, c: FreeSpaceConf
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = z[:, j, :] / z[:, i, :]
     hidden = np.where(
-        obstacle[:, i] & obstacle[:, j] & (np.abs(h[:, i] - h[:, j]) < c.flat_tolerance)
+        obstacle[:, i]
+        & obstacle[:, j]
+        & (np.abs(h[:, i] - h[:, j]) < c.flat_tolerance)
         & (ratio > 0.5 * (1.0 + v_over_f[i] / v_over_f[j])),
-        rng[:, i] * c.occluded_fraction, np.inf,
-    )  # fmt: skip
+        rng[:, i] * c.occluded_fraction,
+        np.inf,
+    )
     obstacle_min = np.minimum(obstacle_min, hidden).ravel()
     floor_max = np.where(seen_free, rng, -np.inf).max(axis=1).ravel()
     obs = np.full(c.fine_bins, np.inf)
@@ -214,7 +226,8 @@ def test_free_space_and_reach_match_the_float64_reference(size: int) -> None:
         free = free_range_profile(depth, 90.0, 10.0, config)
         assert np.array_equal(free, _ref_free(depth, 90.0, 10.0, config))
         query = np.arange(120) * (2 * math.pi / 120)
-        assert np.array_equal(corridor_reach(free, query, 0.18, 0.01),
-                              _ref_reach(free, query, 0.18, 0.01))  # fmt: skip
+        assert np.array_equal(
+            corridor_reach(free, query, 0.18, 0.01), _ref_reach(free, query, 0.18, 0.01)
+        )
         odd = rng.uniform(0, 2 * math.pi, 7).astype(np.float32)
         assert np.array_equal(corridor_reach(free, odd, 0.1), _ref_reach(free, odd, 0.1, 0.0))
