@@ -32,7 +32,9 @@ def view_strip(rgb: np.ndarray, size: int) -> np.ndarray:
     """The views ``rgb`` [V, H, W, 3] as one uint8 image [size, V * size, 3]."""
     from PIL import Image
 
-    tiles = [np.asarray(Image.fromarray(v).resize((size, size), Image.Resampling.BILINEAR)) for v in rgb]
+    tiles = [
+        np.asarray(Image.fromarray(v).resize((size, size), Image.Resampling.BILINEAR)) for v in rgb
+    ]
     return np.concatenate(tiles, axis=1)
 
 
