@@ -60,6 +60,17 @@ def open_sided_room(backdrop: bool = True) -> list[trimesh.Trimesh]:
     return parts
 
 
+def platform_room(drop: float = 0.3) -> list[trimesh.Trimesh]:
+    """A walled 8 x 6 m room (x in [0, 8], z in [0, 6]) whose half x < 4 is a platform
+    ``drop`` above the other half, with no steps: from the platform the lower floor is seen
+    (depth returns) but is not the start's level, a step down the agent cannot take."""
+    parts = [box((0, -0.1, 0), (4, 0, 6)), box((4, -drop - 0.1, 0), (8, -drop, 6))]
+    t, top = 0.1, 2.6
+    parts += [box((-t, -drop, -t), (8 + t, top, 0)), box((-t, -drop, 6), (8 + t, top, 6 + t)),
+              box((-t, -drop, 0), (0, top, 6)), box((8, -drop, 0), (8 + t, top, 6))]  # fmt: skip
+    return parts
+
+
 def two_storey_house(
     rise: float = 0.17, steps: int = 18, run: float = 0.28
 ) -> list[trimesh.Trimesh]:

@@ -8,12 +8,28 @@ import math
 
 import numpy as np
 import pytest
-from mesh_scenes import open_sided_room, stairs_scene, two_storey_house, uv_room, write_glb
+from mesh_scenes import (
+    open_sided_room,
+    platform_room,
+    stairs_scene,
+    two_storey_house,
+    uv_room,
+    write_glb,
+)
 from PIL import Image
 
 from himemvln.bench.render_mesh import measure
 from himemvln.cli.main import main
-from himemvln.core import Episode, Goal, Instruction, MoveTo, Waypoint, quaternion_from_heading
+from himemvln.core import (
+    Episode,
+    Goal,
+    GroundTruthPath,
+    Instruction,
+    MoveTo,
+    Waypoint,
+    quaternion_from_heading,
+)
+from himemvln.datasets.r2r import save_episodes, save_ground_truth
 from himemvln.envs.base import NavigabilityQuery
 from himemvln.envs.mesh import MeshEnv, MeshEnvConfig, floor_layers, load_surface_mesh
 from himemvln.envs.mesh.axis import choose_up_axis
@@ -307,6 +323,63 @@ def test_with_navigable_only_the_agent_keeps_candidates_on_the_floor(tmp_path):
         )  # fmt: skip
     env.close()
     assert off_floor[False] > 0 and off_floor[True] == 0
+
+
+def _platform_split(tmp_path):
+    """platform_room as an R2R-CE split: starts and goals on the platform (x < 4), each start
+    facing the lower half (+x)."""
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    write_glb(platform_room(), scenes / "platform.glb")
+    episodes, gt = [], {}
+    for i, (start, goal) in enumerate([((2.0, 0.0, 3.0), (3.2, 0.0, 5.0)),
+                                       ((1.0, 0.0, 1.5), (3.3, 0.0, 1.0)),
+                                       ((3.0, 0.0, 4.5), (0.8, 0.0, 0.8))], 1):  # fmt: skip
+        eid = str(i)
+        episodes.append(Episode(eid, i, "platform", start, quaternion_from_heading(-math.pi / 2),
+                                (Goal(goal, 3.0),), Instruction("Walk to the edge of the "
+                                "platform and stop there."), math.dist(start, goal),
+                                reference_path=(start, goal)))  # fmt: skip
+        gt[eid] = GroundTruthPath(eid, (start, goal), (1, 0), 1)
+    save_episodes(tmp_path / "ep.json.gz", episodes)
+    save_ground_truth(tmp_path / "ep_gt.json.gz", gt)
+    return {e.episode_id: e for e in episodes}, scenes
+
+
+def test_eval_env_mesh_with_navigable_candidates_keeps_them_on_the_start_level(tmp_path):
+    """End to end (himemvln eval --env mesh): from a platform 0.3 m above the rest of the room,
+    with no steps, the depth predictor offers candidates on the lower floor (it is seen, so no
+    drop); agent.navigable_candidates=true, through the config and the runner, drops them."""
+    episodes, scenes = _platform_split(tmp_path)
+    env = MeshEnv(scenes, MeshEnvConfig(rgb_size=16, depth_size=16, semantic=False))
+    off_floor = {}
+    for on in (False, True):
+        out = tmp_path / f"run-{on}"
+        argv = ["eval", "--env", "mesh", "--episodes", str(tmp_path / "ep.json.gz"),
+                "--gt", str(tmp_path / "ep_gt.json.gz"), "--scenes-dir", str(scenes),
+                "--out", str(out), "--quiet", "--no-plots", "--no-localer",
+                "--set", "env.rgb_size=32", "--set", "env.depth_size=32",
+                "--set", "env.max_decision_steps=5",
+                "--set", f"agent.navigable_candidates={str(on).lower()}"]  # fmt: skip
+        assert main(argv) == 0
+        lines = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+        assert len(lines) == 3 and all(line["error"] is None for line in lines)
+        off_floor[on] = 0
+        for line in lines:
+            env.reset(episodes[line["episode_id"]])  # the floor test of the episode's level
+            for step in line["log"]["steps"]:
+                pose = step["pose"]
+                for c in step["candidates"]:
+                    point = _landing_xyz(pose["position"], pose["heading"] + c["angle"],
+                                         c["distance"])  # fmt: skip
+                    off_floor[on] += not env.is_navigable(point)
+    env.close()
+    assert off_floor[False] > 0 and off_floor[True] == 0
+
+
+def _landing_xyz(position, heading, distance):
+    x, y, z = position
+    return (x - math.sin(heading) * distance, y, z - math.cos(heading) * distance)
 
 
 def _landing(pose, angle, distance):
