@@ -371,7 +371,7 @@ def _print(f: dict[str, Any]) -> None:
              f"({f['rgb_size']}/{f['depth_size']} px)")  # fmt: skip
     if f["server_src"]:
         title += f", server from {f['server_src']}"
-    table = Table(title=title)
+    table = Table(title=title, caption="times in ms, p50 / p95")
     for col in ("figure", "value", "target", "ok"):
         table.add_column(col, justify="left" if col == "figure" else "right")
 
@@ -384,19 +384,19 @@ def _print(f: dict[str, Any]) -> None:
     goal = f"p95 <= {SERVER_TARGET_MS:g}"
     w, s = f["server_work_ms"], f["server_ms"]
     main = f["target_figure"] == "server_work_ms"
-    row("server's own work p50 / p95 ms (Server-Timing)", pair(w), goal if main else "",
+    row("server's own work (Server-Timing)", pair(w), goal if main else "",
         w["p95"] <= SERVER_TARGET_MS if main else None)  # fmt: skip
-    row("  in-reply timings.server_ms p50 / p95", pair(s), "" if main else goal,
+    row("  in the reply (timings.server_ms)", pair(s), "" if main else goal,
         None if main else s["p95"] <= SERVER_TARGET_MS)  # fmt: skip
-    row("  of which decode p50 / p95 ms", pair(f["decode_ms"]))
-    row("  its CPU time p50 / p95 ms", pair(f["server_cpu_ms"]))
-    row("client round trip less queue and agent p50 / p95", pair(f["client_overhead_ms"]))
-    row("receiving the body (read) p50 / p95 ms", pair(f["read_ms"]))
-    row("agent p50 / p95 ms", pair(f["agent_ms"], 0))
-    row("queue for a decision slot p50 / p95 ms", pair(f["queue_ms"], 0))
-    row("served alone: server's own work p50 / p95", pair(f["solo_server_work_ms"]))
-    row("served alone: in-reply server_ms p50 / p95", pair(f["solo_server_ms"]))
-    row("served alone: agent p50 / p95 ms", pair(f["solo_agent_ms"], 0))
+    row("  of which decode", pair(f["decode_ms"]))
+    row("  CPU time, to the reply", pair(f["server_cpu_ms"]))
+    row("round trip - queue - agent (client)", pair(f["client_overhead_ms"]))
+    row("receiving the body (read)", pair(f["read_ms"]))
+    row("agent", pair(f["agent_ms"], 0))
+    row("queue for a decision slot", pair(f["queue_ms"], 0))
+    row("alone: server's own work", pair(f["solo_server_work_ms"]))
+    row("alone: in the reply", pair(f["solo_server_ms"]))
+    row("alone: agent", pair(f["solo_agent_ms"], 0))
     row("errors", str(f["errors"]), "0", f["errors"] == 0)
     row("replies identical to solo", f"{f['identical_to_solo']}/{f['episodes']}",
         f"{f['episodes']}/{f['episodes']}", f["identical_to_solo"] == f["episodes"])  # fmt: skip
@@ -405,6 +405,9 @@ def _print(f: dict[str, Any]) -> None:
         f["peak_rss_mb"] <= RSS_TARGET_MB)  # fmt: skip
     console = Console()
     console.print(table)
+    console.print("server's own work: from the end of the body read to the reply handed to the "
+                  "connection, less the queue and the agent (log write included); the reply's "
+                  "timings.server_ms stops at the reply built")  # fmt: skip
     k = f["attack"]
     attack = Table(title="under attack (default timeouts)")
     for col in ("figure", "value", "target", "ok"):
@@ -414,18 +417,22 @@ def _print(f: dict[str, Any]) -> None:
         attack.add_row(name, str(value), target, "yes" if ok else "NO")
 
     many = f"wrong_token_401_ms_{ATTACKERS}_at_once"
+
+    def answered(ms: float, statuses: list[int]) -> str:
+        same = len(set(statuses)) == 1
+        return f"{ms} ({len(statuses)} x {statuses[0]})" if same else f"{ms} {statuses}"
+
     all_401 = set(k["statuses"]) == set(k["statuses_at_once"]) == {401}
-    check("32 MiB body, wrong token: 401 after ms", f"{k['wrong_token_401_ms']} "
-          f"({k['statuses']})", f"<= {REFUSAL_TARGET_MS:g}, 401",
-          all_401 and k["wrong_token_401_ms"] <= REFUSAL_TARGET_MS)  # fmt: skip
-    check(f"  {ATTACKERS} at once: slowest 401 ms", f"{k[many]} ({k['statuses_at_once']})",
-          f"<= {REFUSAL_TARGET_MS:g}", k[many] <= REFUSAL_TARGET_MS)  # fmt: skip
+    check("32 MiB, wrong token: 401 ms", answered(k["wrong_token_401_ms"], k["statuses"]),
+          f"<= {REFUSAL_TARGET_MS:g}", all_401 and k["wrong_token_401_ms"] <= REFUSAL_TARGET_MS)  # fmt: skip
+    check(f"  {ATTACKERS} at once: slowest ms", answered(k[many], k["statuses_at_once"]),
+          f"<= {REFUSAL_TARGET_MS:g}", all_401 and k[many] <= REFUSAL_TARGET_MS)  # fmt: skip
     check("  server RSS growth MiB", k["rss_growth_mb"], f"<= {RSS_GROWTH_MB:g}",
           k["rss_growth_mb"] <= RSS_GROWTH_MB)  # fmt: skip
-    check("  slowest /health meanwhile ms", k["health_ms_max"], f"<= {REFUSAL_TARGET_MS:g}",
+    check("  slowest /health ms", k["health_ms_max"], f"<= {REFUSAL_TARGET_MS:g}",
           k["health_ms_max"] <= REFUSAL_TARGET_MS)  # fmt: skip
-    for name, key in (("idle connection closed after s", "idle_closed_after_s"),
-                      ("half request line closed after s", "half_line_closed_after_s")):  # fmt: skip
+    for name, key in (("idle connection closed s", "idle_closed_after_s"),
+                      ("half request line closed s", "half_line_closed_after_s")):  # fmt: skip
         closed = k[key]
         check(name, closed, f"<= {CLOSE_TARGET_S:g}",
               closed is not None and closed <= CLOSE_TARGET_S)  # fmt: skip
