@@ -216,8 +216,9 @@ class NavigatorSettings(_Section):
 class AgentSettings(_Section):
     stop_protocol: Literal["navigator", "fixed"] = "navigator"
     fixed_steps: int = Field(6, ge=1, le=50)  # Open-Nav's fixed-length protocol
-    # drop candidates whose landing point the env's is_navigable rejects (house, mesh); off:
-    # a robot has no such test, and on house scenes it changes candidates (docs/mesh.md)
+    # drop candidates whose landing point the env's is_navigable rejects (house, mesh,
+    # habitat); off: a robot has no such test, and on house scenes it changes candidates
+    # (docs/mesh.md)
     navigable_candidates: bool = False
 
 
