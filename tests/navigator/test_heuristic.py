@@ -40,13 +40,18 @@ def test_turn_beats_a_side_remark():
 
 
 def test_landmark_synonyms_need_minilm(minilm):
-    cands = three_ways(front=(("bed", 2.0),), left=(("sofa", 2.0),), right=(("table", 2.0),))
-    nav = nav_for("Walk to the couch and wait there.", minilm)
+    # cupboard / cabinet is in no object table: MiniLM (0.74) finds it
+    cands = three_ways(front=(("bed", 2.0),), left=(("cabinet", 2.0),), right=(("table", 2.0),))
+    nav = nav_for("Walk to the cupboard and wait there.", minilm)
     d = nav.decide(step_context(candidates=cands))
     assert d.choice == 1, d.reasoning.thought
-    # Without synonyms the couch is nowhere: the forward prior wins.
-    lexical = nav_for("Walk to the couch and wait there.", LexicalSimilarity())
+    # Without synonyms the cupboard is nowhere: the forward prior wins.
+    lexical = nav_for("Walk to the cupboard and wait there.", LexicalSimilarity())
     assert lexical.decide(step_context(candidates=cands)).choice == 0
+    # the object table's names (couch = sofa) need no model
+    sofa = three_ways(front=(("bed", 2.0),), left=(("sofa", 2.0),), right=(("table", 2.0),))
+    couch = nav_for("Walk to the couch and wait there.", LexicalSimilarity())
+    assert couch.decide(step_context(candidates=sofa)).choice == 1
 
 
 def test_stops_near_the_target_only(minilm):
@@ -188,3 +193,48 @@ def test_stops_after_moving_up_to_a_target_it_then_cannot_see(minilm):
     nav._sub = len(nav.parsed.subs) - 1
     nav.decide(step_context(0, three_ways(front=(("plant", 6.0),), distance=2.5)))
     assert not nav.decide(step_context(1, three_ways())).is_stop
+
+
+def test_object_synonyms_are_the_same_object(minilm):
+    # MiniLM alone puts cooker / stove at 0.66, under reach_similarity: the object table says
+    # they are one kind, so the navigator stops by the stove it sees
+    assert minilm.matrix(["cooker"], ["stove"])[0, 0] < HeuristicConfig().reach_similarity
+    nav = nav_for("Walk into the kitchen and stop by the cooker.", minilm)
+    nav._sub = len(nav.parsed.subs) - 1
+    d = nav.decide(step_context(0, three_ways(), visible_objects=(("stove", 1.0),)))
+    assert d.is_stop, d.reasoning.thought
+    far = nav_for("Walk into the kitchen and stop by the cooker.", minilm)
+    far._sub = len(far.parsed.subs) - 1
+    assert not far.decide(step_context(0, three_ways(), visible_objects=(("stove", 4.0),))).is_stop
+
+
+def test_a_candidate_that_looks_visited_is_penalised_by_its_own_priority():
+    # w_revisit reads the Localer's priority as it is (0.9 and 0.95 are both new places), not
+    # rescaled over the step's candidates
+    cfg = HeuristicConfig(w_priority=0.0, w_novelty=0.0, w_revisit=0.5)
+    nav = HeuristicNavigator(LexicalSimilarity(), cfg)
+    nav.reset(EpisodeContext("t", "Walk into the next room.", None))
+    visited = (candidate(0, 10, priority=0.1), candidate(1, 350, priority=0.9))
+    d = nav.decide(step_context(candidates=visited))
+    assert d.choice == 1 and "revisit" in d.reasoning.thought
+    both_new = (candidate(0, 10, priority=0.9), candidate(1, 350, priority=0.95))
+    scores = [nav._score(step_context(candidates=both_new), c)[0] for c in both_new]
+    assert abs(scores[0] - scores[1]) < 0.05
+
+
+def test_a_room_landmark_is_the_room_a_candidate_leads_into(minilm):
+    # a bedroom's armchair and rug look like a living room to MiniLM; the room label decides
+    nav = nav_for("Go into the living room.", minilm)
+    cands = (
+        candidate(0, 120, (("armchair", 2.9), ("rug", 2.8)), "bedroom", distance=3.0),
+        candidate(1, 260, (("cabinet", 2.1),), "living room", distance=1.0),
+    )
+    d = nav.decide(step_context(candidates=cands))
+    assert d.choice == 1, d.reasoning.thought
+
+
+def test_being_in_the_room_a_step_names_reaches_it(minilm):
+    # "go until you reach the corridor" in a hallway: done, on to the turn
+    nav = nav_for("Go until you reach the corridor. Turn slightly left. Stop by the plant.", minilm)
+    d = nav.decide(step_context(0, three_ways(), current_room="hallway"))
+    assert d.reasoning.current_subgoal == 1, d.reasoning.thought

@@ -5,10 +5,13 @@ The paper's "without MLLM" ablation made a real baseline. It reads the instructi
 it stops at (the Globaler's rule schema reads the same), then at every step:
 
 1. advances over the sub-instructions already done — a turn once a move in its direction was
-   made, a landmark once it is close, anything after a small step budget;
+   made, a landmark once it is close (a room once the agent is in it), anything after a small
+   step budget;
 2. stops when it is on the last sub-instruction and the final target is among the objects
    within ``stop_distance`` (or is the room it is in, for "stop in the bathroom");
-3. otherwise scores every candidate by landmark match (MiniLM similarity, so couch ~ sofa),
+3. otherwise scores every candidate by landmark match (MiniLM similarity, so couch ~ sofa, and
+   the object and room tables, so cooker = stove; a room landmark by the room the candidate
+   leads into where perception names it),
    the current direction cue, the next landmark, the Localer's priority and novelty, the
    Globaler's schema consistency and a penalty for leading back, and takes the best (ties to
    the smaller id). Everything is deterministic.
@@ -27,6 +30,7 @@ from himemvln.core import angle_difference
 from himemvln.errors import ConfigError
 from himemvln.language import ParsedInstruction, SubInstruction, landmarks_of, parse_instruction
 from himemvln.language.lexicon import ADJECTIVES
+from himemvln.language.objects import object_kind
 from himemvln.language.rooms import room_kind
 from himemvln.navigator.base import (
     CandidateInfo,
@@ -42,7 +46,6 @@ from himemvln.navigator.text_similarity import TextSimilarity, make_similarity
 
 # Relations under which being in the room named by the landmark means having reached it.
 ROOM_RELATIONS = frozenset({"in", "into", "inside"})
-REACH_BY_ROOM = ROOM_RELATIONS | {"to", "towards", "toward"}
 LEAVE_VERBS = frozenset({"leave", "exit"})
 MAX_MOVE = 3.0  # m: the longest candidate move (the CWP grid's last distance)
 
@@ -50,9 +53,9 @@ MAX_MOVE = 3.0  # m: the longest candidate move (the CWP grid's last distance)
 @dataclass(frozen=True)
 class HeuristicConfig:
     """Thresholds and weights. Similarities are MiniLM cosines: synonyms (couch/sofa) score
-    ~0.86, related objects (bed/couch) ~0.5, unrelated ones ~0.3. Only w_distance and the two
-    stop rules have a house-train measurement; the others were not re-checked on house-train
-    (issue #21 left them as they were)."""
+    ~0.86, related objects (bed/couch) ~0.5, unrelated ones ~0.3. w_distance, the two stop
+    rules and the memory weights (w_priority, w_novelty, w_consistency, w_revisit: kept, see
+    w_revisit) have house-train measurements; the others were not re-checked on house-train."""
 
     match_low: float = 0.5  # a landmark starts to count at this similarity ...
     match_high: float = 0.8  # ... and counts fully here
@@ -71,6 +74,9 @@ class HeuristicConfig:
     w_novelty: float = 0.2
     w_consistency: float = 0.3
     w_back: float = 0.6
+    # x how visited a candidate looks (1 - its Localer priority, not rescaled per step); 0: on
+    # 50 spread house-train episodes it for priority/novelty/consistency lost SR (first 19: -5.9)
+    w_revisit: float = 0.0
     w_distance: float = 0.3  # x the share of a 3 m move: house-train SR 35 -> 40 %, SPL 20 -> 23 %
     # Stop near the target only in the instruction's last room, when the env names rooms, and
     # stop after a move towards a visible final target that ends within stop_distance of it.
@@ -250,7 +256,7 @@ class HeuristicNavigator:
             sub.landmarks,
             step,
             cfg.advance_distance,
-            use_room=sub.relation in REACH_BY_ROOM or sub.verb == "enter",
+            use_room=True,  # in the room it names: reached, whatever the verb ("until you reach")
         ):
             return "landmark reached"
         return "budget spent" if self._steps_on_sub >= cfg.sub_step_budget else None
@@ -285,10 +291,7 @@ class HeuristicNavigator:
         """A landmark is among the objects within ``within`` m (or is the current room)."""
         near = [label for label, dist in step.visible_objects if dist <= within]
         queries = [v for lm in landmarks for v in landmark_variants(lm)]
-        if (
-            near
-            and float(self.similarity.matrix(queries, near).max()) >= self.config.reach_similarity
-        ):
+        if near and float(self._match(queries, near).max()) >= self.config.reach_similarity:
             return True
         return use_room and self._in_room(landmarks, step)
 
@@ -327,15 +330,36 @@ class HeuristicNavigator:
         if not near:
             return None
         queries = [v for lm in self._final_targets for v in landmark_variants(lm)]
-        sims = self.similarity.matrix(queries, near)
+        sims = self._match(queries, near)
         k = int(np.argmax(np.max(sims, axis=0)))
         return near[k] if float(np.max(sims)) >= self.config.reach_similarity else None
+
+    def _match(self, queries: list[str], keys: list[str]) -> np.ndarray:
+        """MiniLM similarities, 1 where both name the same object kind (cooker = stove)."""
+        sims = np.array(self.similarity.matrix(queries, keys), dtype=float)
+        q_kinds = [object_kind(q) for q in queries]
+        k_kinds = [object_kind(k) for k in keys]
+        for i, qk in enumerate(q_kinds):
+            for j, kk in enumerate(k_kinds):
+                if qk is not None and qk == kk:
+                    sims[i, j] = 1.0
+        return sims
 
     # ------------------------------------------------------------------ scoring
 
     def _landmark_score(
         self, landmarks: tuple[str, ...], c: CandidateInfo, vertical: str | None
     ) -> float:
+        """How well ``c`` shows a landmark, in [0, 1]. A room landmark is judged by the room the
+        candidate leads into where perception names it (a bedroom's armchair and rug are no
+        living room); objects by MiniLM and the object table."""
+        cfg = self.config
+        kinds = {room_kind(lm) for lm in landmarks} - {None}
+        here = room_kind(c.room) if c.room else None
+        room_score = 0.0
+        if kinds and here is not None:
+            room_score = 1.0 if here in kinds else 0.0
+            landmarks = tuple(lm for lm in landmarks if room_kind(lm) is None)
         queries = [v for lm in landmarks for v in landmark_variants(lm)]
         if vertical is not None:
             queries.append("stairs")
@@ -343,10 +367,10 @@ class HeuristicNavigator:
         if not keys and c.text:
             keys = [c.text]
         if not queries or not keys:
-            return 0.0
-        sim = float(np.max(self.similarity.matrix(queries, keys)))
-        cfg = self.config
-        return float(np.clip((sim - cfg.match_low) / (cfg.match_high - cfg.match_low), 0.0, 1.0))
+            return room_score
+        sim = float(np.max(self._match(queries, keys)))
+        score = float(np.clip((sim - cfg.match_low) / (cfg.match_high - cfg.match_low), 0.0, 1.0))
+        return max(room_score, score)
 
     def _direction_score(self, sub: SubInstruction | None, c: CandidateInfo) -> tuple[str, float]:
         cfg = self.config
@@ -371,7 +395,10 @@ class HeuristicNavigator:
         parts[key] = value
         if nxt is not None:
             parts["next"] = cfg.w_next * self._landmark_score(nxt.landmarks, c, nxt.vertical)
-        parts["priority"] = cfg.w_priority * _normalised_priority(step, c)
+        if cfg.w_priority:
+            parts["priority"] = cfg.w_priority * _normalised_priority(step, c)
+        if cfg.w_revisit and c.priority is not None and math.isfinite(c.priority):
+            parts["revisit"] = -cfg.w_revisit * (1.0 - min(1.0, max(0.0, c.priority)))
         if c.novelty is not None and math.isfinite(c.novelty):
             parts["novelty"] = cfg.w_novelty * min(1.0, max(0.0, c.novelty))
         if step.consistency and c.id in step.consistency:
