@@ -5,8 +5,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from himemvln.core.types import ObjectLabel
 from himemvln.perception.describe import candidates_text, describe_candidates
 from himemvln.perception.describe.geometry import has_labels
+from himemvln.perception.describe.taggers import SimSemanticsTagger
 from himemvln.perception.synthetic import render_panorama
 from himemvln.perception.waypoints import DepthWaypointPredictor
 from himemvln.perception.waypoints.freespace import FreeSpaceConfig, free_range_profile
@@ -26,6 +28,18 @@ def test_a_doorway_is_described_without_labels():
     assert abs(through.angle) < math.radians(10) or abs(through.angle) > math.radians(350)
     facts = " ".join(through.geometry)
     assert "doorway-like opening 1.0 m wide 2.0 m ahead" in facts and "open floor" in facts
+
+
+def test_an_unannotated_scan_is_described_by_geometry_through_the_sim_tagger():
+    """A scan without annotation files: every pixel is id 0, labelled "nothing" (MeshEnv)."""
+    pano = _door_panorama()
+    pano = dataclasses.replace(pano, labels={0: ObjectLabel("nothing")}, semantic=pano.semantic * 0)
+    through = describe_candidates(
+        pano, DepthWaypointPredictor().predict(pano), SimSemanticsTagger()
+    )[0]
+    assert through.objects == () and through.room is None
+    assert "doorway-like opening" in through.text()
+    assert "nothing" not in through.text()
 
 
 def test_a_labelled_panorama_keeps_its_descriptions():

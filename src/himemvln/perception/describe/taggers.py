@@ -175,7 +175,8 @@ class SimSemanticsTagger:
             if share < self.min_share:
                 break  # every later id is as small
             label = panorama.labels.get(ids[k])
-            if label is None or label.category.lower() in self.skip:
+            # "nothing" labels a miss or an unannotated surface (an unlabelled scan): no object
+            if label is None or label.category.lower() in self.skip | {"nothing"}:
                 continue
             picked.append((ids[k], label.category, share, rows.start + k))
             if len(picked) >= self.max_objects:
