@@ -37,6 +37,7 @@ STRUCTURAL_CATEGORIES = frozenset(
     {"wall", "floor", "ceiling", "doorway", "door frame", "doorframe", "door_frame", "void",
      "misc", "unknown", "objects", "beam", "column", "railing"}
 )  # fmt: skip
+NO_LABEL = "nothing"  # the envs' label of id 0, never an object
 ROOM_WORDS = frozenset(
     {"kitchen", "living room", "bedroom", "bathroom", "dining room", "office", "hallway",
      "corridor", "laundry room", "closet", "garage", "study", "toilet", "lobby", "foyer",
@@ -100,7 +101,8 @@ class SimSemanticsTagger:
     ) -> None:
         self.min_share = min_share
         self.max_objects = max_objects
-        self.skip = frozenset(s.lower() for s in skip)
+        # "nothing" labels a miss or a surface no annotation covers (an unlabelled scan)
+        self.skip = frozenset(s.lower() for s in skip) | {NO_LABEL}
         self.describer = describer or SpatialDescriber()
         self._cache: _PanoramaCache | None = None
 
@@ -175,8 +177,7 @@ class SimSemanticsTagger:
             if share < self.min_share:
                 break  # every later id is as small
             label = panorama.labels.get(ids[k])
-            # "nothing" labels a miss or an unannotated surface (an unlabelled scan): no object
-            if label is None or label.category.lower() in self.skip | {"nothing"}:
+            if label is None or label.category.lower() in self.skip:
                 continue
             picked.append((ids[k], label.category, share, rows.start + k))
             if len(picked) >= self.max_objects:
