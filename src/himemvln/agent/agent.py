@@ -37,6 +37,7 @@ from himemvln.core import (
     Waypoint,
 )
 from himemvln.memory import CandidateMemory, Globaler, Localer
+from himemvln.memory.depth_signature import depth_thumbnail
 from himemvln.memory.localer import Localization
 from himemvln.navigator.base import (
     CandidateInfo,
@@ -75,7 +76,8 @@ class AgentConfig:
     # With no candidate at all (a dead end) the agent turns around instead of stopping.
     dead_end_turn: float = math.pi
     # drop candidates whose landing point the environment's is_navigable rejects (where the
-    # runner hands one over: set_navigability); off by default, it changes house candidates
+    # runner hands one over: set_navigability). Off: on 25 spread house-train episodes (#21)
+    # SR was the same, NE -0.5 m, but SPL -1.8 [-4.9, +0.3] and TL +1.0 m
     navigable_candidates: bool = False
 
 
@@ -246,11 +248,15 @@ class HiMemVLNAgent:
     ) -> tuple[list[CandidateMemory] | None, Localization | None, str | None]:
         if self.localer is None or view_embeddings is None:
             return None, None, None
+        depth = None
+        if self.localer.config.depth_weight > 0:  # the signature costs ~3 ms: only when read
+            depth = depth_thumbnail(observation.panorama.depth, observation.panorama.max_depth)
         localization, memories = self.localer.step(
             self._state.step,
             view_embeddings,
             [d.view for d in descriptions],
             position=observation.pose.position,
+            depth_thumbnail=depth,
         )
         text = self.localer.prompt_text(memories, [d.id for d in descriptions])
         return memories, localization, text
