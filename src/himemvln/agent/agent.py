@@ -37,7 +37,6 @@ from himemvln.core import (
     Waypoint,
 )
 from himemvln.memory import CandidateMemory, Globaler, Localer
-from himemvln.memory.depth_signature import depth_thumbnail
 from himemvln.memory.localer import Localization
 from himemvln.navigator.base import (
     CandidateInfo,
@@ -248,15 +247,11 @@ class HiMemVLNAgent:
     ) -> tuple[list[CandidateMemory] | None, Localization | None, str | None]:
         if self.localer is None or view_embeddings is None:
             return None, None, None
-        depth = None
-        if self.localer.config.depth_weight > 0:  # the signature costs ~3 ms: only when read
-            depth = depth_thumbnail(observation.panorama.depth, observation.panorama.max_depth)
         localization, memories = self.localer.step(
             self._state.step,
             view_embeddings,
             [d.view for d in descriptions],
             position=observation.pose.position,
-            depth_thumbnail=depth,
         )
         text = self.localer.prompt_text(memories, [d.id for d in descriptions])
         return memories, localization, text
