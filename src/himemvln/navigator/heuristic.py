@@ -74,8 +74,8 @@ class HeuristicConfig:
     w_novelty: float = 0.2
     w_consistency: float = 0.3
     w_back: float = 0.6
-    # x how visited a candidate looks (1 - its Localer priority, not rescaled per step); 0: on
-    # 50 spread house-train episodes it for priority/novelty/consistency lost SR (first 19: -5.9)
+    # x how visited a candidate looks (1 - its Localer priority, not rescaled per step); 0: in
+    # place of priority/novelty/consistency it lost SR on house-train (19 of 50 spread: -5.9)
     w_revisit: float = 0.0
     w_distance: float = 0.3  # x the share of a 3 m move: house-train SR 35 -> 40 %, SPL 20 -> 23 %
     # Stop near the target only in the instruction's last room, when the env names rooms, and
