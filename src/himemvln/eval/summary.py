@@ -82,9 +82,13 @@ def llm_warnings(llm: Mapping[str, Any]) -> list[str]:
 
 
 def fallback_counts(lines: Sequence[dict[str, Any]]) -> dict[str, int]:
-    counts = {"navigator_fallbacks": 0, "navigator_repair_attempts": 0,
-              "navigator_repair_successes": 0, "schema_fallbacks": 0,
-              "dead_ends": 0}  # fmt: skip
+    counts = {
+        "navigator_fallbacks": 0,
+        "navigator_repair_attempts": 0,
+        "navigator_repair_successes": 0,
+        "schema_fallbacks": 0,
+        "dead_ends": 0,
+    }
     for log in _logs(lines):
         counts["navigator_fallbacks"] += log.counters.fallbacks
         counts["dead_ends"] += log.counters.dead_ends
@@ -115,8 +119,9 @@ def error_counts(errored: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
     for eid, line in sorted(errored.items()):
         error = line["error"]
         key = f"{error['type']} {error.get('traceback_digest', '')}".strip()
-        cause = causes.setdefault(key, {"type": error["type"], "message": error["message"],
-                                        "episodes": []})  # fmt: skip
+        cause = causes.setdefault(
+            key, {"type": error["type"], "message": error["message"], "episodes": []}
+        )
         cause["episodes"].append(eid)
     return {"count": len(errored), "episodes": sorted(errored), "causes": list(causes.values())}
 
