@@ -102,7 +102,7 @@ def test_fixed_protocol_moves_exactly_n_times_and_ignores_early_stop(
     # a navigator that wants to STOP at once: the fixed protocol has no early stop
     with ScriptedServer(default=Reply(json_answer("STOP"))) as server:
         config = config.model_copy(
-            update={"navigator": config.navigator.model_copy(update={"llm_url": server.url})}
+            update={"navigator": config.navigator.model_copy(update={"url": server.url})}
         )
         _, log = _run(config)
     actions = [type(s.action).__name__ for s in log.steps]
@@ -121,7 +121,7 @@ def test_llm_navigator_gets_both_memories_in_a_cache_friendly_prompt(
     )
     with ScriptedServer(default=Reply(json_answer(0))) as server:
         config = config.model_copy(
-            update={"navigator": config.navigator.model_copy(update={"llm_url": server.url})}
+            update={"navigator": config.navigator.model_copy(update={"url": server.url})}
         )
         _, log = _run(config)
         prompts = [r.body["messages"] for r in server.chat_requests()]

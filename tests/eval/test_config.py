@@ -26,14 +26,16 @@ def test_unknown_keys_list_the_valid_ones(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="unknown key.*env.rgb_sise.*Valid keys: .*env.rgb_size"):
         load_config(None, ["env.rgb_sise=3"])
     path = tmp_path / "c.yaml"
-    path.write_text("navigator:\n  modle: x\n")
+    path.write_text("navigator:\n  w_distanse: 1\n")
     with pytest.raises(ConfigError) as info:
         load_config(path)
-    assert str(path) in str(info.value) and "navigator.model" in str(info.value)
+    assert str(path) in str(info.value) and "navigator.w_distance" in str(info.value)
 
 
 def test_bad_values_say_what_is_allowed() -> None:
-    with pytest.raises(ConfigError, match="navigator.kind.*'heuristic' or 'llm'"):
+    with pytest.raises(
+        ConfigError, match="navigator.kind: 'gpt' is unknown; expected 'heuristic', 'llm'"
+    ):
         load_config(None, ["navigator.kind=gpt"])
     with pytest.raises(ConfigError, match="expected section.key=value"):
         load_config(None, ["env.rgb_size"])
@@ -56,13 +58,15 @@ def _eval_flags(*argv: str) -> EvalConfig:
 
 
 def test_typed_flags_are_taken_as_typed_not_read_as_yaml() -> None:
-    config = _eval_flags("--scenes-dir", "2024", "--model", "yes", "--limit", "2")
+    config = _eval_flags("--scenes-dir", "2024", "--navigator", "llm", "--model", "yes",
+                         "--limit", "2")  # fmt: skip
     assert config.env.scenes_dir == "2024" and config.navigator.model == "yes"
     assert config.run.limit == 2
 
 
 def test_set_keeps_the_text_where_the_key_takes_text() -> None:
-    config = load_config(None, ["env.scenes_dir=2024", "navigator.model=yes", "env.rgb_size=64",
+    config = load_config(None, ["env.scenes_dir=2024", "navigator.kind=llm", "navigator.model=yes",
+                                "env.rgb_size=64",
                                 "localer.enabled=no", "waypoints.back_weight=1"])  # fmt: skip
     assert config.env.scenes_dir == "2024" and config.navigator.model == "yes"
     assert config.env.rgb_size == 64 and config.localer.enabled is False

@@ -92,7 +92,7 @@ def test_several_endpoints_are_a_list_and_the_local_executor_refuses_them() -> N
     from himemvln.eval.pipeline import _check_endpoints
 
     config = load_config(
-        None, ["navigator.kind=llm", "navigator.llm_url=[http://a:8000/v1, http://b:8001/v1]"]
+        None, ["navigator.kind=llm", "navigator.url=[http://a:8000/v1, http://b:8001/v1]"]
     )
     assert endpoints(config.navigator) == ["http://a:8000/v1", "http://b:8001/v1"]
     with pytest.raises(ConfigError, match="several endpoints need --executor ray"):
@@ -102,7 +102,7 @@ def test_several_endpoints_are_a_list_and_the_local_executor_refuses_them() -> N
         [
             "navigator.kind=llm",
             "executor.kind=ray",
-            "navigator.llm_url=[http://a:8000/v1, http://b:8001/v1]",
+            "navigator.url=[http://a:8000/v1, http://b:8001/v1]",
         ],
     )
     _check_endpoints(ray)  # pinned per actor: accepted

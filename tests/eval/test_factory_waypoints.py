@@ -45,12 +45,24 @@ def test_depth_setting_is_refused_where_it_means_nothing_or_out_of_range(
         load_config(None, [f"waypoints.{setting}={bad}"])
 
 
-def test_move_length_weight_sets_the_heuristic_navigators_preference() -> None:
+def test_the_navigator_section_is_the_chosen_navigators_own_config() -> None:
     from himemvln.eval.factory import build_navigator
+    from himemvln.navigator import HeuristicConfig, LLMConfig
 
-    assert build_navigator(load_config(None, [])).config.w_distance == 0.3
-    off = build_navigator(load_config(None, ["navigator.move_length_weight=0"]))
-    assert off.config.w_distance == 0.0
-    with pytest.raises(ConfigError, match="move_length_weight"):
-        build_navigator(load_config(None, ["navigator.kind=llm",
-                                           "navigator.move_length_weight=0.3"]))  # fmt: skip
+    # every HeuristicConfig field is a key, with the navigator's default and no other name
+    assert build_navigator(load_config(None, [])).config == HeuristicConfig()
+    off = build_navigator(load_config(None, ["navigator.w_distance=0", "navigator.w_back=0.1"]))
+    assert off.config == HeuristicConfig(w_distance=0.0, w_back=0.1)
+    llm = load_config(None, ["navigator.kind=llm", "navigator.max_retries=1"]).navigator
+    assert llm.kind == "llm" and llm.llm_config() == LLMConfig(max_retries=1)
+    # another kind's key is refused by the section, naming the kind's keys
+    with pytest.raises(ConfigError, match=r"'navigator.w_distance' is not an option of "
+                       r"navigator.kind=llm; its options: navigator.kind, navigator.url"):  # fmt: skip
+        load_config(None, ["navigator.kind=llm", "navigator.w_distance=0.3"])
+    with pytest.raises(ConfigError, match=r"--set navigator.match_low=0.9: navigator: .*"
+                       r"HeuristicConfig: need 0 <= match_low < match_high"):  # fmt: skip
+        load_config(None, ["navigator.match_low=0.9"])
+    # the key's old name is refused naming the new one
+    with pytest.raises(ConfigError, match=r"'navigator.move_length_weight' is now "
+                       r"'navigator.w_distance'"):  # fmt: skip
+        load_config(None, ["navigator.move_length_weight=0"])

@@ -56,7 +56,8 @@ class FailingLLM:
 
 
 def globaler(tmp_path: Path, llm: SchemaLLM | None, **kw: object) -> Globaler:
-    cfg = GlobalerConfig(cache_path=str(tmp_path / "cache.json"), **kw)  # type: ignore[arg-type]
+    options: dict[str, Any] = {"extractor": "llm", **kw}
+    cfg = GlobalerConfig(schema_cache=str(tmp_path / "cache.json"), **options)
     return Globaler(cfg, llm)
 
 
@@ -155,7 +156,7 @@ def test_parse_schema_answer_variants() -> None:
 def test_rules_only_without_an_llm_or_when_told(tmp_path: Path) -> None:
     assert globaler(tmp_path, None).reset(INSTRUCTION).source == "rules"  # type: ignore[union-attr]
     llm = ScriptedLLM([GOOD])
-    assert globaler(tmp_path, llm, use_llm=False).reset(INSTRUCTION).source == "rules"  # type: ignore[union-attr]
+    assert globaler(tmp_path, llm, extractor="rules").reset(INSTRUCTION).source == "rules"  # type: ignore[union-attr]
     assert llm.calls == []
 
 

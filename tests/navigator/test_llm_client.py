@@ -174,7 +174,9 @@ def test_a_refused_key_stops_the_globaler_call_too(server_factory, api_key):
     srv = server_factory(auth_401_echo())
     client = LLMClient(config(srv))
     with pytest.raises(LLMFatalError):
-        Globaler(GlobalerConfig(cache_path=""), client).reset("Walk to the lamp.")
+        Globaler(GlobalerConfig(extractor="llm", schema_cache=""), client).reset(
+            "Walk to the lamp."
+        )
     assert client.usage.schema_calls == 1 and client.usage.failed_calls == 1
 
 

@@ -12,7 +12,7 @@ def test_each_session_counts_its_own_llm_use_and_its_own_schema_call() -> None:
     with ScriptedServer(default=Reply(json_answer(0))) as server:
         server.push(Reply('{"ok": true}'))  # the template's negotiation probe, at load
         config = load_config(None, [
-            "localer.enabled=false", "navigator.kind=llm", f"navigator.llm_url={server.url}",
+            "localer.enabled=false", "navigator.kind=llm", f"navigator.url={server.url}",
             "globaler.extractor=llm", "globaler.schema_cache=''",  # every call reaches the server
         ])  # fmt: skip
         models = SharedModels.load(config)

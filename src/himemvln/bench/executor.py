@@ -19,7 +19,6 @@ import contextlib
 import socket
 import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -79,7 +78,7 @@ class StandInWorker:
         return self.node, stand_in_line(episode_id, self.line_kb)
 
 
-# the local pool's stand-in worker functions (module-level: the spawned processes import them)
+# the local executor's stand-in worker functions (module-level: spawned processes import them)
 def _stand_in_init(config_data: dict[str, Any], dataset: Any, *args: Any) -> None:
     _PAYLOAD["line_kb"] = _line_kb(dataset)
 
@@ -90,26 +89,6 @@ def _line_kb(dataset: Any) -> float:
 
 def _stand_in_run(episode_id: str) -> dict[str, Any]:
     return stand_in_line(episode_id, _PAYLOAD["line_kb"])
-
-
-@contextlib.contextmanager
-def _local_stand_in() -> Iterator[None]:
-    """The local executor's pool with the stand-in worker functions in place of the real ones."""
-    from himemvln.eval import runner
-
-    saved = runner._init_pool_worker, runner._run_in_worker
-    runner._init_pool_worker, runner._run_in_worker = _stand_in_init, _stand_in_run
-    try:
-        yield
-    finally:
-        runner._init_pool_worker, runner._run_in_worker = saved
-
-
-def _close(stream: Iterator[Any]) -> None:
-    """Stop an executor's stream early: both executors' streams are generators, typed Iterator."""
-    close = getattr(stream, "close", None)
-    if close is not None:
-        close()
 
 
 def _dataset(n: int, line_kb: float) -> Any:
@@ -154,11 +133,11 @@ def measure(
 
             stream = RayExecutor(config, dataset, worker_body=StandInWorker).run(todo)
         else:
-            from himemvln.eval.runner import EvalRunner
+            from himemvln.eval.executors.local import LocalExecutor
 
-            stack.enter_context(_local_stand_in())
-            stream = EvalRunner(config, dataset, out)._execute(todo, workers)
-        stack.callback(_close, stream)
+            local = LocalExecutor(config, dataset, out, workers, _stand_in_init, _stand_in_run)
+            stream = local.run(todo)
+        stack.callback(stream.close)
         writer = stack.enter_context(ResultWriter(out / "episodes.jsonl"))
         for line in stream:
             writer.write(line)

@@ -90,7 +90,7 @@ def flag_settings(args: argparse.Namespace) -> list[Setting]:
         ("env.kind", args.env),
         ("env.scenes_dir", args.scenes_dir),
         ("navigator.kind", args.navigator),
-        ("navigator.llm_url", _urls(args.llm_url)),
+        ("navigator.url", _urls(args.llm_url)),
         ("navigator.model", args.model),
         ("navigator.api_key_env", args.api_key_env),
         ("navigator.vision", args.vision),
@@ -106,7 +106,7 @@ _FLAGS = {
     "run.retry_errors": "--no-retry-errors", "env.kind": "--env",
     "navigator.kind": "--navigator", "localer.enabled": "--no-localer",
     "globaler.enabled": "--no-globaler", "executor.kind": "--executor",
-    "executor.workers": "--workers",
+    "executor.workers": "--workers", "navigator.url": "--llm-url",
 }  # fmt: skip
 
 

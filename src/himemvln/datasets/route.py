@@ -540,10 +540,3 @@ def analyse_route(
     )
     desc = RouteDescription(route.kind(route.room_of(0.0)), segments, target_desc)
     return RouteAnalysis(desc, tuple(points), route.length, init)
-
-
-def describe_route(
-    spec: HouseSpec, path: np.ndarray, start_heading: float, target: ObjectSpec
-) -> RouteDescription:
-    """The :class:`RouteDescription` of a path (see :func:`analyse_route`)."""
-    return analyse_route(spec, path, start_heading, target).description

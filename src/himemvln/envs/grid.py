@@ -30,7 +30,7 @@ from typing import Protocol
 import numpy as np
 from scipy import ndimage
 
-from himemvln.core import forward_vector
+from himemvln.core import Episode, forward_vector
 from himemvln.errors import EnvError
 
 Point = Sequence[float]
@@ -526,3 +526,25 @@ __all__ = [
     "walk",
     "xz",
 ]
+
+
+def goal_field(
+    grid: NavigableGrid, episode: Episode, where: str, start: tuple[float, float]
+) -> tuple[GeodesicField | None, float]:
+    """The goal's geodesic field and the start's distance (house and mesh envs); an episode
+    without goals (an unscored leaderboard split) walks with no field and NaN distances.
+    Raises EnvError, prefixed with ``where``, when no navigable path joins them."""
+    if not episode.goals:
+        return None, math.nan
+    gx, _, gz = episode.goal_position
+    try:
+        field = grid.geodesic_field((gx, gz))
+    except EnvError as exc:
+        raise EnvError(f"{where}: {exc}") from exc
+    d0 = field.distance_at(start)
+    if not math.isfinite(d0):
+        raise EnvError(
+            f"{where}: no navigable path joins the start ({start[0]:.2f}, {start[1]:.2f}) to "
+            f"the goal ({gx:.2f}, {gz:.2f})"
+        )
+    return field, d0

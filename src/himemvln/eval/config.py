@@ -7,12 +7,15 @@ an experiment with a silently ignored setting.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import inspect
 import json
-from collections.abc import Mapping, Sequence
+import sys
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, ClassVar, Literal, get_args
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal, TypeVar, get_args
 
 import yaml
 from pydantic import (
@@ -21,41 +24,98 @@ from pydantic import (
     Field,
     TypeAdapter,
     ValidationError,
-    ValidationInfo,
+    create_model,
     field_validator,
     model_validator,
 )
 
-from himemvln.core import DEPTH_SIZE, MAX_DECISION_STEPS, RGB_SIZE
+from himemvln.agent.agent import AgentConfig
+from himemvln.envs.habitat.adapter import make_habitat_env
+from himemvln.envs.house.env import HouseEnvConfig
+from himemvln.envs.mesh.env import MeshEnvConfig
 from himemvln.errors import ConfigError
-from himemvln.navigator.llm_client import API_KEY_ENV, LLMConfig
+from himemvln.memory.globaler import GlobalerConfig
+from himemvln.memory.localer import LocalerConfig, ThresholdSchedule
+from himemvln.navigator.heuristic import HeuristicConfig
+from himemvln.navigator.llm_client import LLMConfig
 
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
 
 
-class EnvSettings(_Section):
-    kind: Literal["house", "habitat", "mesh"] = "house"
-    rgb_size: int = Field(RGB_SIZE, ge=16, le=1024)
-    depth_size: int = Field(DEPTH_SIZE, ge=16, le=1024)
-    semantic: bool = True
-    max_decision_steps: int = Field(MAX_DECISION_STEPS, ge=1, le=500)
-    allow_sliding: bool = True
-    scenes_dir: str | None = None  # habitat / mesh scenes
-    up_axis: Literal["auto", "y", "z"] = "auto"  # mesh scenes: Matterport's raw meshes are z-up
-    # mesh scenes (docs/mesh.md): auto shows real textures unlit, shades untextured meshes
-    lighting: Literal["auto", "lambert", "textured", "flat"] = "auto"
-    # habitat-sim >= 0.2: the scenes' dataset config (Matterport: mp3d.scene_dataset_config.json)
-    scene_dataset_config: str | None = None
-    # habitat-sim in its own Python (docs/habitat.md): start a sidecar per worker with this
-    # interpreter, or use a running one (unix:///path, tcp://127.0.0.1:PORT; the token in
-    # $HIMEMVLN_HABITAT_TOKEN); neither: habitat-sim in this process
-    habitat_python: str | None = None
-    habitat_server: str | None = None
+_SectionT = TypeVar("_SectionT", bound="_ComponentSection")
 
 
-class _KindSection(_Section):
+# Bounds the config checks beyond the components' own checks (a bad value is refused with
+# its source before anything is built): option name -> Field constraints.
+_BOUNDS: dict[str, dict[str, float]] = {
+    "rgb_size": {"ge": 16, "le": 1024}, "depth_size": {"ge": 16, "le": 1024},
+    "max_decision_steps": {"ge": 1, "le": 500}, "fixed_steps": {"ge": 1, "le": 50},
+    "w_distance": {"ge": 0.0}, "max_tokens": {"ge": 16}, "last_k": {"ge": 1, "le": 50},
+}  # fmt: skip
+
+
+def component_fields(component: Any, exclude: Collection[str] = ()) -> dict[str, Any]:
+    """``create_model`` definitions of a component's options: a dataclass's fields, or a
+    function's keyword-only parameters, typed and with the component's own defaults (a
+    default lives once, in the component), bounded as ``_BOUNDS`` says."""
+    namespace = vars(sys.modules[component.__module__])
+    if dataclasses.is_dataclass(component):
+        params = [(f.name, f.type, f.default, f.default_factory)
+                  for f in dataclasses.fields(component)]  # fmt: skip
+    else:
+        params = [(p.name, p.annotation, p.default, dataclasses.MISSING)
+                  for p in inspect.signature(component).parameters.values()
+                  if p.kind is inspect.Parameter.KEYWORD_ONLY]  # fmt: skip
+    out: dict[str, Any] = {}
+    for name, annotation, default, factory in params:
+        if name in exclude:
+            continue
+        hint = eval(annotation, namespace) if isinstance(annotation, str) else annotation  # noqa: S307
+        bounds: dict[str, Any] = dict(_BOUNDS.get(name, {}))
+        if default not in (dataclasses.MISSING, inspect.Parameter.empty):
+            out[name] = (hint, Field(default=default, **bounds))
+        elif factory is not dataclasses.MISSING:
+            out[name] = (hint, Field(default_factory=factory, **bounds))
+        else:
+            out[name] = (hint, Field(**bounds))
+    return out
+
+
+class _ComponentSection(_Section):
+    """A component's options, named and defaulted as the component names them (the keys
+    are generated from it by :func:`_component_section`), plus the section's own keys
+    that the factory resolves (a path, a list of endpoints)."""
+
+    _component: ClassVar[Any] = None  # the dataclass (or function) the options are of
+    _option_keys: ClassVar[frozenset[str]] = frozenset()
+
+    def options(self) -> dict[str, Any]:
+        """The component's keyword arguments (the section's own keys left out)."""
+        return {k: getattr(self, k) for k in type(self).model_fields if k in self._option_keys}
+
+    @model_validator(mode="after")
+    def _component_accepts(self) -> Any:
+        # the component's own checks (its __post_init__) run when the config is read
+        if dataclasses.is_dataclass(self._component):
+            self._component(**self.options())
+        return self
+
+
+def _component_section(
+    name: str, base: type[_SectionT], component: Any, exclude: Collection[str] = ()
+) -> type[_SectionT]:
+    """The section model of ``component``: ``base`` (its kind key and own keys) plus every
+    option of the component but ``exclude`` and what ``base`` declares itself."""
+    fields = component_fields(component, {*exclude, *base.model_fields})
+    model = create_model(name, __base__=base, __module__=__name__, **fields)
+    model._component = component
+    model._option_keys = frozenset(fields)
+    return model
+
+
+class _KindSection(_ComponentSection):
     """One kind of a component (a discriminated union on ``_kind_key``): its options, named
     as the component's constructor names them, so the factory passes them as they are; an
     unset (None) option takes the component's own default."""
@@ -73,6 +133,8 @@ class _KindSection(_Section):
                 if k in cls.model_fields or k not in cls._union_keys or v is not None}  # fmt: skip
 
     def options(self) -> dict[str, Any]:
+        if self._option_keys:
+            return super().options()
         return self.model_dump(exclude={self._kind_key}, exclude_none=True)
 
 
@@ -80,6 +142,31 @@ def _close_union(*kinds: type[_KindSection]) -> None:
     keys = frozenset().union(*(k.model_fields for k in kinds))
     for kind in kinds:
         kind._union_keys = keys
+
+
+# -- env: the chosen environment's own settings -------------------------------------------
+class _EnvSection(_KindSection):
+    _kind_key = "kind"
+    # the scenes (habitat, mesh) or house specs, instead of the dataset's own folder
+    scenes_dir: str | None = None
+
+
+class _HouseEnvBase(_EnvSection):
+    """``env.kind=house``: HouseEnvConfig (envs/house/env.py)."""
+
+    kind: Literal["house"] = "house"
+
+
+class _HabitatEnvBase(_EnvSection):
+    """``env.kind=habitat``: make_habitat_env's options (envs/habitat/adapter.py; docs/habitat.md)."""
+
+    kind: Literal["habitat"]
+
+
+class _MeshEnvBase(_EnvSection):
+    """``env.kind=mesh``: MeshEnvConfig (envs/mesh/env.py; docs/mesh.md)."""
+
+    kind: Literal["mesh"]
 
 
 class _WaypointSection(_KindSection):
@@ -153,73 +240,140 @@ class OpenClipSettings(_EncoderSection):
 
 _close_union(EfficientNetSettings, OpenClipSettings)
 EncoderSettings = Annotated[EfficientNetSettings | OpenClipSettings, Field(discriminator="name")]
-# a union section without its kind key is the default kind's
-_DEFAULT_KINDS: dict[str, type[_KindSection]] = {
-    "waypoints": DepthWaypointSettings, "encoder": EfficientNetSettings,
-}  # fmt: skip
 
 
 class DescriberSettings(_Section):
     tagger: Literal["sim", "vlm", "ram", "none"] = "sim"
 
 
-class LocalerSettings(_Section):
-    enabled: bool = True
-    initial_threshold: float = Field(0.85, gt=0.0, le=1.0)
-    momentum: float = Field(0.15, ge=0.0, le=1.0)
+# -- memory: the Localer's and the Globaler's own settings ---------------------------------
+def _initial_threshold() -> float:
+    return ThresholdSchedule().thresholds[0]
+
+
+class _LocalerBase(_ComponentSection):
+    """``localer``: LocalerConfig (memory/localer.py), its numbers; the schedule and the
+    feature space are objects, given here as what the factory builds them from."""
+
+    # the schedule's first threshold; the factory shifts the default schedule to start here
+    initial_threshold: float = Field(default_factory=_initial_threshold, gt=0.0, le=1.0)
     # The space the Localer compares views in (centred, reduced): None takes the one the
     # package ships for the encoder, "none" compares raw features, else a .npz written by
     # 'himemvln calibrate-localer --save-feature-space'.
     feature_space: str | None = None
 
 
-class GlobalerSettings(_Section):
-    enabled: bool = True
-    extractor: Literal["rules", "llm"] = "rules"
-    last_k: int = Field(5, ge=1, le=50)
-    # the file of the LLM's schema answers (extractor=llm); unset: the default one
-    # ($HIMEMVLN_CACHE/schema_cache.json, else ~/.cache/himemvln/), resolved here so that
-    # config.yaml names it; '' keeps no cache (every schema call reaches the server)
-    schema_cache: str | None = None
+class _GlobalerBase(_ComponentSection):
+    """``globaler``: GlobalerConfig (memory/globaler.py)."""
 
-    @field_validator("schema_cache")
+    @model_validator(mode="before")
     @classmethod
-    def _resolve_schema_cache(cls, value: str | None, info: ValidationInfo) -> str | None:
-        if value is not None or info.data.get("extractor") != "llm":
-            return value
+    def _resolve_schema_cache(cls, data: Any) -> Any:
+        # the LLM's answers are cached in a file named here, so that config.yaml names it
+        if not isinstance(data, dict) or data.get("extractor") != "llm":
+            return data
+        if data.get("schema_cache") is not None:
+            return data
         from himemvln.memory.globaler import default_cache_path
 
-        return str(default_cache_path())
+        return {**data, "schema_cache": str(default_cache_path())}
 
 
-_LLM = LLMConfig()  # one set of LLM defaults: the client's
+# -- navigator: the chosen navigator's own settings ----------------------------------------
+class _NavigatorSection(_KindSection):
+    _kind_key = "kind"
 
 
-class NavigatorSettings(_Section):
-    kind: Literal["heuristic", "llm"] = "heuristic"
-    # one endpoint, or several: each worker is pinned to one (eval/executors/endpoints.py)
-    llm_url: str | list[str] = _LLM.url
-    model: str = _LLM.model
-    api_key_env: str = API_KEY_ENV
-    vision: bool = _LLM.vision
-    timeout_s: float = Field(_LLM.timeout_s, gt=0)  # each attempt once the server answered
-    first_call_timeout_s: float = Field(_LLM.first_call_timeout_s, gt=0)  # a cold prompt
-    max_tokens: int = Field(_LLM.max_tokens, ge=16)
-    temperature: float = Field(_LLM.temperature, ge=0.0, le=2.0)
-    # "auto": negotiated with the server at the start of the run, which pins the result here
-    response_format: Literal["auto", "json_schema", "json_object", "none"] = _LLM.response_format
-    # heuristic navigator: the weight of a candidate's move length (None: its default, 0.3;
-    # 0 = the navigator before it preferred longer moves); see HeuristicConfig.w_distance
-    move_length_weight: float | None = Field(None, ge=0.0)
+class _HeuristicNavigatorBase(_NavigatorSection):
+    """``navigator.kind=heuristic``: HeuristicConfig (navigator/heuristic.py)."""
+
+    kind: Literal["heuristic"] = "heuristic"
 
 
-class AgentSettings(_Section):
-    stop_protocol: Literal["navigator", "fixed"] = "navigator"
-    fixed_steps: int = Field(6, ge=1, le=50)  # Open-Nav's fixed-length protocol
-    # drop candidates whose landing point the env's is_navigable rejects (house, mesh,
-    # habitat); off: a robot has no such test, and on house scenes it changes candidates
-    # (docs/mesh.md)
-    navigable_candidates: bool = False
+def _default_url() -> str:
+    return str(LLMConfig().url)
+
+
+class _LLMNavigatorBase(_NavigatorSection):
+    """``navigator.kind=llm``: LLMConfig (navigator/llm_client.py), with ``url`` one endpoint
+    or several (each worker is pinned to one: eval/executors/endpoints.py)."""
+
+    kind: Literal["llm"]
+    url: str | list[str] = Field(default_factory=_default_url)
+
+    def endpoints(self) -> list[str]:
+        """The run's LLM endpoints, each once."""
+        urls = [self.url] if isinstance(self.url, str) else list(dict.fromkeys(self.url))
+        if not urls:
+            raise ConfigError("navigator.url: an empty list; give at least one endpoint URL")
+        return urls
+
+    def llm_config(self, url: str | None = None) -> LLMConfig:
+        """The client's configuration for ``url`` (default: the first endpoint)."""
+        return LLMConfig(url=url or self.endpoints()[0], **self.options())
+
+    @model_validator(mode="after")
+    def _each_endpoint_accepted(self) -> Any:
+        for url in self.endpoints():
+            self.llm_config(url)
+        return self
+
+
+class _AgentBase(_ComponentSection):
+    """``agent``: AgentConfig (agent/agent.py); its decision-step limit is the env's."""
+
+
+# Set by the run, not by the config: one render thread per worker (the runner parallelises
+# episodes); habitat renders semantic cameras exactly when the tagger reads them (VLN-CE's 24).
+_RUN_OWNED_ENV_KEYS = ("render_threads",)
+# The Localer's schedule and weights are objects: initial_threshold and the code build them.
+_LOCALER_OBJECTS = ("schedule", "view_weights", "candidate_weights")
+
+if TYPE_CHECKING:  # mypy sees the bases; the generated models add the components' options
+    HouseEnvSettings = _HouseEnvBase
+    HabitatEnvSettings = _HabitatEnvBase
+    MeshEnvSettings = _MeshEnvBase
+    LocalerSettings = _LocalerBase
+    GlobalerSettings = _GlobalerBase
+    HeuristicNavigatorSettings = _HeuristicNavigatorBase
+    LLMNavigatorSettings = _LLMNavigatorBase
+    AgentSettings = _AgentBase
+    EnvSettings = _HouseEnvBase | _HabitatEnvBase | _MeshEnvBase
+    NavigatorSettings = _HeuristicNavigatorBase | _LLMNavigatorBase
+else:
+    HouseEnvSettings = _component_section(
+        "HouseEnvSettings", _HouseEnvBase, HouseEnvConfig, _RUN_OWNED_ENV_KEYS
+    )
+    HabitatEnvSettings = _component_section(
+        "HabitatEnvSettings", _HabitatEnvBase, make_habitat_env, ("semantic",)
+    )
+    MeshEnvSettings = _component_section(
+        "MeshEnvSettings", _MeshEnvBase, MeshEnvConfig, _RUN_OWNED_ENV_KEYS
+    )
+    LocalerSettings = _component_section(
+        "LocalerSettings", _LocalerBase, LocalerConfig, _LOCALER_OBJECTS
+    )
+    GlobalerSettings = _component_section("GlobalerSettings", _GlobalerBase, GlobalerConfig)
+    HeuristicNavigatorSettings = _component_section(
+        "HeuristicNavigatorSettings", _HeuristicNavigatorBase, HeuristicConfig
+    )
+    LLMNavigatorSettings = _component_section("LLMNavigatorSettings", _LLMNavigatorBase, LLMConfig)
+    AgentSettings = _component_section(
+        "AgentSettings", _AgentBase, AgentConfig, ("max_decision_steps",)
+    )
+    EnvSettings = Annotated[
+        HouseEnvSettings | HabitatEnvSettings | MeshEnvSettings, Field(discriminator="kind")
+    ]
+    NavigatorSettings = Annotated[
+        HeuristicNavigatorSettings | LLMNavigatorSettings, Field(discriminator="kind")
+    ]
+_close_union(HouseEnvSettings, HabitatEnvSettings, MeshEnvSettings)
+_close_union(HeuristicNavigatorSettings, LLMNavigatorSettings)
+# a union section without its kind key is the default kind's
+_DEFAULT_KINDS: dict[str, type[_KindSection]] = {
+    "waypoints": DepthWaypointSettings, "encoder": EfficientNetSettings,
+    "env": HouseEnvSettings, "navigator": HeuristicNavigatorSettings,
+}  # fmt: skip
 
 
 class RunSettings(_Section):
@@ -256,20 +410,20 @@ class ExecutorSettings(_Section):
 RESUMABLE_RUN_KEYS = (
     "limit", "workers", "protocol", "max_consecutive_errors", "retry_errors", "step_images",
 )  # fmt: skip
-RESUMABLE_NAVIGATOR_KEYS = ("llm_url", "api_key_env")
+RESUMABLE_NAVIGATOR_KEYS = ("url", "api_key_env")
 # Where the schema answers are cached: a cached answer is the same model's answer.
 RESUMABLE_GLOBALER_KEYS = ("schema_cache",)
 
 
 class EvalConfig(_Section):
     run: RunSettings = RunSettings()
-    env: EnvSettings = EnvSettings()
+    env: EnvSettings = HouseEnvSettings()
     waypoints: WaypointSettings = DepthWaypointSettings()
     encoder: EncoderSettings = EfficientNetSettings()
     describer: DescriberSettings = DescriberSettings()
     localer: LocalerSettings = LocalerSettings()
     globaler: GlobalerSettings = GlobalerSettings()
-    navigator: NavigatorSettings = NavigatorSettings()
+    navigator: NavigatorSettings = HeuristicNavigatorSettings()
     agent: AgentSettings = AgentSettings()
     executor: ExecutorSettings = ExecutorSettings()
 
@@ -285,7 +439,7 @@ class EvalConfig(_Section):
             if isinstance(options, dict) and kind._kind_key not in options:
                 key = kind._kind_key
                 out[section] = {key: kind.model_fields[key].default, **options}
-        return out
+        return _from_flat_layout(out)
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
@@ -301,7 +455,7 @@ class EvalConfig(_Section):
         for key in RESUMABLE_RUN_KEYS:
             data["run"].pop(key)
         for key in RESUMABLE_NAVIGATOR_KEYS:
-            data["navigator"].pop(key)
+            data["navigator"].pop(key, None)  # the heuristic navigator has neither
         for key in RESUMABLE_GLOBALER_KEYS:
             data["globaler"].pop(key)
         data.pop("executor")
@@ -310,6 +464,39 @@ class EvalConfig(_Section):
     def fingerprint(self) -> str:
         blob = json.dumps(self.behaviour_dict(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# Keys named otherwise before the navigator and env sections were the components' own.
+RENAMED_KEYS = {
+    "navigator.llm_url": "navigator.url", "navigator.move_length_weight": "navigator.w_distance",
+}  # fmt: skip
+
+
+def _from_flat_layout(data: dict[str, Any]) -> dict[str, Any]:
+    """A config.yaml written before the navigator and env sections were the chosen kind's own
+    (every kind's keys in one flat section; ``navigator.llm_url`` marks it) read as the
+    settings it ran with: renamed keys under their new names, nulls (the defaults) and the
+    keys the chosen kind ignored (the other kinds') dropped."""
+    navigator = data.get("navigator")
+    old = {k.split(".")[1] for k in RENAMED_KEYS}
+    if not isinstance(navigator, dict) or not old & set(navigator):
+        return data
+    out = dict(data)
+    for section in ("navigator", "env"):
+        options = out.get(section)
+        if not isinstance(options, dict):
+            continue
+        renamed = {RENAMED_KEYS.get(f"{section}.{k}", k).split(".")[-1]: v
+                   for k, v in options.items() if v is not None}  # fmt: skip
+        kind = renamed.get("kind")
+        if not isinstance(kind, str):
+            continue
+        try:
+            _, model = _kind_model(section, kind)
+        except KeyError:
+            continue  # an unknown kind: the validation names it
+        out[section] = {k: v for k, v in renamed.items() if k in model.model_fields}
+    return out
 
 
 def _section_models(annotation: Any) -> list[type[BaseModel]]:
@@ -370,6 +557,10 @@ def _format_validation_error(exc: ValidationError, sources: Mapping[str, str]) -
             options = ", ".join(f"{section}.{k}" for k in model.model_fields)
             lines.append(f"  {origin}: {loc!r} is not an option of {section}.{key}={kind}; "
                          f"its options: {options}")  # fmt: skip
+        elif err["type"] == "union_tag_invalid":
+            ctx = err.get("ctx", {})
+            lines.append(f"  {origin}: {loc}.{ctx.get('discriminator', '').strip(chr(39))}: "
+                         f"{ctx.get('tag')!r} is unknown; expected {ctx.get('expected_tags')}")  # fmt: skip
         elif err["type"] == "missing":
             lines.append(f"  {origin}: {loc} is required here: --set {loc}=...")
         elif err["type"] == "extra_forbidden":
@@ -387,6 +578,8 @@ def _unknown_key_hint(key: str) -> str:
     """'unknown key ... did you mean ...? Valid keys: <the section's keys>'."""
     import difflib
 
+    if key in RENAMED_KEYS:
+        return f"{key!r} is now {RENAMED_KEYS[key]!r}: set that instead"
     section = key.split(".", 1)[0]
     same = [k for k in VALID_KEYS if k.startswith(section + ".")]
     close = difflib.get_close_matches(key, VALID_KEYS, n=1)

@@ -17,6 +17,7 @@ from himemvln.eval.config import EvalConfig, RunSettings
 from himemvln.eval.dataset import EvalDataset
 from himemvln.memory import ThresholdSchedule
 from himemvln.memory.feature_space import FeatureSpace, resolve_feature_space
+from himemvln.navigator.base import Navigator
 
 log = logging.getLogger(__name__)
 
@@ -54,59 +55,31 @@ def resolve_dataset(run: RunSettings, scenes_dir: str | None = None) -> EvalData
 
 
 def build_env(config: EvalConfig, dataset: EvalDataset) -> NavEnv:
-    env = config.env
-    if env.kind == "house":
-        from himemvln.envs.house.env import HouseEnv, HouseEnvConfig, house_spec_provider
+    """The run's environment: ``env.kind`` built from its own options."""
+    from himemvln.envs import make_env
 
-        if dataset.scenes_dir is None or not dataset.scenes_dir.is_dir():
+    env = config.env
+    options = env.options()
+    if env.kind == "house":
+        scenes = dataset.scenes_dir
+        if scenes is None or not scenes.is_dir():
             raise ConfigError(
                 f"the house env needs the house specs of {dataset.episodes_path}: expected a "
-                f"folder {dataset.scenes_dir} (pass --scenes-dir DIR)"
+                f"folder {scenes} (pass --scenes-dir DIR)"
             )
-        return HouseEnv(
-            house_spec_provider(dataset.scenes_dir),
-            HouseEnvConfig(
-                rgb_size=env.rgb_size,
-                depth_size=env.depth_size,
-                semantic=env.semantic,
-                max_decision_steps=env.max_decision_steps,
-                allow_sliding=env.allow_sliding,
-                render_threads=1,  # one worker per core: the runner parallelises episodes
-            ),
-        )
+    else:
+        scenes = _scenes_dir(config, dataset)
     if env.kind == "habitat":
-        from himemvln.envs.habitat import make_habitat_env
-
-        if env.habitat_server and config.run.workers > 1:
+        if options.get("habitat_server") and config.run.workers > 1:
             raise ConfigError(
                 f"env.habitat_server serves one client at a time, run.workers is "
                 f"{config.run.workers}: set env.habitat_python instead (a sidecar per worker)"
             )
-        return make_habitat_env(  # type: ignore[no-any-return]
-            _scenes_dir(config, dataset),
-            rgb_size=env.rgb_size,
-            depth_size=env.depth_size,
-            # semantic cameras only for the tagger that reads them: 24 cameras, as VLN-CE
-            semantic=env.semantic and config.describer.tagger == "sim",
-            max_decision_steps=env.max_decision_steps,
-            allow_sliding=env.allow_sliding,
-            scene_dataset_config=env.scene_dataset_config,
-            habitat_python=env.habitat_python,
-            habitat_server=env.habitat_server,
-        )
-    from himemvln.envs.mesh import make_mesh_env
-
-    return make_mesh_env(  # type: ignore[no-any-return]
-        _scenes_dir(config, dataset),
-        rgb_size=env.rgb_size,
-        depth_size=env.depth_size,
-        semantic=env.semantic,
-        max_decision_steps=env.max_decision_steps,
-        allow_sliding=env.allow_sliding,
-        up_axis=env.up_axis,
-        lighting=env.lighting,
-        render_threads=1,  # one worker per core, as the house env: the runner parallelises
-    )
+        # semantic cameras only for the tagger that reads them: 24 cameras, as VLN-CE
+        options["semantic"] = config.describer.tagger == "sim"
+    else:
+        options["render_threads"] = 1  # one worker per core: the runner parallelises episodes
+    return make_env(env.kind, scenes, **options)
 
 
 def _scenes_dir(config: EvalConfig, dataset: EvalDataset) -> Path:
@@ -116,21 +89,14 @@ def _scenes_dir(config: EvalConfig, dataset: EvalDataset) -> Path:
     return Path(path)
 
 
-def build_navigator(config: EvalConfig):  # type: ignore[no-untyped-def]
+def build_navigator(config: EvalConfig) -> Navigator:
+    """The run's navigator: ``navigator.kind`` built from its own options."""
     from himemvln.navigator import make_navigator
 
     nav = config.navigator
-    if nav.kind == "heuristic":
-        options = {} if nav.move_length_weight is None else {"w_distance": nav.move_length_weight}
-        return make_navigator("heuristic", **options)
-    if nav.move_length_weight is not None:
-        raise ConfigError(
-            "navigator.move_length_weight is an option of the heuristic navigator, not of "
-            "navigator.kind=llm; drop it"
-        )
-    from himemvln.eval.llm_start import llm_options
-
-    return make_navigator("llm", **llm_options(nav))
+    if nav.kind == "llm":
+        return make_navigator("llm", **dataclasses.asdict(nav.llm_config()))
+    return make_navigator(nav.kind, **nav.options())
 
 
 def build_agent(config: EvalConfig) -> HiMemVLNAgent:
@@ -160,38 +126,21 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
     loc = config.localer
     base = LocalerConfig()
     localer = Localer(
-        dataclasses.replace(
-            base,
-            enabled=loc.enabled,
-            momentum=loc.momentum,
+        LocalerConfig(
+            **loc.options(),
             schedule=_shift_schedule(base.schedule, loc.initial_threshold),
             feature_space=_feature_space(loc.feature_space, config.encoder.name),
         )
     )
-    glob = config.globaler
-    globaler = Globaler(
-        GlobalerConfig(
-            enabled=glob.enabled,
-            use_llm=glob.extractor == "llm",
-            last_k=glob.last_k,
-            cache_path=glob.schema_cache,
-        ),
-        extractor=navigator.llm if glob.extractor == "llm" else None,
-    )
-    return HiMemVLNAgent(
-        predictor,
-        encoder,
-        tagger,
-        localer,
-        globaler,
-        navigator,
-        AgentConfig(
-            stop_protocol=config.agent.stop_protocol,
-            fixed_steps=config.agent.fixed_steps,
-            max_decision_steps=config.env.max_decision_steps,
-            navigable_candidates=config.agent.navigable_candidates,
-        ),
-    )
+    glob = GlobalerConfig(**config.globaler.options())
+    globaler = Globaler(glob, extractor=navigator.llm if glob.extractor == "llm" else None)
+    agent = AgentConfig(**config.agent.options(), max_decision_steps=_decision_steps(config))
+    return HiMemVLNAgent(predictor, encoder, tagger, localer, globaler, navigator, agent)
+
+
+def _decision_steps(config: EvalConfig) -> int:
+    """The env's step limit, which the agent keeps too (one key: env.max_decision_steps)."""
+    return int(config.env.options()["max_decision_steps"])
 
 
 def _feature_space(option: str | None, encoder_name: str) -> FeatureSpace | None:

@@ -7,44 +7,19 @@ format from their first call instead of each probing the server (W workers, one 
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 from collections.abc import Callable
 
 from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig, NavigatorSettings
-from himemvln.navigator.llm_client import LLMConfig, Negotiation, negotiate
+from himemvln.navigator.llm_client import Negotiation, negotiate
 
 log = logging.getLogger(__name__)
 
 
 def endpoints(nav: NavigatorSettings) -> list[str]:
-    """The run's LLM endpoints (``navigator.llm_url``: one URL or a list)."""
-    urls = [nav.llm_url] if isinstance(nav.llm_url, str) else list(dict.fromkeys(nav.llm_url))
-    if not urls:
-        raise ConfigError("navigator.llm_url: an empty list; give at least one endpoint URL")
-    return urls
-
-
-def llm_config(nav: NavigatorSettings, url: str | None = None) -> LLMConfig:
-    """The client configuration of the evaluation's navigator settings (one mapping), for
-    ``url`` or the first endpoint."""
-    return LLMConfig(
-        url=url or endpoints(nav)[0],
-        model=nav.model,
-        api_key_env=nav.api_key_env,
-        vision=nav.vision,
-        timeout_s=nav.timeout_s,
-        first_call_timeout_s=nav.first_call_timeout_s,
-        max_tokens=nav.max_tokens,
-        temperature=nav.temperature,
-        response_format=nav.response_format,
-    )
-
-
-def llm_options(nav: NavigatorSettings) -> dict[str, object]:
-    """The same, as the flat options ``make_navigator("llm", ...)`` takes."""
-    return dataclasses.asdict(llm_config(nav))
+    """The run's LLM endpoints (``navigator.url``: one URL or a list); none without an LLM."""
+    return nav.endpoints() if nav.kind == "llm" else []
 
 
 def describe(negotiation: Negotiation, url: str) -> str:
@@ -74,8 +49,9 @@ def negotiate_run(
 
         echo = Console(stderr=True, highlight=False).print
     found: list[tuple[str, Negotiation]] = []
-    for url in endpoints(config.navigator):
-        cfg = llm_config(config.navigator, url)
+    nav = config.navigator
+    for url in nav.endpoints():
+        cfg = nav.llm_config(url)
         negotiation = negotiate(cfg)
         line = describe(negotiation, cfg.base_url())
         log.info("%s", line)
@@ -92,7 +68,7 @@ def _check_same_server(found: list[tuple[str, Negotiation]]) -> None:
     for url, other in found[1:]:
         if (other.model_id, other.response_format) != (first.model_id, first.response_format):
             raise ConfigError(
-                f"navigator.llm_url: {url} serves model {other.model_id!r} with response "
+                f"navigator.url: {url} serves model {other.model_id!r} with response "
                 f"format {other.response_format}, {first_url} {first.model_id!r} with "
                 f"{first.response_format}; every endpoint must serve the same model the same "
                 "way (drop one --llm-url, or start them alike)"

@@ -128,7 +128,7 @@ def _check_endpoints(config: EvalConfig) -> None:
         return
     if len(endpoints(config.navigator)) > 1:
         raise ConfigError(
-            "navigator.llm_url: several endpoints need --executor ray, which pins each worker "
+            "navigator.url: several endpoints need --executor ray, which pins each worker "
             "to one; with --executor local give one --llm-url"
         )
 

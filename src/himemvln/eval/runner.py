@@ -25,15 +25,9 @@ a refused API key) stop the run with the rest left pending (the circuit breaker)
 
 from __future__ import annotations
 
-import collections
-import concurrent.futures as cf
 import json
 import logging
-import multiprocessing
-import traceback
-import zlib
 from collections.abc import Callable, Iterator
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -41,10 +35,11 @@ from typing import Any, Protocol
 import yaml
 
 from himemvln.core import Episode
-from himemvln.errors import ConfigError, HiMemVLNError
+from himemvln.errors import ConfigError
 from himemvln.eval.config import EvalConfig, config_differences, dump_config
 from himemvln.eval.dataset import EvalDataset
-from himemvln.eval.episode_loop import EpisodeOutcome, run_episode
+from himemvln.eval.executors.local import LocalExecutor
+from himemvln.eval.executors.worker import episode_seed, outcome_to_line
 from himemvln.eval.results import ResultWriter, RunLines, is_error_line, read_result_lines
 
 __all__ = ["EvalDataset", "EvalRunner", "episode_seed", "outcome_to_line"]
@@ -52,113 +47,6 @@ __all__ = ["EvalDataset", "EvalRunner", "episode_seed", "outcome_to_line"]
 log = logging.getLogger(__name__)
 
 PROVENANCE_FILE = "provenance.json"
-
-
-def episode_seed(run_seed: int, episode_id: str) -> int:
-    """Deterministic per-episode seed, independent of order and worker."""
-    return (run_seed * 1_000_003 + zlib.crc32(episode_id.encode())) % (2**31)
-
-
-def outcome_to_line(outcome: EpisodeOutcome, episode: Episode, seed: int) -> dict[str, Any]:
-    """The JSON line of an episode that ended: its record (finished), or an error line.
-
-    An error line has no top-level record, so no reader scores it; what the episode walked
-    before the exception is kept under ``walked``.
-    """
-    log = outcome.log.to_json() if outcome.log is not None else {}
-    common = {"seed": seed, "wall_s": round(outcome.wall_s, 4), "log": log}
-    if outcome.record is None:
-        walked = outcome.walked.to_json() if outcome.walked is not None else None
-        return {"episode_id": episode.episode_id, "status": "error", "error": outcome.error,
-                "walked": walked, **common}  # fmt: skip
-    line = outcome.record.to_json()
-    if not episode.goals:  # an unscored (leaderboard) episode: no goal to measure from
-        line["geodesic_distances"] = None
-    line.update(common)
-    line["error"] = None
-    return line
-
-
-def _worker_died_line(episode: Episode, exc: BaseException, seed: int) -> dict[str, Any]:
-    message = (
-        f"the worker process running episode {episode.episode_id} died ({exc}); it was killed "
-        "(out of memory?) or crashed in native code"
-    )
-    error = {"type": "WorkerDied", "message": message, "fatal": False,
-             "traceback_digest": "worker-died", "traceback": ""}  # fmt: skip
-    return {"episode_id": episode.episode_id, "status": "error", "error": error, "walked": None,
-            "seed": seed, "wall_s": 0.0, "log": {}}  # fmt: skip
-
-
-# --- worker process state -------------------------------------------------------------------
-# Built once per process by the initializer: building the encoder and the simulator costs
-# seconds, an episode costs less.
-
-_WORKER: dict[str, Any] = {}
-
-
-def _init_worker(
-    config_data: dict[str, Any],
-    dataset: EvalDataset,
-    torch_threads: int,
-    blas_threads: int | None = None,
-    out_dir: str | None = None,
-) -> None:
-    from himemvln.eval.factory import build_agent, build_env
-
-    try:
-        import torch
-
-        torch.set_num_threads(torch_threads)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
-    if blas_threads is not None:
-        # W worker processes on W cores: a BLAS pool per process would put 2W spinning
-        # threads on W cores (measured: each worker 25 % slower, W=2 only 1.5x W=1).
-        from threadpoolctl import threadpool_limits
-
-        _WORKER["blas_limit"] = threadpool_limits(limits=blas_threads)
-    config = EvalConfig.model_validate(config_data)
-    _WORKER["env"] = build_env(config, dataset)
-    _WORKER["agent"] = build_agent(config)
-    _WORKER["episodes"] = {e.episode_id: e for e in dataset.episodes}
-    _WORKER["seed"] = config.run.seed
-    _WORKER["observer"] = None
-    if out_dir is not None and config.run.step_images > 0:
-        from himemvln.eval.step_images import StepImageRecorder
-
-        _WORKER["observer"] = StepImageRecorder(Path(out_dir), config.run.step_images)
-
-
-def _init_pool_worker(*args: Any) -> None:
-    """The pool's initializer: a start-up error is kept and handed to the driver with the
-    first episode, so it is reported once, as ``--workers 1`` reports it (an exception in
-    the initializer would print a traceback per worker and break the pool)."""
-    try:
-        _init_worker(*args)
-    except Exception as exc:  # noqa: BLE001 - re-raised in the driver
-        _WORKER["start_error"] = {
-            "type": type(exc).__name__,
-            "message": str(exc),
-            "ours": isinstance(exc, HiMemVLNError),
-            "traceback": traceback.format_exc(),
-        }
-
-
-def _run_in_worker(episode_id: str) -> dict[str, Any]:
-    if "start_error" in _WORKER:
-        return {"start_error": _WORKER["start_error"]}
-    episode = _WORKER["episodes"][episode_id]
-    seed = episode_seed(_WORKER["seed"], episode_id)
-    outcome = run_episode(_WORKER["env"], _WORKER["agent"], episode, seed=seed,
-                          observer=_WORKER.get("observer"))  # fmt: skip
-    return outcome_to_line(outcome, episode, seed)
-
-
-def _raise_start_error(error: dict[str, Any]) -> None:
-    if error["ours"]:
-        raise HiMemVLNError(error["message"])
-    raise RuntimeError(f"a worker process failed to start:\n{error['traceback']}")
 
 
 # --- the run ----------------------------------------------------------------------------------
@@ -193,7 +81,7 @@ class EvalRunner:
         executor: Executor | None = None,
     ) -> None:
         self.config = config
-        self.executor = executor  # None: this module's local processes
+        self.executor = executor  # None: local processes (executors/local.py)
         self.dataset = dataset
         self.out_dir = out_dir
         self.provenance = provenance
@@ -282,9 +170,11 @@ class EvalRunner:
         if not todo:
             return state
         _setup_file_log(self.out_dir / "run.log")
-        workers = min(self.config.run.workers, len(todo))
         in_a_row = 0
-        stream = self.executor.run(todo) if self.executor else self._execute(todo, workers)
+        executor = self.executor or LocalExecutor(
+            self.config, self.dataset, self.out_dir, self.config.run.workers
+        )
+        stream = executor.run(todo)
         try:
             with ResultWriter(self.results_path) as writer:
                 for line in stream:
@@ -343,67 +233,6 @@ class EvalRunner:
             values = episode_metrics(record, episode, gt, protocol).as_dict()
             out[protocol] = {k: (None if v != v else v) for k, v in values.items()}  # NaN->null
         return out
-
-    def _execute(self, todo: list[Episode], workers: int) -> Iterator[dict[str, Any]]:
-        config_data = self.config.to_dict()
-        # One torch thread per worker: W processes on W cores, and the encoder's numbers do
-        # not depend on how many threads ran it.
-        if workers <= 1:
-            _init_worker(config_data, self.dataset, torch_threads=1, out_dir=str(self.out_dir))
-            for episode in todo:
-                yield _run_in_worker(episode.episode_id)
-            return
-        queue = collections.deque(todo)
-        while queue:  # a new pool after a worker died; its episodes became error lines
-            yield from self._pool_pass(queue, workers, config_data)
-
-    def _pool_pass(
-        self, queue: collections.deque[Episode], workers: int, config_data: dict[str, Any]
-    ) -> Iterator[dict[str, Any]]:
-        """Run from ``queue`` with at most ``workers`` episodes in flight (so a breaker trip
-        or a dead worker leaves the rest pending, not half-submitted)."""
-        context = multiprocessing.get_context("spawn")  # no forked torch/embree thread state
-        pool = cf.ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=context,
-            initializer=_init_pool_worker,
-            initargs=(config_data, self.dataset, 1, 1, str(self.out_dir)),
-        )
-        inflight: dict[cf.Future[dict[str, Any]], Episode] = {}
-        try:
-            while queue or inflight:
-                while queue and len(inflight) < workers:
-                    episode = queue.popleft()
-                    inflight[pool.submit(_run_in_worker, episode.episode_id)] = episode
-                done, _ = cf.wait(inflight, return_when=cf.FIRST_COMPLETED)
-                for future in done:
-                    episode = inflight.pop(future)
-                    try:
-                        line = future.result()
-                    except BrokenProcessPool as exc:
-                        lost = [episode, *inflight.values()]
-                        inflight.clear()
-                        for ep in lost:
-                            seed = episode_seed(self.config.run.seed, ep.episode_id)
-                            yield _worker_died_line(ep, exc, seed)
-                        return
-                    if "start_error" in line:
-                        _raise_start_error(line["start_error"])
-                    yield line
-        finally:
-            _stop_pool(pool)
-
-
-def _stop_pool(pool: cf.ProcessPoolExecutor) -> None:
-    """Stop now: a broken run must not wait for episodes still in flight (stuck in LLM
-    retries, minutes); they stay pending."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        if process.is_alive():
-            process.terminate()
-    for process in processes:
-        process.join(timeout=10)
 
 
 def _setup_file_log(path: Path) -> None:

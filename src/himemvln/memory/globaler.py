@@ -27,7 +27,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, runtime_checkable
 
 from himemvln.core.geometry import wrap_angle
 from himemvln.errors import LLMFatalError
@@ -80,8 +80,9 @@ class GlobalerConfig:
     """Every number of the Globaler. ``enabled=False`` is the ablation without it."""
 
     enabled: bool = True
-    use_llm: bool = True  # use the extractor when one is given; False: rules only
-    cache_path: str | None = None  # None: default_cache_path(); "" disables the cache
+    # llm: the schema is the given extractor's answer (the rules without one); rules: never asked
+    extractor: Literal["rules", "llm"] = "rules"
+    schema_cache: str | None = None  # the LLM's answers; None: default_cache_path(), "": none
     last_k: int = 5
     back_tolerance_deg: float = 45.0  # a candidate this close to CameFrom "leads back"
     turn_threshold_deg: float = 50.0  # an executed move turning more counts as a turn
@@ -93,6 +94,10 @@ class GlobalerConfig:
     repeat_schema: bool = False
 
     def __post_init__(self) -> None:
+        if self.extractor not in ("rules", "llm"):
+            raise ValueError(
+                f"GlobalerConfig.extractor must be rules or llm, got {self.extractor!r}"
+            )
         if self.last_k < 1:
             raise ValueError(f"GlobalerConfig.last_k must be >= 1, got {self.last_k}")
         if not 0.0 <= self.direction_weight <= 1.0:
@@ -248,7 +253,7 @@ class Globaler:
         self.config = config or GlobalerConfig()
         self.extractor = extractor
         self.stats = GlobalerStats()
-        path = self.config.cache_path
+        path = self.config.schema_cache
         self.cache = None if path == "" else SchemaCache(path or default_cache_path())
         self.instruction = ""
         self.schema: NavigationSchema | None = None
@@ -269,7 +274,7 @@ class Globaler:
         self.stats.extractions += 1
         rules = rule_schema(instruction)
         llm = self.extractor
-        if llm is None or not self.config.use_llm:
+        if llm is None or self.config.extractor != "llm":
             return rules
         model = str(getattr(llm, "model_name", "unknown"))
         fields = self.cache.get(instruction, model) if self.cache is not None else None

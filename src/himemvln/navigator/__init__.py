@@ -8,7 +8,7 @@ weights are read on the first similarity query.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
 from typing import Any
 
 from himemvln.errors import UnknownNameError
@@ -27,10 +27,11 @@ from himemvln.navigator.heuristic import HeuristicConfig, HeuristicNavigator
 from himemvln.navigator.llm import LLMNavigator, NavigatorStats
 from himemvln.navigator.llm_client import LLMClient, LLMConfig
 
-# name -> factory taking flat options; sorted names are what the error message lists.
-NAVIGATORS: dict[str, Callable[..., Navigator]] = {
-    "heuristic": HeuristicNavigator.from_options,
-    "llm": LLMNavigator.from_options,
+# name -> "module:Class", imported when built (as perception.registry and envs.ENVIRONMENTS);
+# the class's ``from_options`` takes its config's fields as flat options.
+NAVIGATORS: dict[str, str] = {
+    "heuristic": "himemvln.navigator.heuristic:HeuristicNavigator",
+    "llm": "himemvln.navigator.llm:LLMNavigator",
 }
 
 
@@ -40,11 +41,13 @@ def available_navigators() -> tuple[str, ...]:
 
 def make_navigator(name: str, **options: Any) -> Navigator:
     """Build a registered navigator; unknown options raise ConfigError naming the allowed ones."""
-    try:
-        factory = NAVIGATORS[name]
-    except KeyError:
-        raise UnknownNameError("navigator", name, available_navigators()) from None
-    return factory(**options)
+    if name not in NAVIGATORS:
+        raise UnknownNameError("navigator", name, available_navigators())
+    module_name, _, attr = NAVIGATORS[name].partition(":")
+    navigator: Navigator = getattr(importlib.import_module(module_name), attr).from_options(
+        **options
+    )
+    return navigator
 
 
 __all__ = [

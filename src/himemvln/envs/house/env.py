@@ -27,6 +27,7 @@ from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from himemvln.core import (
     CAMERA_HEIGHT,
@@ -47,7 +48,7 @@ from himemvln.core import (
     heading_from_quaternion,
     wrap_angle,
 )
-from himemvln.envs.grid import walk
+from himemvln.envs.grid import goal_field, walk
 from himemvln.envs.house.mesh import build_mesh
 from himemvln.envs.house.navgrid import GeodesicField, NavGrid
 from himemvln.envs.house.spec import HouseSpec
@@ -227,12 +228,7 @@ class HouseEnv:
                 f"{where}: start position ({x:.3f}, {y:.3f}, {z:.3f}){inside} is off "
                 f"the navigable area{hint}"
             )
-        field, d0 = self._goal_field(grid, episode, where, x, z)
-        if field is not None and not math.isfinite(d0):
-            raise EnvError(
-                f"{where}: no navigable path joins the start ({x:.2f}, {z:.2f}) to "
-                f"the goal ({episode.goal_position[0]:.2f}, {episode.goal_position[2]:.2f})"
-            )
+        field, d0 = goal_field(grid, episode, where, (x, z))
         self._episode, self._scene, self._field = episode, scene, field
         self._x, self._z = x, z
         self._heading = heading_from_quaternion(episode.start_rotation)
@@ -246,21 +242,6 @@ class HouseEnv:
         self._done = False
         self._obs = self._observe()
         return self._obs
-
-    @staticmethod
-    def _goal_field(
-        grid: NavGrid, episode: Episode, where: str, x: float, z: float
-    ) -> tuple[GeodesicField | None, float]:
-        """The goal's geodesic field and the start's distance; an episode without goals (an
-        unscored leaderboard split) walks with no field and NaN distances."""
-        if not episode.goals:
-            return None, math.nan
-        gx, _, gz = episode.goal_position
-        try:
-            field = grid.geodesic_field((gx, gz))
-        except EnvError as exc:
-            raise EnvError(f"{where}: {exc}") from exc
-        return field, field.distance_at((x, z))
 
     def _observe(self) -> Observation:
         assert self._scene is not None and self._episode is not None
@@ -375,3 +356,9 @@ class HouseEnv:
         self._scene = None
         self._episode = None
         self._done = True
+
+
+def make_house_env(spec_dir: str | Path, **options: Any) -> HouseEnv:
+    """The env ``himemvln eval --env house`` runs episodes in: the house specs of
+    ``spec_dir``; ``options`` are HouseEnvConfig's fields (the ``env`` section)."""
+    return HouseEnv(house_spec_provider(spec_dir), HouseEnvConfig(**options))

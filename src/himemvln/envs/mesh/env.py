@@ -39,7 +39,7 @@ import math
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -63,7 +63,7 @@ from himemvln.core import (
     heading_from_quaternion,
     wrap_angle,
 )
-from himemvln.envs.grid import GeodesicField, NavigableGrid, walk
+from himemvln.envs.grid import GeodesicField, NavigableGrid, goal_field, walk
 from himemvln.envs.habitat.labels import CategoryMapping
 from himemvln.envs.mesh.axis import choose_up_axis
 from himemvln.envs.mesh.floors import (
@@ -332,7 +332,11 @@ class MeshEnv:
         except EnvError as exc:
             raise EnvError(f"{where}: start {episode.start_position}: {exc}") from exc
         x, z = self._start_on_grid(grid, episode, where)
-        field, d0 = self._goal_field(grid, episode, where, x, z)
+        field, d0 = goal_field(grid, episode, where, (x, z))
+        if field is not None:
+            gx, gy, gz = episode.goal_position
+            if abs(grid.floor_height((gx, gz), gy) - gy) > 1.0:
+                logger.warning("%s: the goal (y=%.2f) is not on the start's level", where, gy)
         self._scene, self._grid, self._field, self._episode = scene, grid, field, episode
         # the episode's height convention: its start's height above the floor under it
         self.height_offset = float(episode.start_position[1]) - grid.floor_height((x, z))
@@ -344,26 +348,6 @@ class MeshEnv:
                                          self._heading, self.max_decision_steps)  # fmt: skip
         self._obs = self._observe()
         return self._obs
-
-    @staticmethod
-    def _goal_field(grid: NavigableGrid, episode: Episode, where: str, x: float,
-                    z: float) -> tuple[GeodesicField | None, float]:  # fmt: skip
-        """The goal's geodesic field and the start's distance; an episode without goals (an
-        unscored leaderboard split) walks with no field and NaN distances."""
-        if not episode.goals:
-            return None, math.nan
-        gx, gy, gz = episode.goal_position
-        try:
-            field = grid.geodesic_field((gx, gz))
-        except EnvError as exc:
-            raise EnvError(f"{where}: {exc}") from exc
-        if abs(grid.floor_height((gx, gz), gy) - gy) > 1.0:
-            logger.warning("%s: the goal (y=%.2f) is not on the start's level", where, gy)
-        d0 = field.distance_at((x, z))
-        if not math.isfinite(d0):
-            raise EnvError(f"{where}: no navigable path joins the start ({x:.2f}, {z:.2f}) to "
-                           f"the goal ({gx:.2f}, {gz:.2f})")  # fmt: skip
-        return field, d0
 
     def _start_on_grid(self, grid: NavigableGrid, episode: Episode,
                        where: str) -> tuple[float, float]:  # fmt: skip
@@ -447,25 +431,10 @@ class MeshEnv:
         self._episode = None
 
 
-def make_mesh_env(
-    scene_path_or_dir: str | Path,
-    *,
-    rgb_size: int = RGB_SIZE,
-    depth_size: int = DEPTH_SIZE,
-    semantic: bool = True,
-    max_decision_steps: int = MAX_DECISION_STEPS,
-    allow_sliding: bool = True,
-    up_axis: UpAxis | Literal["auto"] = "auto",
-    agent_radius: float = 0.1,
-    lighting: SceneLighting = "auto",
-    render_threads: int = 0,
-) -> MeshEnv:
-    """The env ``himemvln eval --env mesh --scenes-dir PATH`` runs episodes in."""
-    cfg = MeshEnvConfig(rgb_size=rgb_size, depth_size=depth_size, semantic=semantic,
-                        max_decision_steps=max_decision_steps, allow_sliding=allow_sliding,
-                        up_axis=up_axis, agent_radius=agent_radius, lighting=lighting,
-                        render_threads=render_threads)  # fmt: skip
-    return MeshEnv(scene_path_or_dir, cfg)
+def make_mesh_env(scene_path_or_dir: str | Path, **options: Any) -> MeshEnv:
+    """The env ``himemvln eval --env mesh --scenes-dir PATH`` runs episodes in; ``options``
+    are MeshEnvConfig's fields (the ``env`` section of an eval config)."""
+    return MeshEnv(scene_path_or_dir, MeshEnvConfig(**options))
 
 
 __all__ = ["MeshEnv", "MeshEnvConfig", "MeshScene", "SceneLighting", "make_mesh_env",

@@ -2,7 +2,7 @@
 
 Each actor builds its environment and agent once (models loaded once per actor) and takes
 episodes one at a time from the driver, through the same functions as a local worker process
-(``eval.runner``), so an episode's line is the same wherever it ran.
+(:mod:`.worker`), so an episode's line is the same wherever it ran.
 
 Faults: an actor that dies mid-episode is replaced and its episode retried up to
 ``executor.max_retries`` times, then yielded as a ``WorkerDied`` error line. With several LLM
@@ -29,12 +29,14 @@ from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.executors.endpoints import EndpointPool
 from himemvln.eval.llm_start import endpoints
 from himemvln.eval.results import is_error_line
-from himemvln.eval.runner import (
-    _init_pool_worker,
-    _raise_start_error,
-    _run_in_worker,
-    _worker_died_line,
+from himemvln.eval.executors.worker import (
     episode_seed,
+    guarded_init,
+    guarded_run,
+    init_worker,
+    raise_start_error,
+    run_in_worker,
+    worker_died_line,
 )
 
 log = logging.getLogger(__name__)
@@ -67,12 +69,12 @@ class EpisodeWorker:
                 ),
             }
             return
-        _init_pool_worker(config_data, dataset, threads, threads)
+        guarded_init(init_worker, config_data, dataset, threads, threads)
 
     def run(self, episode_id: str) -> tuple[str, dict[str, Any]]:
         if self.start_error is not None:
             return self.node, {"start_error": self.start_error}
-        return self.node, _run_in_worker(episode_id)
+        return self.node, guarded_run(run_in_worker, episode_id)
 
 
 def required_paths(config: EvalConfig, dataset: EvalDataset) -> list[str]:
@@ -81,7 +83,7 @@ def required_paths(config: EvalConfig, dataset: EvalDataset) -> list[str]:
     candidates = [
         str(dataset.scenes_dir) if dataset.scenes_dir is not None else None,
         config.env.scenes_dir,
-        config.env.scene_dataset_config,
+        config.env.options().get("scene_dataset_config"),
         config.waypoints.checkpoint if isinstance(config.waypoints, CwpWaypointSettings) else None,
         config.encoder.checkpoint if isinstance(config.encoder, OpenClipSettings) else None,
         config.localer.feature_space if config.localer.feature_space != "none" else None,
@@ -110,7 +112,7 @@ class RayExecutor:
             raise ConfigError(INSTALL_HINT)
         self.node_counts: collections.Counter[str] = collections.Counter()
         self.retried: collections.Counter[str] = collections.Counter()
-        urls = endpoints(config.navigator) if config.navigator.kind == "llm" else []
+        urls = endpoints(config.navigator)
         self.endpoints = EndpointPool(urls) if urls else None
 
     def run(self, todo: list[Episode]) -> Iterator[dict[str, Any]]:
@@ -158,7 +160,7 @@ class RayExecutor:
         endpoint = self.endpoints.assign() if self.endpoints is not None else None
         config = self.config
         if endpoint is not None:
-            nav = config.navigator.model_copy(update={"llm_url": endpoint})
+            nav = config.navigator.model_copy(update={"url": endpoint})
             config = config.model_copy(update={"navigator": nav})
         threads = max(1, int(ex.cpus_per_worker))
         actor = remote_cls.options(num_cpus=ex.cpus_per_worker, num_gpus=ex.gpus_per_worker).remote(
@@ -220,10 +222,10 @@ class RayExecutor:
                     queue.appendleft(episode)
                     continue
                 seed = episode_seed(self.config.run.seed, eid)
-                yield _worker_died_line(episode, f"{reason}; retried {max_retries} times", seed)
+                yield worker_died_line(episode, f"{reason}; retried {max_retries} times", seed)
                 continue
             if "start_error" in line:
-                _raise_start_error(line["start_error"])
+                raise_start_error(line["start_error"])
             endpoint = slots[index].endpoint if actor is slots[index].actor else None
             if self._endpoint_down(line, endpoint):
                 retired.add(actor)
