@@ -4,6 +4,7 @@ import pytest
 
 from himemvln.errors import ConfigError
 from himemvln.eval.config import VALID_KEYS, EvalConfig, load_config
+from himemvln.perception.waypoints.depth import DepthWaypointConfig
 
 
 def test_defaults_are_the_embedded_himemvln() -> None:
@@ -134,7 +135,8 @@ def test_a_config_yaml_written_before_the_encoder_kinds_still_reads(tmp_path: Pa
 
 def test_the_waypoints_section_is_the_chosen_predictors_own_options() -> None:
     depth = load_config(None, ["waypoints.back_weight=1"]).waypoints
-    assert depth.options() == {"max_candidates": 5, "back_weight": 1.0}  # unset: its default
+    # every DepthWaypointConfig field, unset ones at the predictor's default
+    assert DepthWaypointConfig(**depth.options()) == DepthWaypointConfig(back_weight=1.0)
     cwp = load_config(None, ["waypoints.predictor=cwp", "waypoints.checkpoint=/w.pth"]).waypoints
     assert cwp.options() == {"max_candidates": 5, "checkpoint": "/w.pth"}
     with pytest.raises(ConfigError, match=r"--set waypoints.predictor=cwp: waypoints.checkpoint "

@@ -102,21 +102,17 @@ def test_keys_that_do_not_change_results_may_change_on_resume(
 ) -> None:
     out = tmp_path / "run"
     assert main(eval_argv(mini_split, out, "--limit", "1")) == 0
-    moved = [
-        "--llm-url",
-        "http://10.0.0.7:8001/v1",
-        "--api-key-env",
-        "OTHER_KEY",
-        "--max-consecutive-errors",
-        "5",
-        "--workers",
-        "2",
-        "--protocol",
-        "opennav",
-    ]
+    moved = ["--max-consecutive-errors", "5", "--workers", "2", "--protocol", "opennav"]
     assert main(eval_argv(mini_split, out, "--limit", "1", *moved)) == 0
     assert "1 of 1 episodes already finished" in capsys.readouterr().err
     assert len(read_result_lines(out / "episodes.jsonl")) == 1
+    # the LLM navigator's server and key variable may move too (they are its keys only)
+    from himemvln.eval.config import load_config
+
+    llm = load_config(None, ["navigator.kind=llm"])
+    elsewhere = load_config(None, ["navigator.kind=llm", "navigator.url=http://10.0.0.7:8001/v1",
+                                   "navigator.api_key_env=OTHER_KEY"])  # fmt: skip
+    assert llm.fingerprint() == elsewhere.fingerprint()
 
 
 def test_a_folder_resumed_with_another_feature_space_file_is_refused(

@@ -30,6 +30,7 @@ from himemvln.datasets.instructions import (
     Landmark,
     RouteDescription,
     RouteSegment,
+    Side,
     TargetDescription,
     Turn,
 )
@@ -244,13 +245,13 @@ class _Route:
             runs.append([rid, float(s)])
         ends = [r[1] for r in runs[1:]] + [self.length]
         kept: list[tuple[int, float]] = []
-        for (rid, start), end in zip(runs, ends, strict=True):
+        for (room, start), end in zip(runs, ends, strict=True):
             is_last = end >= self.length
             if kept and end - start < self.cfg.min_room_run and not is_last:
                 continue  # too short to be a stay: belongs to the room around it
-            if kept and kept[-1][0] == rid:
+            if kept and kept[-1][0] == room:
                 continue
-            kept.append((int(rid), start))
+            kept.append((int(room), start))
         return kept
 
     def turns(self) -> list[tuple[float, float]]:
@@ -391,9 +392,9 @@ class _Landmarks:
             return None
         return s, Landmark(obj.category, side, r.spec.room(obj.room_id).kind, float(d[k]))
 
-    def _side(self, obj: ObjectSpec, x: float, z: float, s: float) -> str | None:
+    def _side(self, obj: ObjectSpec, x: float, z: float, s: float) -> Side | None:
         ox, oz = nearest_point(obj.footprint(), x, z)
-        sides = set()
+        sides: set[Side] = set()
         for s_dir in (s - 0.3, s + 0.3):
             h = self.route.heading_at(s_dir, span=0.3)
             fx, fz = -math.sin(h), -math.cos(h)

@@ -38,6 +38,8 @@ from himemvln.memory.globaler import GlobalerConfig
 from himemvln.memory.localer import LocalerConfig, ThresholdSchedule
 from himemvln.navigator.heuristic import HeuristicConfig
 from himemvln.navigator.llm_client import LLMConfig
+from himemvln.perception.waypoints.base import MAX_CANDIDATES
+from himemvln.perception.waypoints.depth import DepthWaypointConfig
 
 
 class _Section(BaseModel):
@@ -53,6 +55,8 @@ _BOUNDS: dict[str, dict[str, float]] = {
     "rgb_size": {"ge": 16, "le": 1024}, "depth_size": {"ge": 16, "le": 1024},
     "max_decision_steps": {"ge": 1, "le": 500}, "fixed_steps": {"ge": 1, "le": 50},
     "w_distance": {"ge": 0.0}, "max_tokens": {"ge": 16}, "last_k": {"ge": 1, "le": 50},
+    "max_candidates": {"ge": 1, "le": 12}, "forward_bonus": {"ge": 0.0},
+    "back_weight": {"ge": 0.0, "le": 1.0},
 }  # fmt: skip
 
 
@@ -89,18 +93,38 @@ class _ComponentSection(_Section):
     that the factory resolves (a path, a list of endpoints)."""
 
     _component: ClassVar[Any] = None  # the dataclass (or function) the options are of
+    _checks_itself: ClassVar[bool] = False  # a dataclass: building it runs its checks
     _option_keys: ClassVar[frozenset[str]] = frozenset()
+
+    if TYPE_CHECKING:  # the generated options, typed by the component they build
+
+        def __getattr__(self, name: str) -> Any: ...
 
     def options(self) -> dict[str, Any]:
         """The component's keyword arguments (the section's own keys left out)."""
         return {k: getattr(self, k) for k in type(self).model_fields if k in self._option_keys}
 
+    @model_validator(mode="before")
+    @classmethod
+    def _nulls_are_defaults(cls, data: Any) -> Any:
+        # an option set to null where the component takes no None is its default (how
+        # config.yaml wrote "unset" before the options were the component's own)
+        if not isinstance(data, dict):
+            return data
+        fields = cls.model_fields
+        return {k: v for k, v in data.items()
+                if v is not None or k not in fields or _takes_none(fields[k].annotation)}  # fmt: skip
+
     @model_validator(mode="after")
     def _component_accepts(self) -> Any:
         # the component's own checks (its __post_init__) run when the config is read
-        if dataclasses.is_dataclass(self._component):
+        if self._checks_itself:
             self._component(**self.options())
         return self
+
+
+def _takes_none(annotation: Any) -> bool:
+    return annotation is None or annotation is Any or type(None) in get_args(annotation)
 
 
 def _component_section(
@@ -111,6 +135,7 @@ def _component_section(
     fields = component_fields(component, {*exclude, *base.model_fields})
     model = create_model(name, __base__=base, __module__=__name__, **fields)
     model._component = component
+    model._checks_itself = dataclasses.is_dataclass(component)
     model._option_keys = frozenset(fields)
     return model
 
@@ -173,31 +198,18 @@ class _WaypointSection(_KindSection):
     _kind_key = "predictor"
 
 
-class DepthWaypointSettings(_WaypointSection):
-    """``waypoints.predictor=depth`` (perception.waypoints.depth, DepthWaypointConfig)."""
+class _DepthWaypointBase(_WaypointSection):
+    """``waypoints.predictor=depth``: DepthWaypointConfig (perception/waypoints/depth.py)."""
 
     predictor: Literal["depth"] = "depth"
-    max_candidates: int = Field(5, ge=1, le=12)
-    # the bonus of the directions ahead (None: the predictor's, 0 = off); see
-    # DepthWaypointConfig.forward_bonus for what it buys and costs
-    forward_bonus: float | None = Field(None, ge=0.0)
-    # worth of covering the way back after a move, relative to the other directions (None:
-    # the predictor's, 0; 1 spreads them evenly); see DepthWaypointConfig.back_weight
-    back_weight: float | None = Field(None, ge=0.0, le=1.0)
 
 
 class CwpWaypointSettings(_WaypointSection):
     """``waypoints.predictor=cwp`` (perception.waypoints.cwp; the published weights)."""
 
     predictor: Literal["cwp"]
-    max_candidates: int = Field(5, ge=1, le=12)
+    max_candidates: int = Field(default=MAX_CANDIDATES, ge=1, le=12)
     checkpoint: str  # the CWP predictor's weights
-
-
-_close_union(DepthWaypointSettings, CwpWaypointSettings)
-WaypointSettings = Annotated[
-    DepthWaypointSettings | CwpWaypointSettings, Field(discriminator="predictor")
-]
 
 
 class _EncoderSection(_KindSection):
@@ -208,7 +220,9 @@ class EfficientNetSettings(_EncoderSection):
     """``encoder.name=efficientnet-lite0`` (perception.encoders.efficientnet)."""
 
     name: Literal["efficientnet-lite0"] = "efficientnet-lite0"
-    projection_dim: int | None = Field(None, ge=1)  # a fixed orthogonal projection after pooling
+    projection_dim: int | None = Field(
+        default=None, ge=1
+    )  # a fixed orthogonal projection after pooling
     # where the network runs; unset: the encoder's default, resolved here so that the run's
     # config.yaml names it; see himemvln.perception.encoders.runtime
     backend: Literal["torch", "onnxruntime", "openvino"] | None = None
@@ -330,6 +344,7 @@ _RUN_OWNED_ENV_KEYS = ("render_threads",)
 _LOCALER_OBJECTS = ("schedule", "view_weights", "candidate_weights")
 
 if TYPE_CHECKING:  # mypy sees the bases; the generated models add the components' options
+    DepthWaypointSettings = _DepthWaypointBase
     HouseEnvSettings = _HouseEnvBase
     HabitatEnvSettings = _HabitatEnvBase
     MeshEnvSettings = _MeshEnvBase
@@ -340,7 +355,14 @@ if TYPE_CHECKING:  # mypy sees the bases; the generated models add the component
     AgentSettings = _AgentBase
     EnvSettings = _HouseEnvBase | _HabitatEnvBase | _MeshEnvBase
     NavigatorSettings = _HeuristicNavigatorBase | _LLMNavigatorBase
+    WaypointSettings = _DepthWaypointBase | CwpWaypointSettings
 else:
+    DepthWaypointSettings = _component_section(
+        "DepthWaypointSettings", _DepthWaypointBase, DepthWaypointConfig
+    )
+    WaypointSettings = Annotated[
+        DepthWaypointSettings | CwpWaypointSettings, Field(discriminator="predictor")
+    ]
     HouseEnvSettings = _component_section(
         "HouseEnvSettings", _HouseEnvBase, HouseEnvConfig, _RUN_OWNED_ENV_KEYS
     )
@@ -367,6 +389,7 @@ else:
     NavigatorSettings = Annotated[
         HeuristicNavigatorSettings | LLMNavigatorSettings, Field(discriminator="kind")
     ]
+_close_union(DepthWaypointSettings, CwpWaypointSettings)
 _close_union(HouseEnvSettings, HabitatEnvSettings, MeshEnvSettings)
 _close_union(HeuristicNavigatorSettings, LLMNavigatorSettings)
 # a union section without its kind key is the default kind's
@@ -380,15 +403,15 @@ class RunSettings(_Section):
     split: str = "house-val"
     episodes: str | None = None  # an R2R-CE file instead of a built-in split
     gt: str | None = None
-    limit: int | None = Field(None, ge=1)
-    workers: int = Field(1, ge=1, le=64)
+    limit: int | None = Field(default=None, ge=1)
+    workers: int = Field(default=1, ge=1, le=64)
     seed: int = 0
     protocol: Literal["vlnce", "opennav"] = "vlnce"
     # circuit breaker: this many errored episodes in a row stop the run (0: never stop)
-    max_consecutive_errors: int = Field(3, ge=0)
+    max_consecutive_errors: int = Field(default=3, ge=0)
     retry_errors: bool = True  # a rerun runs the errored episodes again
     # per-step view strips for the viewer and videos (eval/step_images.py): px per view, 0 off
-    step_images: int = Field(64, ge=0, le=512)
+    step_images: int = Field(default=64, ge=0, le=512)
 
 
 class ExecutorSettings(_Section):
@@ -397,11 +420,13 @@ class ExecutorSettings(_Section):
     kind: Literal["local", "ray"] = "local"  # local: run.workers processes on this machine
     # ray: None starts a local Ray instance, "auto" joins the running cluster, or host:port
     ray_address: str | None = None
-    workers: int | None = Field(None, ge=1)  # ray actors; None: what the cluster's CPUs offer
-    cpus_per_worker: float = Field(1.0, gt=0)
-    gpus_per_worker: float = Field(0.0, ge=0)
+    workers: int | None = Field(
+        default=None, ge=1
+    )  # ray actors; None: what the cluster's CPUs offer
+    cpus_per_worker: float = Field(default=1.0, gt=0)
+    gpus_per_worker: float = Field(default=0.0, ge=0)
     # a worker that dies mid-episode is replaced and the episode retried this many times
-    max_retries: int = Field(2, ge=0)
+    max_retries: int = Field(default=2, ge=0)
     # paths every node must hold (checked at actor start, beside the run's scenes and data)
     required_paths: list[str] = []
 

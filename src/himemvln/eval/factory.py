@@ -100,13 +100,19 @@ def build_navigator(config: EvalConfig) -> Navigator:
 
 
 def build_agent(config: EvalConfig) -> HiMemVLNAgent:
-    from himemvln.memory import Globaler, GlobalerConfig, Localer, LocalerConfig
+    from himemvln.memory import Globaler, GlobalerConfig, Localer, LocalerConfig, SchemaLLM
     from himemvln.perception import make_encoder, make_tagger, make_waypoint_predictor
 
     predictor = make_waypoint_predictor(config.waypoints.predictor, **config.waypoints.options())
+    loc = config.localer
+    localer_config = LocalerConfig(
+        **loc.options(),
+        schedule=_shift_schedule(LocalerConfig().schedule, loc.initial_threshold),
+        feature_space=_feature_space(loc.feature_space, config.encoder.name),
+    )
 
     encoder = None
-    if config.localer.enabled:
+    if localer_config.enabled:
         import torch
 
         enc = config.encoder
@@ -123,19 +129,20 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
     elif config.describer.tagger != "none":
         tagger = make_tagger(config.describer.tagger)
 
-    loc = config.localer
-    base = LocalerConfig()
-    localer = Localer(
-        LocalerConfig(
-            **loc.options(),
-            schedule=_shift_schedule(base.schedule, loc.initial_threshold),
-            feature_space=_feature_space(loc.feature_space, config.encoder.name),
-        )
-    )
     glob = GlobalerConfig(**config.globaler.options())
-    globaler = Globaler(glob, extractor=navigator.llm if glob.extractor == "llm" else None)
+    extractor = None
+    if glob.extractor == "llm":
+        extractor = navigator.llm
+        if not isinstance(extractor, SchemaLLM):
+            raise ConfigError(
+                "globaler.extractor=llm needs navigator.kind=llm (the schema is that LLM's "
+                "answer); set globaler.extractor=rules for the heuristic navigator"
+            )
+    globaler = Globaler(glob, extractor=extractor)
     agent = AgentConfig(**config.agent.options(), max_decision_steps=_decision_steps(config))
-    return HiMemVLNAgent(predictor, encoder, tagger, localer, globaler, navigator, agent)
+    return HiMemVLNAgent(
+        predictor, encoder, tagger, Localer(localer_config), globaler, navigator, agent
+    )
 
 
 def _decision_steps(config: EvalConfig) -> int:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -58,7 +58,7 @@ class Executor(Protocol):
     """Runs episodes elsewhere (``eval.executors``) and yields their lines as they end; the
     runner stays the only writer. Closing the iterator stops the workers."""
 
-    def run(self, todo: list[Episode]) -> Iterator[dict[str, Any]]: ...
+    def run(self, todo: list[Episode]) -> Generator[dict[str, Any], None, None]: ...
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures as cf
 import multiprocessing
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
@@ -46,7 +46,7 @@ class LocalExecutor:
         self.workers = workers
         self.init, self.run_episode = init, run
 
-    def run(self, todo: list[Episode]) -> Iterator[dict[str, Any]]:
+    def run(self, todo: list[Episode]) -> Generator[dict[str, Any], None, None]:
         config_data = self.config.to_dict()
         # One torch thread per worker: W processes on W cores, and the encoder's numbers do
         # not depend on how many threads ran it.

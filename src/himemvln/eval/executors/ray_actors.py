@@ -17,7 +17,7 @@ import collections
 import importlib.util
 import logging
 import socket
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,8 +27,6 @@ from himemvln.errors import ConfigError
 from himemvln.eval.config import CwpWaypointSettings, EvalConfig, OpenClipSettings
 from himemvln.eval.dataset import EvalDataset
 from himemvln.eval.executors.endpoints import EndpointPool
-from himemvln.eval.llm_start import endpoints
-from himemvln.eval.results import is_error_line
 from himemvln.eval.executors.worker import (
     episode_seed,
     guarded_init,
@@ -38,6 +36,8 @@ from himemvln.eval.executors.worker import (
     run_in_worker,
     worker_died_line,
 )
+from himemvln.eval.llm_start import endpoints
+from himemvln.eval.results import is_error_line
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +115,7 @@ class RayExecutor:
         urls = endpoints(config.navigator)
         self.endpoints = EndpointPool(urls) if urls else None
 
-    def run(self, todo: list[Episode]) -> Iterator[dict[str, Any]]:
+    def run(self, todo: list[Episode]) -> Generator[dict[str, Any], None, None]:
         try:
             import ray
         except ImportError:
