@@ -20,6 +20,7 @@ from himemvln.errors import ConfigError, UnknownNameError
 from himemvln.eval.config import EvalConfig, component_fields, load_config
 from himemvln.memory import GlobalerConfig, LocalerConfig
 from himemvln.navigator import NAVIGATORS, HeuristicConfig, LLMConfig
+from himemvln.perception.describe.taggers import RAMTagger, SimSemanticsTagger, VLMTagger
 from himemvln.perception.waypoints.depth import DepthWaypointConfig
 
 # (overrides that choose the kind, section, component, its fields the run sets itself, the
@@ -53,6 +54,17 @@ def test_the_habitat_section_is_make_habitat_envs_options() -> None:
     keyword = {n: p.default for n, p in params.items() if p.kind is p.KEYWORD_ONLY}
     # semantic cameras follow the tagger (describer.tagger=sim), not a key
     assert env.options() == {k: v for k, v in keyword.items() if k != "semantic"}
+
+
+@pytest.mark.parametrize(("tagger", "component"), [("sim", SimSemanticsTagger),
+                                                   ("vlm", VLMTagger), ("ram", RAMTagger)])  # fmt: skip
+def test_the_describer_section_is_the_taggers_options(tagger: str, component: type) -> None:
+    describer = load_config(None, [f"describer.tagger={tagger}"]).describer
+    params = inspect.signature(component).parameters
+    defaults = {n: p.default for n, p in params.items() if p.default is not p.empty}
+    # the spatial describer is an object the tagger builds itself
+    assert describer.options() == {k: v for k, v in defaults.items() if k != "describer"}
+    assert load_config(None, ["describer.tagger=none"]).describer.options() == {}
 
 
 def test_defaults_are_read_from_the_component_not_copied() -> None:

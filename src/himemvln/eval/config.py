@@ -38,6 +38,7 @@ from himemvln.memory.globaler import GlobalerConfig
 from himemvln.memory.localer import LocalerConfig, ThresholdSchedule
 from himemvln.navigator.heuristic import HeuristicConfig
 from himemvln.navigator.llm_client import LLMConfig
+from himemvln.perception.describe.taggers import RAMTagger, SimSemanticsTagger, VLMTagger
 from himemvln.perception.waypoints.base import MAX_CANDIDATES
 from himemvln.perception.waypoints.depth import DepthWaypointConfig
 
@@ -60,10 +61,14 @@ _BOUNDS: dict[str, dict[str, float]] = {
 }  # fmt: skip
 
 
+_NAMED_PARAMETERS = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+
+
 def component_fields(component: Any, exclude: Collection[str] = ()) -> dict[str, Any]:
     """``create_model`` definitions of a component's options: a dataclass's fields, or a
-    function's keyword-only parameters, typed and with the component's own defaults (a
-    default lives once, in the component), bounded as ``_BOUNDS`` says."""
+    function's (a class's constructor's) parameters that have a default, typed and with the
+    component's own defaults (a default lives once, in the component), bounded as
+    ``_BOUNDS`` says."""
     namespace = vars(sys.modules[component.__module__])
     if dataclasses.is_dataclass(component):
         params = [(f.name, f.type, f.default, f.default_factory)
@@ -71,7 +76,7 @@ def component_fields(component: Any, exclude: Collection[str] = ()) -> dict[str,
     else:
         params = [(p.name, p.annotation, p.default, dataclasses.MISSING)
                   for p in inspect.signature(component).parameters.values()
-                  if p.kind is inspect.Parameter.KEYWORD_ONLY]  # fmt: skip
+                  if p.kind in _NAMED_PARAMETERS and p.default is not p.empty]  # fmt: skip
     out: dict[str, Any] = {}
     for name, annotation, default, factory in params:
         if name in exclude:
@@ -256,8 +261,33 @@ _close_union(EfficientNetSettings, OpenClipSettings)
 EncoderSettings = Annotated[EfficientNetSettings | OpenClipSettings, Field(discriminator="name")]
 
 
-class DescriberSettings(_Section):
-    tagger: Literal["sim", "vlm", "ram", "none"] = "sim"
+# -- describer: the chosen tagger's own options ---------------------------------------------
+class _TaggerSection(_KindSection):
+    _kind_key = "tagger"
+
+
+class _SimTaggerBase(_TaggerSection):
+    """``describer.tagger=sim``: SimSemanticsTagger's options (the simulator's labels)."""
+
+    tagger: Literal["sim"] = "sim"
+
+
+class _VlmTaggerBase(_TaggerSection):
+    """``describer.tagger=vlm``: VLMTagger's options (the navigator's LLM lists objects)."""
+
+    tagger: Literal["vlm"]
+
+
+class _RamTaggerBase(_TaggerSection):
+    """``describer.tagger=ram``: RAMTagger's options (Recognize-Anything)."""
+
+    tagger: Literal["ram"]
+
+
+class NoTaggerSettings(_TaggerSection):
+    """``describer.tagger=none``: candidates without object names."""
+
+    tagger: Literal["none"]
 
 
 # -- memory: the Localer's and the Globaler's own settings ---------------------------------
@@ -344,6 +374,10 @@ _RUN_OWNED_ENV_KEYS = ("render_threads",)
 _LOCALER_OBJECTS = ("schedule", "view_weights", "candidate_weights")
 
 if TYPE_CHECKING:  # mypy sees the bases; the generated models add the components' options
+    SimTaggerSettings = _SimTaggerBase
+    VlmTaggerSettings = _VlmTaggerBase
+    RamTaggerSettings = _RamTaggerBase
+    DescriberSettings = _SimTaggerBase | _VlmTaggerBase | _RamTaggerBase | NoTaggerSettings
     DepthWaypointSettings = _DepthWaypointBase
     HouseEnvSettings = _HouseEnvBase
     HabitatEnvSettings = _HabitatEnvBase
@@ -362,6 +396,18 @@ else:
     )
     WaypointSettings = Annotated[
         DepthWaypointSettings | CwpWaypointSettings, Field(discriminator="predictor")
+    ]
+    # the tagger's helper objects are built by the tagger (describer) or the factory (chat)
+    SimTaggerSettings = _component_section(
+        "SimTaggerSettings", _SimTaggerBase, SimSemanticsTagger, ("describer",)
+    )
+    VlmTaggerSettings = _component_section(
+        "VlmTaggerSettings", _VlmTaggerBase, VLMTagger, ("describer",)
+    )
+    RamTaggerSettings = _component_section("RamTaggerSettings", _RamTaggerBase, RAMTagger)
+    DescriberSettings = Annotated[
+        SimTaggerSettings | VlmTaggerSettings | RamTaggerSettings | NoTaggerSettings,
+        Field(discriminator="tagger"),
     ]
     HouseEnvSettings = _component_section(
         "HouseEnvSettings", _HouseEnvBase, HouseEnvConfig, _RUN_OWNED_ENV_KEYS
@@ -390,12 +436,14 @@ else:
         HeuristicNavigatorSettings | LLMNavigatorSettings, Field(discriminator="kind")
     ]
 _close_union(DepthWaypointSettings, CwpWaypointSettings)
+_close_union(SimTaggerSettings, VlmTaggerSettings, RamTaggerSettings, NoTaggerSettings)
 _close_union(HouseEnvSettings, HabitatEnvSettings, MeshEnvSettings)
 _close_union(HeuristicNavigatorSettings, LLMNavigatorSettings)
 # a union section without its kind key is the default kind's
 _DEFAULT_KINDS: dict[str, type[_KindSection]] = {
     "waypoints": DepthWaypointSettings, "encoder": EfficientNetSettings,
     "env": HouseEnvSettings, "navigator": HeuristicNavigatorSettings,
+    "describer": SimTaggerSettings,
 }  # fmt: skip
 
 
@@ -445,7 +493,7 @@ class EvalConfig(_Section):
     env: EnvSettings = HouseEnvSettings()
     waypoints: WaypointSettings = DepthWaypointSettings()
     encoder: EncoderSettings = EfficientNetSettings()
-    describer: DescriberSettings = DescriberSettings()
+    describer: DescriberSettings = SimTaggerSettings()
     localer: LocalerSettings = LocalerSettings()
     globaler: GlobalerSettings = GlobalerSettings()
     navigator: NavigatorSettings = HeuristicNavigatorSettings()
@@ -497,6 +545,10 @@ RENAMED_KEYS = {
 }  # fmt: skip
 
 
+def _new_name(section: str, key: str) -> str:
+    return RENAMED_KEYS.get(f"{section}.{key}", f"{section}.{key}").split(".", 1)[1]
+
+
 def _from_flat_layout(data: dict[str, Any]) -> dict[str, Any]:
     """A config.yaml written before the navigator and env sections were the chosen kind's own
     (every kind's keys in one flat section; ``navigator.llm_url`` marks it) read as the
@@ -511,8 +563,7 @@ def _from_flat_layout(data: dict[str, Any]) -> dict[str, Any]:
         options = out.get(section)
         if not isinstance(options, dict):
             continue
-        renamed = {RENAMED_KEYS.get(f"{section}.{k}", k).split(".")[-1]: v
-                   for k, v in options.items() if v is not None}  # fmt: skip
+        renamed = {_new_name(section, str(k)): v for k, v in options.items() if v is not None}
         kind = renamed.get("kind")
         if not isinstance(kind, str):
             continue

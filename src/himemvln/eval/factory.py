@@ -121,23 +121,25 @@ def build_agent(config: EvalConfig) -> HiMemVLNAgent:
 
     navigator = build_navigator(config)
     tagger = None
-    if config.describer.tagger == "vlm":
+    describer = config.describer
+    if describer.tagger == "vlm":
         llm = navigator.llm
         if llm is None:
             raise ConfigError("describer.tagger=vlm needs navigator.kind=llm with a vision model")
-        tagger = make_tagger("vlm", chat=llm.complete)
-    elif config.describer.tagger != "none":
-        tagger = make_tagger(config.describer.tagger)
+        tagger = make_tagger("vlm", chat=llm.complete, **describer.options())
+    elif describer.tagger != "none":
+        tagger = make_tagger(describer.tagger, **describer.options())
 
     glob = GlobalerConfig(**config.globaler.options())
-    extractor = None
+    extractor: SchemaLLM | None = None
     if glob.extractor == "llm":
-        extractor = navigator.llm
-        if not isinstance(extractor, SchemaLLM):
+        schema_llm = navigator.llm
+        if not isinstance(schema_llm, SchemaLLM):
             raise ConfigError(
                 "globaler.extractor=llm needs navigator.kind=llm (the schema is that LLM's "
                 "answer); set globaler.extractor=rules for the heuristic navigator"
             )
+        extractor = schema_llm
     globaler = Globaler(glob, extractor=extractor)
     agent = AgentConfig(**config.agent.options(), max_decision_steps=_decision_steps(config))
     return HiMemVLNAgent(

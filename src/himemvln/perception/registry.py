@@ -52,15 +52,18 @@ def make_waypoint_predictor(
     name: str = DEFAULT_WAYPOINT_PREDICTOR, **cfg: Any
 ) -> WaypointPredictor:
     """``depth`` (weight-free, default) or ``cwp`` (needs the published checkpoints)."""
-    return _build("waypoint predictor", WAYPOINT_PREDICTORS, name, cfg)  # type: ignore[no-any-return]
+    predictor: WaypointPredictor = _build("waypoint predictor", WAYPOINT_PREDICTORS, name, cfg)
+    return predictor
 
 
 def make_encoder(name: str = DEFAULT_ENCODER, **cfg: Any) -> ImageEncoder:
     """``efficientnet-lite0`` (default; ``backend=`` onnxruntime, openvino or torch) or
     ``openclip`` (extra ``[clip]``, local checkpoint, torch only)."""
-    return _build("encoder", ENCODERS, name, cfg)  # type: ignore[no-any-return]
+    encoder: ImageEncoder = _build("encoder", ENCODERS, name, cfg)
+    return encoder
 
 
 def make_tagger(name: str = DEFAULT_TAGGER, **cfg: Any) -> Tagger:
     """``sim`` (simulator labels, default), ``vlm`` (needs ``chat=``) or ``ram``."""
-    return _build("tagger", TAGGERS, name, cfg)  # type: ignore[no-any-return]
+    tagger: Tagger = _build("tagger", TAGGERS, name, cfg)
+    return tagger
