@@ -3,6 +3,12 @@
 Loaded from YAML (``--config FILE.yaml``) with ``--set section.key=value`` overrides on top.
 Every model forbids unknown keys, and the error lists the valid ones, so a typo never runs
 an experiment with a silently ignored setting.
+
+A component's section is generated from the component's own config (its dataclass fields,
+or its constructor's parameters): the same names, the component's defaults read from it,
+its own checks run when the config is read, so the factory passes the options as they are.
+A component with kinds (env, waypoints, encoder, describer, navigator) is a discriminated
+union on its kind key, each kind refusing another kind's keys.
 """
 
 from __future__ import annotations
@@ -11,7 +17,7 @@ import dataclasses
 import hashlib
 import inspect
 import json
-import sys
+import typing
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,19 +75,18 @@ def component_fields(component: Any, exclude: Collection[str] = ()) -> dict[str,
     function's (a class's constructor's) parameters that have a default, typed and with the
     component's own defaults (a default lives once, in the component), bounded as
     ``_BOUNDS`` says."""
-    namespace = vars(sys.modules[component.__module__])
     if dataclasses.is_dataclass(component):
-        params = [(f.name, f.type, f.default, f.default_factory)
+        hints = typing.get_type_hints(component)
+        params = [(f.name, hints[f.name], f.default, f.default_factory)
                   for f in dataclasses.fields(component)]  # fmt: skip
     else:
         params = [(p.name, p.annotation, p.default, dataclasses.MISSING)
-                  for p in inspect.signature(component).parameters.values()
+                  for p in inspect.signature(component, eval_str=True).parameters.values()
                   if p.kind in _NAMED_PARAMETERS and p.default is not p.empty]  # fmt: skip
     out: dict[str, Any] = {}
-    for name, annotation, default, factory in params:
+    for name, hint, default, factory in params:
         if name in exclude:
             continue
-        hint = eval(annotation, namespace) if isinstance(annotation, str) else annotation  # noqa: S307
         bounds: dict[str, Any] = dict(_BOUNDS.get(name, {}))
         if default not in (dataclasses.MISSING, inspect.Parameter.empty):
             out[name] = (hint, Field(default=default, **bounds))
