@@ -59,16 +59,25 @@ def _eval_flags(*argv: str) -> EvalConfig:
 
 
 def test_typed_flags_are_taken_as_typed_not_read_as_yaml() -> None:
-    config = _eval_flags("--scenes-dir", "2024", "--navigator", "llm", "--model", "yes",
-                         "--limit", "2")  # fmt: skip
+    config = _eval_flags(
+        "--scenes-dir", "2024", "--navigator", "llm", "--model", "yes", "--limit", "2"
+    )
     assert config.env.scenes_dir == "2024" and config.navigator.model == "yes"
     assert config.run.limit == 2
 
 
 def test_set_keeps_the_text_where_the_key_takes_text() -> None:
-    config = load_config(None, ["env.scenes_dir=2024", "navigator.kind=llm", "navigator.model=yes",
-                                "env.rgb_size=64",
-                                "localer.enabled=no", "waypoints.back_weight=1"])  # fmt: skip
+    config = load_config(
+        None,
+        [
+            "env.scenes_dir=2024",
+            "navigator.kind=llm",
+            "navigator.model=yes",
+            "env.rgb_size=64",
+            "localer.enabled=no",
+            "waypoints.back_weight=1",
+        ],
+    )
     assert config.env.scenes_dir == "2024" and config.navigator.model == "yes"
     assert config.env.rgb_size == 64 and config.localer.enabled is False
     assert config.waypoints.back_weight == 1.0
@@ -96,8 +105,12 @@ def test_the_schema_cache_file_is_in_the_config_not_in_the_environment(
     monkeypatch.setenv("HIMEMVLN_CACHE", str(tmp_path))
     llm = load_config(None, ["globaler.extractor=llm"])
     assert llm.globaler.schema_cache == str(tmp_path / "schema_cache.json")
-    assert load_config(None, ["globaler.extractor=llm", "globaler.schema_cache=''"]) \
-        .globaler.schema_cache == ""  # fmt: skip
+    assert (
+        load_config(
+            None, ["globaler.extractor=llm", "globaler.schema_cache=''"]
+        ).globaler.schema_cache
+        == ""
+    )
     assert load_config().globaler.schema_cache is None  # the rules extractor caches nothing
     # where the answers are cached does not change the fingerprint (a resume may move it)
     moved = load_config(None, ["globaler.extractor=llm", "globaler.schema_cache=/elsewhere.json"])
@@ -108,29 +121,40 @@ def test_the_encoder_section_is_the_chosen_encoders_own_options(tmp_path: Path) 
     clip = load_config(None, ["encoder.name=openclip", "encoder.checkpoint=/w"]).encoder
     assert clip.options() == {"model": "ViT-B-16-SigLIP", "checkpoint": "/w", "backend": "torch"}
     lite = load_config(None, ["encoder.projection_dim=64"]).encoder
-    assert lite.name == "efficientnet-lite0" and set(lite.options()) == {"projection_dim",
-                                                                         "backend"}  # fmt: skip
+    assert lite.name == "efficientnet-lite0" and set(lite.options()) == {
+        "projection_dim",
+        "backend",
+    }
     # another encoder's option is refused by the section itself, naming the kind's options
-    with pytest.raises(ConfigError, match=r"--set encoder.projection_dim=8: 'encoder."
-                       r"projection_dim' is not an option of encoder.name=openclip; its "
-                       r"options: encoder.name, encoder.model"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"--set encoder.projection_dim=8: 'encoder."
+        r"projection_dim' is not an option of encoder.name=openclip; its "
+        r"options: encoder.name, encoder.model",
+    ):
         load_config(None, ["encoder.name=openclip", "encoder.projection_dim=8"])
     path = tmp_path / "c.yaml"
     path.write_text("encoder:\n  checkpoint: /w\n")
-    with pytest.raises(ConfigError, match=rf"{path}: 'encoder.checkpoint' is not an option of "
-                       r"encoder.name=efficientnet-lite0"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=rf"{path}: 'encoder.checkpoint' is not an option of "
+        r"encoder.name=efficientnet-lite0",
+    ):
         load_config(path)
 
 
 def test_a_config_yaml_written_before_the_encoder_kinds_still_reads(tmp_path: Path) -> None:
     # config.yaml listed every encoder key, the other kind's as null (a resumed run reads it)
     path = tmp_path / "config.yaml"
-    path.write_text("encoder:\n  name: efficientnet-lite0\n  checkpoint: null\n  model: null\n"
-                    "  projection_dim: null\n  backend: onnxruntime\n")  # fmt: skip
+    path.write_text(
+        "encoder:\n  name: efficientnet-lite0\n  checkpoint: null\n  model: null\n"
+        "  projection_dim: null\n  backend: onnxruntime\n"
+    )
     old = load_config(path)
     assert old.encoder == load_config(None, ["encoder.backend=onnxruntime"]).encoder
-    assert old.behaviour_dict() == load_config(None, ["encoder.backend=onnxruntime"]) \
-        .behaviour_dict()  # fmt: skip
+    assert (
+        old.behaviour_dict() == load_config(None, ["encoder.backend=onnxruntime"]).behaviour_dict()
+    )
 
 
 def test_the_waypoints_section_is_the_chosen_predictors_own_options() -> None:
@@ -139,16 +163,30 @@ def test_the_waypoints_section_is_the_chosen_predictors_own_options() -> None:
     assert DepthWaypointConfig(**depth.options()) == DepthWaypointConfig(back_weight=1.0)
     cwp = load_config(None, ["waypoints.predictor=cwp", "waypoints.checkpoint=/w.pth"]).waypoints
     assert cwp.options() == {"max_candidates": 5, "checkpoint": "/w.pth"}
-    with pytest.raises(ConfigError, match=r"--set waypoints.predictor=cwp: waypoints.checkpoint "
-                       r"is required here"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"--set waypoints.predictor=cwp: waypoints.checkpoint "
+        r"is required here",
+    ):
         load_config(None, ["waypoints.predictor=cwp"])
-    with pytest.raises(ConfigError, match=r"'waypoints.checkpoint' is not an option of "
-                       r"waypoints.predictor=depth"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"'waypoints.checkpoint' is not an option of "
+        r"waypoints.predictor=depth",
+    ):
         load_config(None, ["waypoints.checkpoint=/w.pth"])
     # config.yaml before the kinds: every key, the other kind's null
-    old = EvalConfig.model_validate({"waypoints": {"predictor": "depth", "max_candidates": 5,
-                                     "checkpoint": None, "forward_bonus": None,
-                                     "back_weight": None}})  # fmt: skip
+    old = EvalConfig.model_validate(
+        {
+            "waypoints": {
+                "predictor": "depth",
+                "max_candidates": 5,
+                "checkpoint": None,
+                "forward_bonus": None,
+                "back_weight": None,
+            }
+        }
+    )
     assert old.behaviour_dict() == EvalConfig().behaviour_dict()
 
 
@@ -156,7 +194,8 @@ def test_a_missing_data_file_is_a_config_error_naming_its_key(tmp_path: Path) ->
     from himemvln.eval.factory import resolve_dataset
     from himemvln.eval.provenance import build_provenance
 
-    config = load_config(None, ["waypoints.predictor=cwp",
-                                f"waypoints.checkpoint={tmp_path / 'cwp.pth'}"])  # fmt: skip
+    config = load_config(
+        None, ["waypoints.predictor=cwp", f"waypoints.checkpoint={tmp_path / 'cwp.pth'}"]
+    )
     with pytest.raises(ConfigError, match=r"waypoints.checkpoint: .*cwp.pth not found"):
         build_provenance(config, resolve_dataset(config.run))

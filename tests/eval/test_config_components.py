@@ -56,8 +56,9 @@ def test_the_habitat_section_is_make_habitat_envs_options() -> None:
     assert env.options() == {k: v for k, v in keyword.items() if k != "semantic"}
 
 
-@pytest.mark.parametrize(("tagger", "component"), [("sim", SimSemanticsTagger),
-                                                   ("vlm", VLMTagger), ("ram", RAMTagger)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("tagger", "component"), [("sim", SimSemanticsTagger), ("vlm", VLMTagger), ("ram", RAMTagger)]
+)
 def test_the_describer_section_is_the_taggers_options(tagger: str, component: type) -> None:
     describer = load_config(None, [f"describer.tagger={tagger}"]).describer
     params = inspect.signature(component).parameters
@@ -81,29 +82,47 @@ def test_defaults_are_read_from_the_component_not_copied() -> None:
 
 
 def test_another_kinds_key_is_refused_naming_the_kinds_keys(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match=r"--set env.up_axis=z: 'env.up_axis' is not an option "
-                       r"of env.kind=house; its options: env.scenes_dir, env.kind, env.rgb_size"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"--set env.up_axis=z: 'env.up_axis' is not an option "
+        r"of env.kind=house; its options: env.scenes_dir, env.kind, env.rgb_size",
+    ):
         load_config(None, ["env.up_axis=z"])
     assert load_config(None, ["env.kind=mesh", "env.up_axis=z"]).env.up_axis == "z"
     path = tmp_path / "c.yaml"
     path.write_text("env:\n  kind: mesh\n  habitat_python: /usr/bin/python3\n")
-    with pytest.raises(ConfigError, match=rf"{path}: 'env.habitat_python' is not an option of "
-                       r"env.kind=mesh"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=rf"{path}: 'env.habitat_python' is not an option of "
+        r"env.kind=mesh",
+    ):
         load_config(path)
-    with pytest.raises(ConfigError, match=r"--set env.kind=moon: env.kind: 'moon' is unknown; "
-                       r"expected 'house', 'habitat', 'mesh'"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"--set env.kind=moon: env.kind: 'moon' is unknown; "
+        r"expected 'house', 'habitat', 'mesh'",
+    ):
         load_config(None, ["env.kind=moon"])
 
 
 def test_the_components_own_checks_run_when_the_config_is_read() -> None:
-    with pytest.raises(ConfigError, match=r"--set localer.novelty_new=0.9: localer: .*"
-                       r"novelty_new \(0.9\) < novelty_seen"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"--set localer.novelty_new=0.9: localer: .*"
+        r"novelty_new \(0.9\) < novelty_seen",
+    ):
         load_config(None, ["localer.novelty_new=0.9"])
-    with pytest.raises(ConfigError, match=r"--set navigator.url=ftp://x: navigator: .*LLMConfig: "
-                       r"invalid url='ftp://x'"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"--set navigator.url=ftp://x: navigator: .*LLMConfig: "
+        r"invalid url='ftp://x'",
+    ):
         load_config(None, ["navigator.kind=llm", "navigator.url=ftp://x"])
-    with pytest.raises(ConfigError, match=r"env.rgb_size: Input should be greater than or equal "
-                       r"to 16"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"env.rgb_size: Input should be greater than or equal "
+        r"to 16",
+    ):
         load_config(None, ["env.rgb_size=8"])
 
 
@@ -113,8 +132,9 @@ def test_renamed_keys_are_refused_naming_the_new_one() -> None:
     from himemvln.cli.eval import flag_settings
     from himemvln.cli.main import build_parser
 
-    args = build_parser().parse_args(["eval", "--navigator", "llm", "--llm-url", "http://h:1/v1",
-                                      "--llm-url", "http://g:2/v1"])  # fmt: skip
+    args = build_parser().parse_args(
+        ["eval", "--navigator", "llm", "--llm-url", "http://h:1/v1", "--llm-url", "http://g:2/v1"]
+    )
     config = load_config(None, flags=flag_settings(args))
     assert config.navigator.url == ["http://h:1/v1", "http://g:2/v1"]
 
@@ -161,8 +181,9 @@ def test_every_registered_environment_and_navigator_resolves(mini_split: dict[st
         for spec in table.values():
             module, _, attr = spec.partition(":")
             assert callable(getattr(importlib.import_module(module), attr)), spec
-    with pytest.raises(UnknownNameError, match="Unknown environment 'moon'. Available: "
-                       "habitat, house, mesh"):  # fmt: skip
+    with pytest.raises(
+        UnknownNameError, match="Unknown environment 'moon'. Available: habitat, house, mesh"
+    ):
         make_env("moon", mini_split["houses"])
     env = make_env("house", mini_split["houses"], rgb_size=32, depth_size=32)
     assert isinstance(env, HouseEnv) and env.config.rgb_size == 32

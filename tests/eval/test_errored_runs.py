@@ -110,8 +110,14 @@ def test_keys_that_do_not_change_results_may_change_on_resume(
     from himemvln.eval.config import load_config
 
     llm = load_config(None, ["navigator.kind=llm"])
-    elsewhere = load_config(None, ["navigator.kind=llm", "navigator.url=http://10.0.0.7:8001/v1",
-                                   "navigator.api_key_env=OTHER_KEY"])  # fmt: skip
+    elsewhere = load_config(
+        None,
+        [
+            "navigator.kind=llm",
+            "navigator.url=http://10.0.0.7:8001/v1",
+            "navigator.api_key_env=OTHER_KEY",
+        ],
+    )
     assert llm.fingerprint() == elsewhere.fingerprint()
 
 

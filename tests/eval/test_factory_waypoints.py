@@ -39,8 +39,9 @@ def test_depth_setting_is_refused_where_it_means_nothing_or_out_of_range(
     setting: str, option: str, default: float, value: float, bad: float
 ) -> None:
     with pytest.raises(ConfigError, match=setting):
-        predictor("waypoints.predictor=cwp", "waypoints.checkpoint=x.pth",
-                  f"waypoints.{setting}={value}")  # fmt: skip
+        predictor(
+            "waypoints.predictor=cwp", "waypoints.checkpoint=x.pth", f"waypoints.{setting}={value}"
+        )
     with pytest.raises(ConfigError, match=setting):
         load_config(None, [f"waypoints.{setting}={bad}"])
 
@@ -56,13 +57,22 @@ def test_the_navigator_section_is_the_chosen_navigators_own_config() -> None:
     llm = load_config(None, ["navigator.kind=llm", "navigator.max_retries=1"]).navigator
     assert llm.kind == "llm" and llm.llm_config() == LLMConfig(max_retries=1)
     # another kind's key is refused by the section, naming the kind's keys
-    with pytest.raises(ConfigError, match=r"'navigator.w_distance' is not an option of "
-                       r"navigator.kind=llm; its options: navigator.kind, navigator.url"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"'navigator.w_distance' is not an option of "
+        r"navigator.kind=llm; its options: navigator.kind, navigator.url",
+    ):
         load_config(None, ["navigator.kind=llm", "navigator.w_distance=0.3"])
-    with pytest.raises(ConfigError, match=r"--set navigator.match_low=0.9: navigator: .*"
-                       r"HeuristicConfig: need 0 <= match_low < match_high"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"--set navigator.match_low=0.9: navigator: .*"
+        r"HeuristicConfig: need 0 <= match_low < match_high",
+    ):
         load_config(None, ["navigator.match_low=0.9"])
     # the key's old name is refused naming the new one
-    with pytest.raises(ConfigError, match=r"'navigator.move_length_weight' is now "
-                       r"'navigator.w_distance'"):  # fmt: skip
+    with pytest.raises(
+        ConfigError,
+        match=r"'navigator.move_length_weight' is now "
+        r"'navigator.w_distance'",
+    ):
         load_config(None, ["navigator.move_length_weight=0"])

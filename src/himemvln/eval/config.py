@@ -77,18 +77,22 @@ def component_fields(component: Any, exclude: Collection[str] = ()) -> dict[str,
     ``_BOUNDS`` says."""
     if dataclasses.is_dataclass(component):
         hints = typing.get_type_hints(component)
-        params = [(f.name, hints[f.name], f.default, f.default_factory)
-                  for f in dataclasses.fields(component)]  # fmt: skip
+        params = [
+            (f.name, hints[f.name], f.default, f.default_factory)
+            for f in dataclasses.fields(component)
+        ]
     else:
-        params = [(p.name, p.annotation, p.default, dataclasses.MISSING)
-                  for p in inspect.signature(component, eval_str=True).parameters.values()
-                  if p.kind in _NAMED_PARAMETERS and p.default is not p.empty]  # fmt: skip
+        params = [
+            (p.name, p.annotation, p.default, dataclasses.MISSING)
+            for p in inspect.signature(component, eval_str=True).parameters.values()
+            if p.kind in _NAMED_PARAMETERS and p.default is not p.empty
+        ]
     out: dict[str, Any] = {}
     for name, hint, default, factory in params:
         if name in exclude:
             continue
         bounds: dict[str, Any] = dict(_BOUNDS.get(name, {}))
-        if default not in (dataclasses.MISSING, inspect.Parameter.empty):
+        if default is not dataclasses.MISSING and default is not inspect.Parameter.empty:
             out[name] = (hint, Field(default=default, **bounds))
         elif factory is not dataclasses.MISSING:
             out[name] = (hint, Field(default_factory=factory, **bounds))
@@ -122,8 +126,11 @@ class _ComponentSection(_Section):
         if not isinstance(data, dict):
             return data
         fields = cls.model_fields
-        return {k: v for k, v in data.items()
-                if v is not None or k not in fields or _takes_none(fields[k].annotation)}  # fmt: skip
+        return {
+            k: v
+            for k, v in data.items()
+            if v is not None or k not in fields or _takes_none(fields[k].annotation)
+        }
 
     @model_validator(mode="after")
     def _component_accepts(self) -> Any:
@@ -164,8 +171,11 @@ class _KindSection(_ComponentSection):
         # config.yaml before the union listed every key of the section, other kinds' as null
         if not isinstance(data, dict):
             return data
-        return {k: v for k, v in data.items()
-                if k in cls.model_fields or k not in cls._union_keys or v is not None}  # fmt: skip
+        return {
+            k: v
+            for k, v in data.items()
+            if k in cls.model_fields or k not in cls._union_keys or v is not None
+        }
 
     def options(self) -> dict[str, Any]:
         if self._option_keys:
@@ -636,12 +646,16 @@ def _format_validation_error(exc: ValidationError, sources: Mapping[str, str]) -
             section = str(where[0])
             key, model = _kind_model(section, kind)
             options = ", ".join(f"{section}.{k}" for k in model.model_fields)
-            lines.append(f"  {origin}: {loc!r} is not an option of {section}.{key}={kind}; "
-                         f"its options: {options}")  # fmt: skip
+            lines.append(
+                f"  {origin}: {loc!r} is not an option of {section}.{key}={kind}; "
+                f"its options: {options}"
+            )
         elif err["type"] == "union_tag_invalid":
             ctx = err.get("ctx", {})
-            lines.append(f"  {origin}: {loc}.{ctx.get('discriminator', '').strip(chr(39))}: "
-                         f"{ctx.get('tag')!r} is unknown; expected {ctx.get('expected_tags')}")  # fmt: skip
+            lines.append(
+                f"  {origin}: {loc}.{ctx.get('discriminator', '').strip(chr(39))}: "
+                f"{ctx.get('tag')!r} is unknown; expected {ctx.get('expected_tags')}"
+            )
         elif err["type"] == "missing":
             lines.append(f"  {origin}: {loc} is required here: --set {loc}=...")
         elif err["type"] == "extra_forbidden":

@@ -37,8 +37,13 @@ def outcome_to_line(outcome: EpisodeOutcome, episode: Episode, seed: int) -> dic
     common = {"seed": seed, "wall_s": round(outcome.wall_s, 4), "log": log}
     if outcome.record is None:
         walked = outcome.walked.to_json() if outcome.walked is not None else None
-        return {"episode_id": episode.episode_id, "status": "error", "error": outcome.error,
-                "walked": walked, **common}  # fmt: skip
+        return {
+            "episode_id": episode.episode_id,
+            "status": "error",
+            "error": outcome.error,
+            "walked": walked,
+            **common,
+        }
     line = outcome.record.to_json()
     if not episode.goals:  # an unscored (leaderboard) episode: no goal to measure from
         line["geodesic_distances"] = None
@@ -53,10 +58,22 @@ def worker_died_line(episode: Episode, cause: BaseException | str, seed: int) ->
         f"the worker process running episode {episode.episode_id} died ({cause}); it was "
         "killed (out of memory?) or crashed in native code"
     )
-    error = {"type": "WorkerDied", "message": message, "fatal": False,
-             "traceback_digest": "worker-died", "traceback": ""}  # fmt: skip
-    return {"episode_id": episode.episode_id, "status": "error", "error": error, "walked": None,
-            "seed": seed, "wall_s": 0.0, "log": {}}  # fmt: skip
+    error = {
+        "type": "WorkerDied",
+        "message": message,
+        "fatal": False,
+        "traceback_digest": "worker-died",
+        "traceback": "",
+    }
+    return {
+        "episode_id": episode.episode_id,
+        "status": "error",
+        "error": error,
+        "walked": None,
+        "seed": seed,
+        "wall_s": 0.0,
+        "log": {},
+    }
 
 
 # --- a worker's state ----------------------------------------------------------------------
@@ -104,8 +121,9 @@ def run_in_worker(episode_id: str) -> dict[str, Any]:
     """Run one episode in this process's env and agent; its line."""
     episode = _WORKER["episodes"][episode_id]
     seed = episode_seed(_WORKER["seed"], episode_id)
-    outcome = run_episode(_WORKER["env"], _WORKER["agent"], episode, seed=seed,
-                          observer=_WORKER.get("observer"))  # fmt: skip
+    outcome = run_episode(
+        _WORKER["env"], _WORKER["agent"], episode, seed=seed, observer=_WORKER.get("observer")
+    )
     return outcome_to_line(outcome, episode, seed)
 
 
