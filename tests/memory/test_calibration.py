@@ -70,6 +70,33 @@ def test_pair_similarities_and_best_threshold() -> None:
     assert theta == pytest.approx(0.7) and f1 == pytest.approx(6 / 7)  # tp 3, fp 1, fn 0
 
 
+def test_ring_pairs_see_a_turned_return_as_the_same_place() -> None:
+    rng = np.random.default_rng(4)
+    a, b = rng.standard_normal((12, D)), rng.standard_normal((12, D))
+    views = np.stack([a, b, np.roll(a, 5, axis=0)]).astype(np.float32)  # back, turned 150 deg
+    w = Walk("t", views, np.array([[0.0, 0.0], [3.0, 0.0], [0.1, 0.0]]))
+    ring = LocalerConfig(house_centring=0.0)
+    same, _, diff = pair_similarities([w], ring.view_weights, config=ring)
+    assert same.tolist() == [pytest.approx(1.0, abs=1e-5)] and (diff < 0.5).all()
+    fan, _, _ = pair_similarities([w], ViewWeights())  # the -60..+60 deg fan: another scene
+    assert fan[0] < 0.5
+    assert score_walk(w, ring).tp == 1
+
+
+def test_walk_depth_reaches_the_localer() -> None:
+    """The same views at two places 3 m apart: one place to the images, two to the depth."""
+    views = np.repeat(place(0)[None], 2, axis=0) + 0.01
+    depth = np.zeros((2, 12, 8, 16), np.float32)
+    depth[0, ::2, :, :8] = 1.5  # log-depth: far space on the left of every other view
+    depth[1, :, :, 8:] = 1.5  # a far doorway on the right of every view
+    w = Walk("d", views.astype(np.float32), np.array([[0.0, 0.0], [3.0, 0.0]]), depth)
+    images = LocalerConfig(house_centring=0.0, ring_weights=ViewWeights.uniform())
+    assert score_walk(w, images).fp == 1
+    assert score_walk(w, LocalerConfig(house_centring=0.0, depth_weight=0.5)).fp == 0
+    with pytest.raises(ValueError, match="depth must be"):
+        Walk("bad", w.views, w.positions, depth[:1])
+
+
 def test_sweep_finds_the_separating_threshold() -> None:
     rng = np.random.default_rng(0)
     base = [rng.standard_normal(D) for _ in range(3)]
@@ -173,6 +200,20 @@ def test_calibrate_runs_end_to_end_on_the_house_split(
     assert main([*argv, "--feature-space", str(space)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["feature_space"] == str(space)
+    # the cache keeps each walk's embeddings and depth; a walk cached before the depth is
+    # rendered again for its depth only, encoding nothing
+    cached = sorted((tmp_path / "cache").rglob("*.npz"))
+    depth_files = [p for p in cached if p.name.endswith(".depth.npz")]
+    assert len(depth_files) == 2 and len(cached) == 4
+    depth_files[0].unlink()
+
+    def no_encoding(self: object) -> None:
+        raise AssertionError("cached embeddings encoded again")
+
+    monkeypatch.setattr(localer_walks.WalkEncoder, "encoder", no_encoding)
+    assert main([*argv, "--feature-space", str(space)]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["localer"] == out["localer"] and depth_files[0].is_file()
     assert out["walks"] == 2 and out["steps"] >= 6
     assert out["schedule"]["thresholds"] == list(LocalerConfig().schedule.thresholds)
     assert 0.0 <= out["localer"]["f1"] <= 1.0

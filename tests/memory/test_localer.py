@@ -37,11 +37,12 @@ def panorama(front: np.ndarray, others: dict[int, np.ndarray] | None = None) -> 
 
 
 def front_config(**kw: object) -> LocalerConfig:
-    """Single-view fans, novelty = 1 - s and the paper's schedule (0.85 while sparse): every
-    number below can be worked out by hand."""
+    """The paper's Localer (one location embedding, no ring) with single-view fans, novelty
+    = 1 - s and the paper's schedule (0.85 while sparse): every number below can be worked
+    out by hand. The ring's own tests are in test_ring.py."""
     base: dict[str, object] = dict(
         view_weights=FRONT_ONLY, candidate_weights=FRONT_ONLY, novelty_new=0.0,
-        novelty_seen=1.0, candidate_visited=0.85, schedule=PAPER_SCHEDULE,
+        novelty_seen=1.0, candidate_visited=0.85, schedule=PAPER_SCHEDULE, ring_matching=False,
     )  # fmt: skip
     return LocalerConfig(**{**base, **kw})  # type: ignore[arg-type]
 
@@ -133,7 +134,7 @@ def test_default_location_ring_weights_the_front_view_most() -> None:
     view counts (the ring is nearly heading-invariant), the one behind least."""
     sims = []
     for k in (0, 2, 4, 6):
-        loc = Localer()
+        loc = Localer(LocalerConfig(ring_matching=False))
         loc.localize(0, panorama(unit(0)))
         sims.append(loc.localize(1, panorama(unit(0), {k: unit(5)})).similarity)
     assert sims == sorted(sims) and len(set(sims)) == 4

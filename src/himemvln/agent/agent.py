@@ -37,6 +37,7 @@ from himemvln.core import (
     Waypoint,
 )
 from himemvln.memory import CandidateMemory, Globaler, Localer
+from himemvln.memory.depth_signature import depth_thumbnail
 from himemvln.memory.localer import Localization
 from himemvln.navigator.base import (
     CandidateInfo,
@@ -247,11 +248,15 @@ class HiMemVLNAgent:
     ) -> tuple[list[CandidateMemory] | None, Localization | None, str | None]:
         if self.localer is None or view_embeddings is None:
             return None, None, None
+        depth = None
+        if self.localer.config.depth_weight > 0:  # a thumbnail costs milliseconds: only if read
+            depth = depth_thumbnail(observation.panorama.depth, observation.panorama.max_depth)
         localization, memories = self.localer.step(
             self._state.step,
             view_embeddings,
             [d.view for d in descriptions],
             position=observation.pose.position,
+            depth_thumbnail=depth,
         )
         text = self.localer.prompt_text(memories, [d.id for d in descriptions])
         return memories, localization, text

@@ -3,8 +3,9 @@
 One step = localize (cosine against every node, revisit-or-new, momentum update, edge) plus
 novelty and priority of 5 candidates, from the 12 views of the default encoder
 (EfficientNet-Lite0: 1280-d) through its shipped feature space (centred, 256 directions:
-what the agent stores). The memory is filled with random unit embeddings directly, not through
-``localize``, so building 10,000 nodes takes seconds rather than the O(n^2) of a real episode.
+what the agent stores). The memory is filled with random panoramas stored directly, not through
+``localize`` (``Localer.remember``), so building 10,000 nodes takes seconds rather than the
+O(n^2) of a real episode.
 
 BLAS runs on one thread (through threadpoolctl when it is installed): a [n, 256] x [256, 6]
 product is too small to gain from more, and on a busy machine waking a second BLAS thread
@@ -80,9 +81,9 @@ def measure_localer(
     # Places the timed steps come back to: their location embeddings are stored first.
     places = [_panorama(rng, dim, space) for _ in range(min(20, num_nodes))]
     for i, views in enumerate(places):
-        localer.memory.add_node(localer._queries(views, [])[0], step=i)
-    for i, e in enumerate(_unit(rng, (max(0, num_nodes - len(places)), stored_dim))):
-        localer.memory.add_node(e, step=len(places) + i)
+        localer.remember(i, views)
+    for i in range(len(places), num_nodes):
+        localer.remember(i, _panorama(rng, dim, space))
     # Half the steps revisit a stored place (momentum update), half see a new one (new node).
     panoramas = []
     for k in range(repeats):

@@ -61,7 +61,18 @@ def register(subparsers: Any) -> None:
         default=256,
         help="principal directions kept by --save-feature-space (0: none)",
     )
-    parser.add_argument("--compare", action="store_true", help="score every weight preset too")
+    parser.add_argument("--paper", action="store_true",
+                        help="score the paper's Localer (one location embedding, the 0.85 "
+                        "schedule) instead of the ring")  # fmt: skip
+    parser.add_argument("--no-shifts", action="store_true",
+                        help="ring: compare view k with view k only (the ablation)")  # fmt: skip
+    parser.add_argument("--depth-weight", type=float, default=None, metavar="W",
+                        help="ring: share of the depth signature (default: the Localer's)")  # fmt: skip
+    parser.add_argument("--house-centring", type=float, default=None, metavar="G",
+                        help="ring: share of the episode's mean view removed (default: the "
+                        "Localer's)")  # fmt: skip
+    parser.add_argument("--compare", action="store_true",
+                        help="score every weight preset of the paper's Localer too")  # fmt: skip
     parser.add_argument("--no-cache", action="store_true", help="render and encode afresh")
     parser.add_argument("--plot", metavar="FILE.png", help="histogram plot (matplotlib)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -82,8 +93,8 @@ def _print_report(
     edges = hist_edges(same, diff)
     hs, hn, hd = (histogram(v, edges) for v in (same, near, diff))
     width = 18
-    table = Table(title=f"cos(e_i, e_j) pairs: same place (<= 0.5 m) vs different (> 2 m); "
-                  f"{meta['encoder']}, {result['weights']}, feature space "
+    table = Table(title=f"similarity of pairs: same place (<= 0.5 m) vs different (> 2 m); "
+                  f"{meta['encoder']}, {result['match']}, feature space "
                   f"{meta['feature_space']}")  # fmt: skip
     for col in ("bin", "same", "", "different", ""):
         table.add_column(col)
@@ -129,7 +140,8 @@ def _plot(path: str, result: dict[str, Any], meta: dict[str, Any]) -> None:
 
     same, near, diff = result["_arrays"]
     fig, ax = plt.subplots(figsize=(7, 4))
-    bins = np.linspace(min(0.4, float(np.min(np.concatenate([same, diff, [1.0]])))), 1.0, 61)
+    low = min(0.4, float(np.min(np.concatenate([same, diff, [1.0]]))))
+    bins = np.linspace(low, 1.0, 61).tolist()
     ax.hist(diff, bins=bins, alpha=0.6, density=True, label=f"different place > 2 m ({diff.size})")
     ax.hist(near, bins=bins, alpha=0.4, density=True, label=f"0.5-2 m ({near.size})")
     ax.hist(same, bins=bins, alpha=0.6, density=True, label=f"same place <= 0.5 m ({same.size})")
@@ -158,14 +170,39 @@ def _feature_space(option: str | None, encoder: str) -> tuple[Any, str]:
 def _in_space(walk: Any, space: Any) -> Any:
     from himemvln.memory.calibration import Walk
 
-    return Walk(walk.name, space.apply(walk.views), walk.positions)
+    return Walk(walk.name, space.apply(walk.views), walk.positions, walk.depth)
+
+
+def _localer_config(args: argparse.Namespace) -> Any:
+    """The Localer scored: the default one with the ring options given, or the paper's."""
+    from dataclasses import replace
+
+    from himemvln.errors import ConfigError
+    from himemvln.memory import PAPER_SCHEDULE, LocalerConfig
+
+    config = LocalerConfig()  # the walks are in the feature space already: compare as given
+    if args.paper or args.weights:  # a preset is a fan of the single location embedding
+        return replace(config, ring_matching=False, schedule=PAPER_SCHEDULE)
+    ring: dict[str, Any] = {"cyclic_shifts": not args.no_shifts}
+    if args.depth_weight is not None:
+        ring["depth_weight"] = args.depth_weight
+    if args.house_centring is not None:
+        ring["house_centring"] = args.house_centring
+    try:
+        return replace(config, **ring)
+    except ValueError as exc:
+        raise ConfigError(f"calibrate-localer: {exc}") from exc
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from threadpoolctl import threadpool_limits
+
     from himemvln.cli.common import print_json
     from himemvln.errors import ConfigError
     from himemvln.eval.localer_walks import backend_option, render_walks
-    from himemvln.memory import LocalerConfig, ViewWeights
+    from himemvln.memory import PAPER_SCHEDULE, ViewWeights
     from himemvln.memory.calibration import WEIGHT_PRESETS, hist_edges, histogram, measure
 
     if args.basis_dim < 0:
@@ -199,15 +236,19 @@ def run(args: argparse.Namespace) -> int:
     space, space_source = _feature_space(args.feature_space, args.encoder)
     if space is not None:
         walks = [_in_space(w, space) for w in walks]
-    config = LocalerConfig()  # the walks are in the feature space already: compare as given
+    config = _localer_config(args)
     weights = config.view_weights
     if args.weights:
         weights = ViewWeights(*WEIGHT_PRESETS[args.weights])
-    result = measure(walks, weights, config)
     compare = []
-    if args.compare:
-        for name, (offsets, w) in WEIGHT_PRESETS.items():
-            compare.append({"preset": name, **measure(walks, ViewWeights(offsets, w), config)})
+    # one BLAS thread: the Localer's products are small, and waking threads on a busy
+    # machine costs more than they save (the eval workers run the same way)
+    with threadpool_limits(limits=1, user_api="blas"):
+        result = measure(walks, weights, config)
+        if args.compare:  # the presets are fans of the paper's single location embedding
+            fan = replace(config, ring_matching=False, schedule=PAPER_SCHEDULE)
+            for name, (offsets, w) in WEIGHT_PRESETS.items():
+                compare.append({"preset": name, **measure(walks, ViewWeights(offsets, w), fan)})
     meta = {"split": args.split, "encoder": args.encoder, "episodes": len(walks) // 2,
             "walks": len(walks), "steps": sum(len(w) for w in walks),
             "feature_space": space_source, "saved_feature_space": saved}  # fmt: skip

@@ -18,6 +18,7 @@ import numpy as np
 from himemvln.errors import ConfigError, DatasetError
 from himemvln.memory.calibration import Walk
 from himemvln.memory.calibration_walks import Pose2, gt_poses, round_robin, wander_poses
+from himemvln.memory.depth_signature import depth_thumbnail
 
 
 class WalkEncoder:
@@ -57,28 +58,48 @@ class WalkEncoder:
 
     def encode(
         self, scene_id: str, poses: Sequence[Pose2], advance: Callable[[], None]
-    ) -> np.ndarray:
-        path = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``[T, 12, D]`` view embeddings and ``[T, 12, rows, cols]`` depth thumbnails.
+
+        Both are cached under one key; a walk cached before the depth thumbnails is rendered
+        again for its depth only (its embeddings are kept, nothing is encoded twice).
+        """
+        views_path = depth_path = None
+        views: np.ndarray | None = None
         if self.cache_dir is not None:
-            path = self.cache_dir / f"{self._key(scene_id, poses)}.npz"
-            if path.is_file():
+            key = self._key(scene_id, poses)
+            views_path = self.cache_dir / f"{key}.npz"
+            depth_path = self.cache_dir / f"{key}.depth.npz"
+            if views_path.is_file():
+                views = np.load(views_path)["views"].astype(np.float32)
+            if views is not None and depth_path.is_file():
                 for _ in poses:
                     advance()
-                return np.load(path)["views"].astype(np.float32)
+                return views, np.load(depth_path)["depth"].astype(np.float32)
         scene = self.env.scene(scene_id)
-        views = []
+        encoded, thumbs = [], []
         for x, z, h in poses:
             pano = scene.renderer.render((x, 0.0, z), h)
-            views.append(self.encoder().encode(pano.rgb))
+            thumbs.append(depth_thumbnail(pano.depth, pano.max_depth))
+            if views is None:
+                encoded.append(self.encoder().encode(pano.rgb))
             advance()
-        out = np.stack(views).astype(np.float32)
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            # a name of this process's own: two runs filling one cache must not share it
-            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-            np.savez_compressed(tmp, views=out.astype(np.float16), poses=np.array(poses))
-            tmp.replace(path)
-        return out
+        depth = np.stack(thumbs).astype(np.float32)
+        if views is None:
+            views = np.stack(encoded).astype(np.float32)
+            if views_path is not None:
+                _save(views_path, views=views.astype(np.float16), poses=np.array(poses))
+        if depth_path is not None:
+            _save(depth_path, depth=depth.astype(np.float16))
+        return views, depth
+
+
+def _save(path: Path, **arrays: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # a name of this process's own: two runs filling one cache must not share it
+    tmp = path.with_name(f"{path.name.removesuffix('.npz')}.{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)  # type: ignore[arg-type]
+    tmp.replace(path)
 
 
 def backend_option(encoder_name: str, backend: str | None) -> dict[str, str]:
@@ -147,8 +168,8 @@ def render_walks(
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task("render + encode", total=sum(len(p) for _, _, p in plans))
         for name, scene_id, poses in plans:
-            views = enc.encode(scene_id, poses, lambda: bar.advance(task))
+            views, depth = enc.encode(scene_id, poses, lambda: bar.advance(task))
             positions = np.array([[p[0], p[1]] for p in poses], dtype=np.float64)
-            walks.append(Walk(name, views, positions))
+            walks.append(Walk(name, views, positions, depth))
     env.close()
     return walks

@@ -19,6 +19,7 @@ import numpy as np
 
 from himemvln.memory.embedding import ViewWeights, fan_embeddings
 from himemvln.memory.localer import Localer, LocalerConfig, ThresholdSchedule
+from himemvln.memory.ring import aligned_similarities
 
 # metres: a step this close to an earlier one sees the same place (the Localer's ground truth);
 # narrower than eval.metrics.AMNESIA_RADIUS (1.0 m, "came back" for the amnesia metrics)
@@ -28,11 +29,13 @@ _EPS = 1e-6  # "within 0.5 m" includes 0.5 m: walks of 1.0 and 1.5 m moves land 
 
 @dataclass(frozen=True, eq=False)
 class Walk:
-    """``views`` [T, 12, D] per-view embeddings, ``positions`` [T, 2] floor (x, z) metres."""
+    """``views`` [T, 12, D] per-view embeddings, ``positions`` [T, 2] floor (x, z) metres,
+    ``depth`` [T, 12, rows, cols] depth thumbnails (``memory.depth_signature``) or None."""
 
     name: str
     views: np.ndarray
     positions: np.ndarray
+    depth: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.views.ndim != 3 or self.views.shape[1] != 12:
@@ -41,6 +44,11 @@ class Walk:
             raise ValueError(
                 f"walk {self.name}: positions must be [T, 2] for T={self.views.shape[0]}, "
                 f"got {self.positions.shape}"
+            )
+        if self.depth is not None and self.depth.shape[:2] != self.views.shape[:2]:
+            raise ValueError(
+                f"walk {self.name}: depth must be [T, 12, rows, cols] for T={len(self)}, "
+                f"got {self.depth.shape}"
             )
 
     def __len__(self) -> int:
@@ -120,7 +128,8 @@ def score_walk(
     visits: list[list[int]] = []  # node -> steps it was visited at
     tp = fp = fn = wrong = 0
     for t in range(len(walk)):
-        loc = localer.localize(t, walk.views[t])
+        depth = walk.depth[t] if walk.depth is not None else None
+        loc = localer.localize(t, walk.views[t], depth_thumbnail=depth)
         if loc.is_revisit:
             right = bool(truth[t]) and bool(
                 min(dist[t, s] for s in visits[loc.node]) <= radius + _EPS
@@ -150,18 +159,42 @@ def location_embeddings(walk: Walk, weights: ViewWeights) -> np.ndarray:
     return np.stack([fan_embeddings(v, weights, [0])[0] for v in walk.views])
 
 
+def ring_similarity_matrix(walk: Walk, config: LocalerConfig) -> np.ndarray:
+    """[T, T] aligned ring similarity (best cyclic shift) of every pair of steps, each ring
+    built as the Localer builds it along the walk (per-house sums included)."""
+    localer = Localer(config)
+    rings = []
+    for t in range(len(walk)):
+        depth = walk.depth[t] if walk.depth is not None else None
+        rings.append(localer.place_ring(walk.views[t], depth))
+    stacked = np.stack(rings)
+    weights = config.ring_weights.vector(0)
+    sims = np.empty((len(walk), len(walk)), dtype=np.float32)
+    for j in range(len(walk)):
+        sims[:, j] = aligned_similarities(stacked, stacked[j], weights, config.cyclic_shifts)[0]
+    return np.maximum(sims, sims.T)  # either one as the stored node: the better alignment
+
+
 def pair_similarities(
     walks: Iterable[Walk],
     weights: ViewWeights,
     radius: float = TRUE_REVISIT_RADIUS,
     far: float = 2.0,
+    config: LocalerConfig | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """cos(e_i, e_j) of every pair of steps of a walk: same place (<= radius), near
-    (between radius and ``far``: the ambiguous band), different place (> ``far``)."""
+    """The similarity of every pair of steps of a walk: same place (<= radius), near
+    (between radius and ``far``: the ambiguous band), different place (> ``far``).
+
+    The Localer's own measure: the ring's under ``config.ring_matching``, else cos(e_i, e_j)
+    of the location embeddings of ``weights`` (also when ``config`` is None).
+    """
     same, near, different = [], [], []
     for walk in walks:
-        e = location_embeddings(walk, weights)
-        sims = e @ e.T
+        if config is not None and config.ring_matching:
+            sims = ring_similarity_matrix(walk, config)
+        else:
+            e = location_embeddings(walk, weights)
+            sims = e @ e.T
         d = _distances(walk.positions)
         iu = np.triu_indices(len(walk), k=1)
         s, dd = sims[iu], d[iu]
@@ -238,7 +271,7 @@ def measure(walks: Sequence[Walk], weights: ViewWeights, config: LocalerConfig) 
     """Every figure for one set of view weights: distributions, thresholds, scores
     (``"_arrays"``: the same / near / different pair similarities, for histograms)."""
     cfg = replace(config, view_weights=weights)
-    same, near, diff = pair_similarities(walks, weights)
+    same, near, diff = pair_similarities(walks, weights, config=cfg)
     theta_pairs, f1_pairs = best_pair_threshold(same, np.concatenate([near, diff]))
     sweep = sweep_constant_threshold(walks, cfg, np.round(np.arange(0.30, 0.995, 0.01), 3))
     best_t, best_s = max(sweep, key=lambda ts: (ts[1].f1, -abs(ts[0] - 0.85)))
@@ -252,8 +285,13 @@ def measure(walks: Sequence[Walk], weights: ViewWeights, config: LocalerConfig) 
                 "p50": round(float(np.median(v)), 4),
                 "p95": round(float(np.percentile(v, 95)), 4)}  # fmt: skip
 
+    match = "paper: one location embedding"
+    if cfg.ring_matching:
+        match = "ring of 12 views, " + ("all 12 cyclic shifts" if cfg.cyclic_shifts else "no shift")
+        match += f", house centring {cfg.house_centring:g}, depth weight {cfg.depth_weight:g}"
     return {
         "weights": weights.describe(),
+        "match": match,
         "pairs": {"same": stats(same), "near": stats(near), "different": stats(diff)},
         "best_pair_threshold": round(theta_pairs, 4),
         "best_pair_f1": round(f1_pairs, 4),

@@ -130,7 +130,7 @@ def shipped_feature_space_path(encoder_name: str) -> Path | None:
     Raises when the package should ship it and the install lacks it (a wheel built without
     its data files would otherwise compare raw features: other results, no error).
     """
-    res = resources.files("himemvln.memory").joinpath(SHIPPED_DIR, encoder_name + SUFFIX)
+    res = resources.files("himemvln.memory").joinpath(SHIPPED_DIR).joinpath(encoder_name + SUFFIX)
     path = Path(str(res))
     if path.is_file():
         return path

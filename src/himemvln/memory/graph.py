@@ -7,6 +7,10 @@ Edges are undirected and join the nodes of consecutive steps.
 Embeddings live in one preallocated ``[capacity, D]`` float32 matrix that doubles when full,
 so the similarity of any number of queries against the whole memory is a single matmul over
 contiguous rows (the bench holds update + novelty at 10,000 nodes to <= 10 ms).
+
+A node may also keep its place as a ring of 12 unit view vectors (``[capacity, 12, R]``, see
+:mod:`himemvln.memory.ring`), with the ring's mean view beside it for the shortlist: either
+every node has a ring or none has.
 """
 
 from __future__ import annotations
@@ -18,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from himemvln.core.geometry import NUM_VIEWS
 from himemvln.core.types import Vec3
+from himemvln.memory.ring import aligned_similarities, mean_view, unit_views
 
 _INITIAL_CAPACITY = 64
 _BLOCK_FROM_BYTES = 4 << 20  # below ~4 MB of embeddings one matmul is fastest
@@ -51,6 +57,8 @@ class VisualGraphMemory:
         self._created = np.zeros(self._cap, dtype=np.int64)
         self._positions = np.full((self._cap, 3), np.nan, dtype=np.float64)
         self._edges: set[tuple[int, int]] = set()
+        self._ring: np.ndarray | None = None  # [cap, 12, R] unit views, once a ring is stored
+        self._ring_mean: np.ndarray | None = None  # [cap, R] unit mean view of each ring
 
     # -- size and storage ---------------------------------------------------------------------
     def __len__(self) -> int:
@@ -59,6 +67,11 @@ class VisualGraphMemory:
     @property
     def dim(self) -> int | None:
         return self._dim
+
+    @property
+    def ring_dim(self) -> int | None:
+        """Width of each stored view of the rings; None when the nodes keep no ring."""
+        return None if self._ring is None else int(self._ring.shape[2])
 
     def _grow(self, needed: int) -> None:
         if needed <= self._cap:
@@ -78,6 +91,12 @@ class VisualGraphMemory:
         pos = np.full((cap, 3), np.nan, dtype=np.float64)
         pos[: self._n] = self._positions[: self._n]
         self._positions = pos
+        if self._ring is not None and self._ring_mean is not None:
+            ring = np.zeros((cap, *self._ring.shape[1:]), dtype=np.float32)
+            ring[: self._n] = self._ring[: self._n]
+            mean = np.zeros((cap, self._ring_mean.shape[1]), dtype=np.float32)
+            mean[: self._n] = self._ring_mean[: self._n]
+            self._ring, self._ring_mean = ring, mean
         self._cap = cap
 
     def _check_embedding(self, embedding: np.ndarray) -> np.ndarray:
@@ -89,14 +108,50 @@ class VisualGraphMemory:
             raise ValueError(f"embedding has dim {e.shape[0]}, the memory holds dim {self._dim}")
         return e
 
+    def _check_ring(self, ring: np.ndarray | None) -> np.ndarray | None:
+        """``ring`` as unit views; a ring exactly when the stored nodes have one."""
+        if ring is None:
+            if self._ring is not None:
+                raise ValueError("this memory's nodes keep a ring of views: give ring=")
+            return None
+        r = np.asarray(ring, dtype=np.float32)
+        if r.ndim != 2 or r.shape[0] != NUM_VIEWS or r.shape[1] == 0:
+            raise ValueError(f"ring must be [12, R] (one row per view), got {r.shape}")
+        if self._ring is None:
+            if self._n:
+                raise ValueError("this memory's nodes keep no ring; add rings from the start")
+            self._ring = np.zeros((self._cap, NUM_VIEWS, r.shape[1]), dtype=np.float32)
+            self._ring_mean = np.zeros((self._cap, r.shape[1]), dtype=np.float32)
+        if r.shape[1] != self._ring.shape[2]:
+            raise ValueError(f"ring views have dim {r.shape[1]}, the memory holds "
+                             f"{self._ring.shape[2]}")  # fmt: skip
+        return unit_views(r)
+
+    def _store_ring(self, node: int, ring: np.ndarray) -> None:
+        assert self._ring is not None and self._ring_mean is not None
+        self._ring[node] = ring
+        self._ring_mean[node] = mean_view(ring)
+
     # -- nodes ----------------------------------------------------------------------------------
-    def add_node(self, embedding: np.ndarray, step: int, position: Vec3 | None = None) -> int:
-        """Store a new node visited once at ``step``; returns its id (0, 1, 2, ...)."""
+    def add_node(
+        self,
+        embedding: np.ndarray,
+        step: int,
+        position: Vec3 | None = None,
+        ring: np.ndarray | None = None,
+    ) -> int:
+        """Store a new node visited once at ``step``; returns its id (0, 1, 2, ...).
+
+        ``ring`` [12, R]: the place view by view, for :meth:`ring_similarities`.
+        """
         e = self._check_embedding(embedding)
+        r = self._check_ring(ring)
         self._grow(self._n + 1)
         i = self._n
         assert self._emb is not None
         self._emb[i] = e
+        if r is not None:
+            self._store_ring(i, r)
         self._last_visit[i] = step
         self._created[i] = step
         self._visits[i] = 1
@@ -112,17 +167,23 @@ class VisualGraphMemory:
         step: int,
         momentum: float,
         position: Vec3 | None = None,
+        ring: np.ndarray | None = None,
     ) -> None:
         """v <- Norm((1 - alpha) v + alpha e), tau <- step, c <- c + 1.
 
+        ``ring`` (already aligned to the node's views) gets the same update view by view.
         ``position`` (plots only) is kept from the first visit: it marks where the place is.
         """
         self._check_node(node)
         e = self._check_embedding(embedding)
+        r = self._check_ring(ring)
         assert self._emb is not None
         v = (1.0 - momentum) * self._emb[node] + momentum * e
         norm = float(np.linalg.norm(v))
         self._emb[node] = v / norm if norm > 0 else e
+        if r is not None:
+            assert self._ring is not None
+            self._store_ring(node, unit_views((1.0 - momentum) * self._ring[node] + momentum * r))
         self._last_visit[node] = step
         self._visits[node] += 1
         if position is not None and math.isnan(self._positions[node, 0]):
@@ -165,6 +226,13 @@ class VisualGraphMemory:
     def visit_counts(self) -> np.ndarray:
         return self._visits[: self._n].copy()
 
+    def ring(self, node: int) -> np.ndarray:
+        """The node's ring ``[12, R]`` (unit views)."""
+        self._check_node(node)
+        if self._ring is None:
+            raise ValueError("this memory's nodes keep no ring")
+        return self._ring[node].copy()
+
     # -- similarity -----------------------------------------------------------------------------
     def similarities(self, queries: np.ndarray) -> np.ndarray:
         """Cosine similarities ``[n, q]`` of unit queries ``[q, D]`` (or ``[D]`` -> ``[n]``)
@@ -179,6 +247,31 @@ class VisualGraphMemory:
                 raise ValueError(f"query dim {q2.shape[1]} != memory dim {self._dim}")
             out = self._blocked_matmul(np.ascontiguousarray(q2.T))
         return out[:, 0] if single else out
+
+    def ring_similarities(
+        self, query: np.ndarray, weights: np.ndarray, *, shifts: bool = True, shortlist: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Aligned similarity ``[n]`` of the ring ``query`` [12, R] to every node's ring, and
+        the best shift ``[n]`` (see :func:`himemvln.memory.ring.aligned_similarities`).
+
+        With ``shortlist`` > 0 and more nodes than that, only the ``shortlist`` nodes whose
+        mean view is nearest the query's are aligned; the others get -inf.
+        """
+        n = self._n
+        if n == 0:
+            return np.zeros(0, np.float32), np.zeros(0, np.int64)
+        if self._ring is None or self._ring_mean is None:
+            raise ValueError("this memory's nodes keep no ring")
+        q = self._check_ring(query)
+        assert q is not None
+        rings = self._ring[:n]
+        if shortlist <= 0 or n <= shortlist:
+            return aligned_similarities(rings, q, weights, shifts)
+        near = np.argpartition(-(self._ring_mean[:n] @ mean_view(q)), shortlist - 1)[:shortlist]
+        sims = np.full(n, -np.inf, np.float32)
+        best = np.zeros(n, np.int64)
+        sims[near], best[near] = aligned_similarities(rings[near], q, weights, shifts)
+        return sims, best
 
     def _blocked_matmul(self, qt: np.ndarray) -> np.ndarray:
         """``emb[:n] @ qt`` in row blocks of ~256 KB once the matrix outgrows the caches.
@@ -238,9 +331,12 @@ class VisualGraphMemory:
             }
             if include_embeddings and self._emb is not None:
                 node["embedding_b64"] = _encode_vector(self._emb[i])
+                if self._ring is not None:
+                    node["ring_b64"] = _encode_vector(self._ring[i].reshape(-1))
             nodes.append(node)
         return {
             "dim": self._dim,
+            "ring_dim": self.ring_dim,
             "num_nodes": self._n,
             "nodes": nodes,
             "edges": [list(e) for e in sorted(self._edges)],
@@ -252,6 +348,9 @@ class VisualGraphMemory:
         dim = data.get("dim")
         nodes: Iterable[Mapping[str, Any]] = data.get("nodes", [])
         nodes = list(nodes)
+        ring_dim = data.get("ring_dim")
+        if ring_dim is not None and any("ring_b64" not in n for n in nodes):
+            raise ValueError("graph JSON: ring_dim is set but a node carries no 'ring_b64'")
         if nodes and (dim is None or any("embedding_b64" not in n for n in nodes)):
             raise ValueError(
                 "graph JSON: nodes carry no 'embedding_b64'; write it with "
@@ -262,11 +361,18 @@ class VisualGraphMemory:
             if int(node["id"]) != expected:
                 raise ValueError(f"graph JSON: node ids must be 0..n-1 in order, got {node['id']}")
             pos = node.get("position")
+            ring = None
+            if ring_dim is not None:
+                flat = _decode_vector(str(node["ring_b64"]), NUM_VIEWS * int(ring_dim))
+                ring = flat.reshape(NUM_VIEWS, int(ring_dim))
             i = mem.add_node(
                 _decode_vector(str(node["embedding_b64"]), int(dim)),  # type: ignore[arg-type]
                 int(node["created_step"]),
                 tuple(float(x) for x in pos) if pos is not None else None,  # type: ignore[arg-type]
+                ring,
             )
+            if ring is not None:
+                mem._store_ring(i, ring)  # exact to the bit, not normalised again
             mem._last_visit[i] = int(node["last_visit"])
             mem._visits[i] = int(node["visit_count"])
         for a, b in data.get("edges", []):

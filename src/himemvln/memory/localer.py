@@ -30,6 +30,7 @@ import numpy as np
 from himemvln.core.geometry import NUM_VIEWS
 from himemvln.core.priority import priority_word
 from himemvln.core.types import Vec3
+from himemvln.memory.depth_signature import depth_signature
 from himemvln.memory.embedding import (
     CANDIDATE_WEIGHTS,
     LOCATION_WEIGHTS,
@@ -38,6 +39,7 @@ from himemvln.memory.embedding import (
 )
 from himemvln.memory.feature_space import FeatureSpace
 from himemvln.memory.graph import VisualGraphMemory
+from himemvln.memory.ring import rotate, unit_views
 
 
 @dataclass(frozen=True)
@@ -49,16 +51,20 @@ class ThresholdSchedule:
     (few nodes: a false revisit early merges two of the only places known), relaxed as it
     grows (a long episode returns to places seen from other angles and under other light).
 
-    The default is the paper's start (0.85 while the graph has < 10 nodes), relaxed by 0.02
-    at 10 and 40 nodes. It holds for embeddings whose cosines spread over [-1, 1]: the Localer
-    removes the encoder's mean view embedding first (``LocalerConfig.feature_space``; raw pooled
-    CNN features of one house are all alike, median 0.88 between rooms). Measured with
-    ``himemvln calibrate-localer`` (house-val, EfficientNet-Lite0, feature space fitted on
-    house-train): revisit F1 0.869 (P 0.878, R 0.860); on raw features this schedule scores
-    F1 0.50 and ``RAW_FEATURE_SCHEDULE`` 0.877.
+    The default is for the ring (``LocalerConfig.ring_matching``): the paper's shape (relaxed
+    by 0.02 at 10 and 40 nodes) starting at 0.67, fitted on house-train walks (40 episodes,
+    1,686 steps, EfficientNet-Lite0, house centring 0.5): ``himemvln calibrate-localer
+    --split house-train --limit 40`` gives its best constant at 0.65, and of the schedules of
+    this shape around it 0.67 scored best (F1 0.926 against 0.924 at 0.66 and 0.920 at 0.68).
+    The ring's similarity is a mean of per-view cosines, lower for one place than the cosine
+    of two sums of views, hence a lower start than the paper's 0.85 (``PAPER_SCHEDULE``,
+    meant for the single location embedding: ``ring_matching=False``). Both hold for
+    embeddings whose cosines spread over [-1, 1]: the Localer removes the encoder's mean view
+    embedding first (``LocalerConfig.feature_space``; raw pooled CNN features of one house
+    are all alike, median 0.88 between rooms).
     """
 
-    thresholds: tuple[float, ...] = (0.85, 0.83, 0.81)
+    thresholds: tuple[float, ...] = (0.67, 0.65, 0.63)
     sizes: tuple[int, ...] = (10, 40)
 
     def __post_init__(self) -> None:
@@ -88,6 +94,9 @@ class ThresholdSchedule:
         return self.thresholds[i]
 
 
+# The paper's start (0.85 while the graph has < 10 nodes), for the single location embedding
+# (ring_matching=False): revisit F1 0.840 on house-val walks (20 episodes), 0.869 on the
+# first house generator's.
 PAPER_SCHEDULE = ThresholdSchedule(thresholds=(0.85, 0.83, 0.81), sizes=(10, 40))
 # The best schedule for raw (uncentred) EfficientNet-Lite0 features, for comparison.
 RAW_FEATURE_SCHEDULE = ThresholdSchedule(thresholds=(0.985, 0.9775, 0.975), sizes=(5, 20))
@@ -102,6 +111,22 @@ class LocalerConfig:
     view_weights: ViewWeights = LOCATION_WEIGHTS
     candidate_weights: ViewWeights = CANDIDATE_WEIGHTS
     momentum: float = 0.15  # alpha of v <- Norm((1 - alpha) v + alpha e)
+    # Revisits by the ring of 12 views under all 12 cyclic shifts (memory.ring); False is the
+    # paper's single location embedding e_t (view_weights), for which PAPER_SCHEDULE is meant.
+    ring_matching: bool = True
+    cyclic_shifts: bool = True  # False: view k against view k only (the ablation)
+    ring_weights: ViewWeights = field(default_factory=ViewWeights.uniform)
+    # Per-house normalisation: the ring's views less this share of the mean of every view
+    # this episode has seen (0: none). 0.5 from house-train walks: revisit F1 0.924 against
+    # 0.915 without and 0.921 at 0.9 (best constant threshold of each).
+    house_centring: float = 0.5
+    # Share of the depth signature (memory.depth_signature) in the ring's similarity
+    # (0: images only; > 0 needs each step's depth thumbnail). Off: on house-train walks
+    # 0.1/0.2/0.3 gave F1 0.914/0.908/0.905 against 0.915 without (0.914 with house centring
+    # 0.5 against 0.924).
+    depth_weight: float = 0.0
+    # Past this many nodes, only the nodes nearest by the ring's mean view are aligned.
+    shortlist: int = 64
     # The encoder's fitted space (centring, then the top principal directions), applied to
     # every view before the fans are built (see ``memory.feature_space``); None compares the
     # views as they come.
@@ -128,6 +153,14 @@ class LocalerConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.momentum <= 1.0:
             raise ValueError(f"LocalerConfig.momentum {self.momentum} must be in [0, 1]")
+        if not 0.0 <= self.house_centring < 1.0:
+            raise ValueError(
+                f"LocalerConfig.house_centring {self.house_centring} must be in [0, 1)"
+            )
+        if not 0.0 <= self.depth_weight <= 1.0:
+            raise ValueError(f"LocalerConfig.depth_weight {self.depth_weight} must be in [0, 1]")
+        if self.shortlist < 0:
+            raise ValueError(f"LocalerConfig.shortlist {self.shortlist} must be >= 0 (0: all)")
         if not -1.0 <= self.novelty_new < self.novelty_seen <= 1.0:
             raise ValueError(
                 f"LocalerConfig: need -1 <= novelty_new ({self.novelty_new}) < novelty_seen "
@@ -152,9 +185,15 @@ class Localization:
     threshold: float  # theta_t used
     visit_count: int  # c of u_t after this step
     num_nodes: int  # |V_t| after this step
+    # the ring's best cyclic shift to i*: the agent faces ``shift`` * 30 deg to the left of
+    # where it faced at i* (0 without ring matching)
+    shift: int = 0
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        data = asdict(self)
+        if not self.shift:  # written only when set: a log line from before the ring reads
+            del data["shift"]  # and writes back byte for byte
+        return data
 
 
 @dataclass(frozen=True)
@@ -189,6 +228,11 @@ class Localer:
         self._revisits = 0
         # (step, views, centre view -> column of similarities) kept by localize
         self._cache: tuple[int, np.ndarray, dict[int, np.ndarray]] | None = None
+        # running sums of this episode's views (unit, in the feature space) and depth
+        # signatures, for the per-house normalisation
+        self._view_sum: np.ndarray | None = None
+        self._depth_sum: np.ndarray | None = None
+        self._seen = 0
 
     # -- localisation ---------------------------------------------------------------------------
     @property
@@ -199,14 +243,51 @@ class Localer:
     def revisit_count(self) -> int:
         return self._revisits
 
+    def _in_space(self, view_embeddings: np.ndarray) -> np.ndarray:
+        space = self.config.feature_space
+        return space.apply(view_embeddings) if space is not None else view_embeddings
+
     def _queries(self, view_embeddings: np.ndarray, centres: Sequence[int]) -> np.ndarray:
         """[1 + len(centres), D]: the location embedding, then one candidate fan per centre."""
+        return self._fans(self._in_space(view_embeddings), centres)
+
+    def _fans(self, views: np.ndarray, centres: Sequence[int]) -> np.ndarray:
         cfg = self.config
-        if cfg.feature_space is not None:
-            view_embeddings = cfg.feature_space.apply(view_embeddings)
-        loc = fan_embeddings(view_embeddings, cfg.view_weights, [0])
-        fans = fan_embeddings(view_embeddings, cfg.candidate_weights, centres)
+        loc = fan_embeddings(views, cfg.view_weights, [0])
+        fans = fan_embeddings(views, cfg.candidate_weights, centres)
         return np.concatenate([loc, fans], axis=0)
+
+    def place_ring(
+        self, view_embeddings: np.ndarray, depth_thumbnail: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The panorama's ring as ``localize`` builds it; counts it into this episode's
+        per-house sums, as a step does."""
+        return self._ring(self._in_space(view_embeddings), depth_thumbnail)
+
+    def _ring(self, views: np.ndarray, depth_thumbnail: np.ndarray | None) -> np.ndarray:
+        """[12, R] the place as the ring compares it: unit views less the share
+        ``house_centring`` of the episode's mean view, then (with ``depth_weight``) the
+        episode-centred depth signature beside them, the two parts weighted so that a cosine
+        of rings is (1 - w) visual + w depth."""
+        cfg = self.config
+        v = unit_views(views)
+        self._seen += 1
+        if cfg.house_centring > 0.0:
+            self._view_sum = v.sum(0) if self._view_sum is None else self._view_sum + v.sum(0)
+            v = unit_views(v - cfg.house_centring * self._view_sum / (NUM_VIEWS * self._seen))
+        if cfg.depth_weight <= 0.0:
+            return v
+        if depth_thumbnail is None:
+            raise ValueError(
+                "LocalerConfig.depth_weight > 0 needs each step's depth: pass "
+                "depth_thumbnail=memory.depth_signature.depth_thumbnail(panorama.depth), or "
+                "set depth_weight=0"
+            )
+        d = depth_signature(depth_thumbnail)
+        self._depth_sum = d.sum(0) if self._depth_sum is None else self._depth_sum + d.sum(0)
+        d = unit_views(d - self._depth_sum / (NUM_VIEWS * self._seen))
+        w = np.float32(cfg.depth_weight)
+        return np.concatenate([np.sqrt(1 - w) * v, np.sqrt(w) * d], axis=1)
 
     def localize(
         self,
@@ -215,11 +296,14 @@ class Localer:
         position: Vec3 | None = None,
         *,
         candidate_views: Sequence[int] | None = None,
+        depth_thumbnail: np.ndarray | None = None,
     ) -> Localization:
         """Localise the panorama of ``step``; ``position`` is stored for plots only.
 
         ``candidate_views`` (default: all 12) are the views whose candidate fans ride along in
         the same matmul, so a following ``score_candidates`` on them costs no second pass.
+        ``depth_thumbnail`` (``memory.depth_signature.depth_thumbnail`` of the panorama's
+        depth) is read only with ``depth_weight`` > 0.
         """
         cfg = self.config
         if not cfg.enabled:
@@ -227,24 +311,38 @@ class Localer:
             self.history.append(loc)
             return loc
         centres = sorted({int(v) % NUM_VIEWS for v in (candidate_views or range(NUM_VIEWS))})
-        queries = self._queries(view_embeddings, centres)
+        views = self._in_space(view_embeddings)
+        queries = self._fans(views, centres)
         sims = self.memory.similarities(queries)  # [n, 1 + k], the one matmul of the step
         n = len(self.memory)
         theta = cfg.schedule.threshold(n)
         e_t = queries[0]
-        if n:
-            best = int(np.argmax(sims[:, 0]))
-            s_best = float(sims[best, 0])
+        ring = shifts = None
+        if cfg.ring_matching:
+            ring = self._ring(views, depth_thumbnail)
+            match, shifts = self.memory.ring_similarities(
+                ring, cfg.ring_weights.vector(0), shifts=cfg.cyclic_shifts,
+                shortlist=cfg.shortlist,
+            )  # fmt: skip
         else:
-            best, s_best = None, -1.0
+            match = sims[:, 0]
+        best: int | None = None
+        s_best, shift = -1.0, 0
+        if n:
+            best = int(np.argmax(match))
+            s_best = float(match[best])
+            shift = int(shifts[best]) if shifts is not None else 0
         revisit = best is not None and s_best >= theta
         if revisit:
             assert best is not None
             node = best
-            self.memory.revisit(node, e_t, step, cfg.momentum, position)
+            if ring is not None:  # the update meets the node's views the way they match
+                e_t = fan_embeddings(views, cfg.view_weights, [shift])[0]
+                ring = rotate(ring, shift)
+            self.memory.revisit(node, e_t, step, cfg.momentum, position, ring)
             self._revisits += 1
         else:
-            node = self.memory.add_node(e_t, step, position)
+            node = self.memory.add_node(e_t, step, position, ring)
         prev = self.current
         if prev is not None and prev.node >= 0:
             self.memory.add_edge(prev.node, node)
@@ -259,9 +357,20 @@ class Localer:
             threshold=theta,
             visit_count=self.memory.visit_count(node),
             num_nodes=len(self.memory),
+            shift=shift,
         )
         self.history.append(loc)
         return loc
+
+    def remember(
+        self, step: int, view_embeddings: np.ndarray, depth_thumbnail: np.ndarray | None = None
+    ) -> int:
+        """Store a panorama as a new node without localising it (no comparison, no edge, no
+        history): to fill a memory for a benchmark or a test."""
+        views = self._in_space(view_embeddings)
+        e_t = fan_embeddings(views, self.config.view_weights, [0])[0]
+        ring = self._ring(views, depth_thumbnail) if self.config.ring_matching else None
+        return self.memory.add_node(e_t, step, None, ring)
 
     # -- candidates -----------------------------------------------------------------------------
     def _candidate_sims(self, view_embeddings: np.ndarray, views: Sequence[int]) -> np.ndarray:
@@ -314,9 +423,13 @@ class Localer:
         view_embeddings: np.ndarray,
         candidate_view_indices: Sequence[int],
         position: Vec3 | None = None,
+        depth_thumbnail: np.ndarray | None = None,
     ) -> tuple[Localization, list[CandidateMemory]]:
         """``localize`` then ``score_candidates`` on the same views (one matmul in all)."""
-        loc = self.localize(step, view_embeddings, position, candidate_views=candidate_view_indices)
+        loc = self.localize(
+            step, view_embeddings, position, candidate_views=candidate_view_indices,
+            depth_thumbnail=depth_thumbnail,
+        )  # fmt: skip
         return loc, self.score_candidates(candidate_view_indices, view_embeddings)
 
     # -- prompt ---------------------------------------------------------------------------------
@@ -381,13 +494,21 @@ class Localer:
 
     # -- serialisation --------------------------------------------------------------------------
     def to_json(self, *, include_embeddings: bool = False) -> dict[str, Any]:
-        """The graph plus the per-step localisations (u_t sequence) for logs and plots."""
-        return {
+        """The graph plus the per-step localisations (u_t sequence) for logs and plots;
+        ``include_embeddings`` adds what continuing the episode needs (the per-house sums)."""
+        data: dict[str, Any] = {
             "enabled": self.config.enabled,
             "revisits": self._revisits,
             "graph": self.memory.to_json(include_embeddings=include_embeddings),
             "steps": [loc.to_json() for loc in self.history],
         }
+        if include_embeddings:
+            data["episode_views"] = {
+                "seen": self._seen,
+                "view_sum": None if self._view_sum is None else self._view_sum.tolist(),
+                "depth_sum": None if self._depth_sum is None else self._depth_sum.tolist(),
+            }
+        return data
 
     @classmethod
     def from_json(cls, data: Mapping[str, Any], config: LocalerConfig | None = None) -> Localer:
@@ -396,4 +517,10 @@ class Localer:
         loc.memory = VisualGraphMemory.from_json(data["graph"])
         loc.history = [Localization(**s) for s in data.get("steps", [])]
         loc._revisits = int(data.get("revisits", sum(s.is_revisit for s in loc.history)))
+        seen = data.get("episode_views")
+        if seen is not None:
+            loc._seen = int(seen["seen"])
+            for name in ("view_sum", "depth_sum"):
+                if seen[name] is not None:
+                    setattr(loc, f"_{name}", np.asarray(seen[name], dtype=np.float32))
         return loc
