@@ -1,8 +1,12 @@
 """The Short-Term Localer: where am I in the visual graph, and which candidates look new.
 
-Each step: e_t (the forward-biased location embedding), s_i = cos(e_t, v_i), i* = argmax; a
-revisit of i* when s_i* >= theta_t (theta_t piecewise by graph size), else a new node. The
-decision uses images only; a position handed to ``localize`` is stored for plots, never read.
+Each step: s_i the similarity of the current panorama to node i, i* = argmax; a revisit of i*
+when s_i* >= theta_t (theta_t piecewise by graph size), else a new node. By default s_i is the
+ring's (:mod:`himemvln.memory.ring`: the 12 views aligned under the best of the 12 cyclic
+shifts, after a per-house normalisation); ``ring_matching=False`` is the paper's
+s_i = cos(e_t, v_i) of one forward-biased location embedding. The decision uses images only
+(depth too with ``depth_weight``); a position handed to ``localize`` is stored for plots,
+never read.
 
 Candidates get a novelty n(a) in [0, 1] from the largest similarity of the candidate's
 embedding to the memory, and a priority (soft constraint): a candidate that looks like a place
@@ -14,9 +18,10 @@ location embeddings (see :mod:`himemvln.memory.embedding` for both fans and thei
 The current node is excluded from that comparison: it is where the agent stands, and every
 direction from here resembles it.
 
-One step costs one matmul: ``localize`` compares the memory against e_t and the fans of the
-candidate views (all 12 unless told) at once and keeps the result, so ``score_candidates`` on
-the same views is an argmax.
+One step costs two matmuls: the ring's (every stored view against every current view, over
+at most ``shortlist`` nodes), and one that compares the stored location embeddings against the
+fans of the candidate views (all 12 unless told) at once and keeps the result, so
+``score_candidates`` on the same views is an argmax.
 """
 
 from __future__ import annotations
@@ -313,7 +318,7 @@ class Localer:
         centres = sorted({int(v) % NUM_VIEWS for v in (candidate_views or range(NUM_VIEWS))})
         views = self._in_space(view_embeddings)
         queries = self._fans(views, centres)
-        sims = self.memory.similarities(queries)  # [n, 1 + k], the one matmul of the step
+        sims = self.memory.similarities(queries)  # [n, 1 + k]: e_t and the candidate fans
         n = len(self.memory)
         theta = cfg.schedule.threshold(n)
         e_t = queries[0]
