@@ -100,6 +100,10 @@ def test_pointing_back_is_penalised_and_priority_breaks_ties():
     assert nav.decide(step_context(candidates=cands)).choice == 1
     cands = (candidate(0, 90, priority=0.1), candidate(1, 270, priority=0.8))
     assert nav.decide(step_context(candidates=cands)).choice == 1
+    # the old relative priority, where configured, still breaks ties the same way
+    old = HeuristicNavigator(LexicalSimilarity(), HeuristicConfig(w_priority=0.3, w_revisit=0.0))
+    old.reset(EpisodeContext("t", "Walk into the next room.", None))
+    assert old.decide(step_context(candidates=cands)).choice == 1
     cons = nav.decide(step_context(candidates=cands[:1] + (candidate(1, 270, priority=0.1),),
                                    consistency={0: 0.9, 1: 0.1}))  # fmt: skip
     assert cons.choice == 0

@@ -12,7 +12,7 @@ it stops at (the Globaler's rule schema reads the same), then at every step:
 3. otherwise scores every candidate by landmark match (MiniLM similarity, so couch ~ sofa, and
    the object and room tables, so cooker = stove; a room landmark by the room the candidate
    leads into where perception names it),
-   the current direction cue, the next landmark, the Localer's priority and novelty, the
+   the current direction cue, the next landmark, a penalty for looking visited (Localer), the
    Globaler's schema consistency and a penalty for leading back, and takes the best (ties to
    the smaller id). Everything is deterministic.
 """
@@ -54,8 +54,9 @@ MAX_MOVE = 3.0  # m: the longest candidate move (the CWP grid's last distance)
 class HeuristicConfig:
     """Thresholds and weights. Similarities are MiniLM cosines: synonyms (couch/sofa) score
     ~0.86, related objects (bed/couch) ~0.5, unrelated ones ~0.3. w_distance, the two stop
-    rules and the memory weights (w_priority, w_novelty, w_consistency, w_revisit: kept, see
-    w_revisit) have house-train measurements; the others were not re-checked on house-train."""
+    rules and the memory weights (w_priority, w_novelty, w_revisit; w_consistency and w_back
+    kept: setting both to 0 lost SR -4 on house-train) have house-train measurements; the
+    others were not re-checked on house-train."""
 
     match_low: float = 0.5  # a landmark starts to count at this similarity ...
     match_high: float = 0.8  # ... and counts fully here
@@ -70,13 +71,17 @@ class HeuristicConfig:
     w_side: float = 0.4  # a side a landmark is on ("the door on your left"), not a turn
     w_forward: float = 0.15  # with no cue, keep going roughly ahead
     w_next: float = 0.3
-    w_priority: float = 0.3
-    w_novelty: float = 0.2
+    # The Localer's priority rescaled over the step's candidates, and its novelty: off, they
+    # favoured short moves (a view into a near wall looks new) and kept routes from reaching
+    # the goal's room; w_revisit reads the priority instead (house-train, see w_revisit).
+    w_priority: float = 0.0
+    w_novelty: float = 0.0
     w_consistency: float = 0.3
     w_back: float = 0.6
-    # x how visited a candidate looks (1 - its Localer priority, not rescaled per step); 0: in
-    # place of priority/novelty/consistency it lost SR on house-train (19 of 50 spread: -5.9)
-    w_revisit: float = 0.0
+    # x how visited a candidate looks (1 - its Localer priority, not rescaled per step). 50
+    # spread house-train episodes against w_priority 0.3 / w_novelty 0.2: SR 50 -> 60 %, SPL 33
+    # -> 40 %, revisit rate 27 -> 20 %; no memory at all: SR 56 %, revisit 28 %, 2.0 loops
+    w_revisit: float = 0.3
     w_distance: float = 0.3  # x the share of a 3 m move: house-train SR 35 -> 40 %, SPL 20 -> 23 %
     # Stop near the target only in the instruction's last room, when the env names rooms, and
     # stop after a move towards a visible final target that ends within stop_distance of it.
