@@ -79,7 +79,7 @@ def turn_of_angle(
 # -- how text names a direction ----------------------------------------------------------------
 SLIGHT_WORDS = frozenset("slight slightly soft bear veer curve curving angle diagonal".split())
 SHARP_WORDS = frozenset("sharp sharply hard".split())
-SIDES = ("left", "right")
+SIDES: tuple[Turn, ...] = ("left", "right")
 # Verbs after which "left"/"right" is a way to go ("turn left", "make a hard right").
 TURN_VERBS = (
     "turn turning turns take make hang go head bear veer curve walk move proceed continue exit "
@@ -202,10 +202,10 @@ def clause_direction(text: str) -> tuple[Turn | None, bool, str | None]:
     vertical = next((k.split()[0] for _, k in events if k.endswith("stairs")), None)
     turns = [k for _, k in events if k in TURNS and k != "straight"]
     if turns:
-        return turns[0], True, vertical  # type: ignore[return-value]
+        return turns[0], True, vertical
     for side in SIDES:
         if re.search(rf"\b{side}(?:most)?\b", text):
-            return side, False, vertical  # type: ignore[return-value]
+            return side, False, vertical
     if any(k == "straight" for _, k in events):
         return "straight", False, vertical
     return None, False, vertical

@@ -106,7 +106,7 @@ class GlobalerConfig:
 
 # -- prompts and answers ----------------------------------------------------------------------
 def _prompt(name: str) -> str:
-    return resources.files("himemvln.memory").joinpath("prompts", name).read_text("utf-8")
+    return resources.files("himemvln.memory").joinpath("prompts").joinpath(name).read_text("utf-8")
 
 
 def schema_messages(instruction: str) -> list[dict[str, str]]:

@@ -36,7 +36,7 @@ def load_template(name: str) -> Template:
         raise ConfigError(
             f"unknown prompt template {name!r}; templates: {', '.join(TEMPLATE_NAMES)}"
         )
-    path = resources.files("himemvln.navigator").joinpath("prompts", f"{name}.txt")
+    path = resources.files("himemvln.navigator").joinpath("prompts").joinpath(f"{name}.txt")
     return Template(path.read_text(encoding="utf-8"))
 
 
