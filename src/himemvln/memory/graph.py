@@ -35,6 +35,14 @@ def _encode_vector(v: np.ndarray) -> str:
     return base64.b64encode(np.ascontiguousarray(v, dtype="<f4").tobytes()).decode("ascii")
 
 
+def _position(value: Any) -> Vec3 | None:
+    """A node's (x, y, z) read back from JSON, or None."""
+    if value is None:
+        return None
+    x, y, z = (float(v) for v in value)
+    return x, y, z
+
+
 def _decode_vector(text: str, dim: int) -> np.ndarray:
     v = np.frombuffer(base64.b64decode(text), dtype="<f4")
     if v.shape != (dim,):
@@ -365,10 +373,11 @@ class VisualGraphMemory:
             if ring_dim is not None:
                 flat = _decode_vector(str(node["ring_b64"]), NUM_VIEWS * int(ring_dim))
                 ring = flat.reshape(NUM_VIEWS, int(ring_dim))
+            # data["dim"] is set here: nodes without it were refused above
             i = mem.add_node(
-                _decode_vector(str(node["embedding_b64"]), int(dim)),  # type: ignore[arg-type]
+                _decode_vector(str(node["embedding_b64"]), int(data["dim"])),
                 int(node["created_step"]),
-                tuple(float(x) for x in pos) if pos is not None else None,  # type: ignore[arg-type]
+                _position(pos),
                 ring,
             )
             if ring is not None:
