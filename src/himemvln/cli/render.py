@@ -19,7 +19,10 @@ import argparse
 import logging
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from himemvln.envs.mesh.loader import UpAxis
 
 log = logging.getLogger(__name__)
 
@@ -161,11 +164,11 @@ def render_scene(args: argparse.Namespace) -> int:
     heading = math.radians(args.heading) if args.heading is not None else 0.0
     config = MeshEnvConfig(rgb_size=args.size, depth_size=args.size, lighting=args.lighting)
     raw = load_surface_mesh(path, up_axis="y")
-    scenes: dict[str, MeshScene] = {}
+    scenes: dict[UpAxis, MeshScene] = {}
 
-    def read(axis: str) -> MeshScene:
+    def read(axis: UpAxis) -> MeshScene:
         if axis not in scenes:
-            scenes[axis] = MeshScene(path, config, axis, mesh=raw)  # type: ignore[arg-type]
+            scenes[axis] = MeshScene(path, config, axis, mesh=raw)
         return scenes[axis]
 
     start = position  # never reassigned, so the lambda sees it narrowed
@@ -241,7 +244,9 @@ def run(args: argparse.Namespace) -> int:
             some = ", ".join(sorted(episodes, key=lambda s: (len(s), s))[:8])
             raise DatasetError(f"{episodes_path}: no episode {args.episode!r}; ids include {some}")
         spec = house_spec_provider(houses)(house_id_of(ep.scene_id, episode=ep.episode_id))
-        position = position or tuple(float(v) for v in ep.start_position)  # type: ignore[assignment]
+        if position is None:
+            x, y, z = (float(v) for v in ep.start_position)
+            position = (x, y, z)
         heading = heading if heading is not None else heading_from_quaternion(ep.start_rotation)
         where = f"{episodes_path} episode {ep.episode_id}"
     if position is None:

@@ -125,7 +125,8 @@ def _steep_spans(mesh: SurfaceMesh, frame: GridFrame, cos_slope: float) -> tuple
         out.append((cells, y.min(axis=1)[which], y.max(axis=1)[which]))
     if not out:
         return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
-    return tuple(np.concatenate(parts) for parts in zip(*out, strict=True))  # type: ignore[return-value]
+    cells, bottoms, tops = (np.concatenate(parts) for parts in zip(*out, strict=True))
+    return cells, bottoms, tops
 
 
 def _footprint_cells(tri: np.ndarray, frame: GridFrame) -> tuple[np.ndarray, np.ndarray]:
