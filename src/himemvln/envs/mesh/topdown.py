@@ -53,9 +53,9 @@ def episode_floor_map(env: MeshEnv, episode: Episode) -> tuple[np.ndarray,
                                                                 tuple[float, float, float, float]]:  # fmt: skip
     """:func:`floor_map` of the level under an episode's start (its scene loaded by ``env``,
     the up axis told as in ``reset``)."""
-    start = tuple(float(v) for v in episode.start_position)
-    scene = env.scene(episode.scene_id, start)  # type: ignore[arg-type]
-    return floor_map(scene.level(start))  # type: ignore[arg-type]
+    x, y, z = (float(v) for v in episode.start_position)
+    scene = env.scene(episode.scene_id, (x, y, z))
+    return floor_map(scene.level((x, y, z)))
 
 
 __all__ = ["episode_floor_map", "floor_map"]
