@@ -30,7 +30,11 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from himemvln.envs.mesh.axis import AxisRequest
+    from himemvln.envs.mesh.env import SceneLighting
 
 logger = logging.getLogger(__name__)
 
@@ -129,7 +133,7 @@ def _timed(fn: Any) -> tuple[Any, float]:
 
 
 def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int = 10,
-            threads: int = 0, up_axis: str = "auto", lighting: str = "auto",
+            threads: int = 0, up_axis: AxisRequest = "auto", lighting: SceneLighting = "auto",
             seed: int = 7) -> dict[str, Any]:  # fmt: skip
     """The figures as a dict (see the module doc)."""
     from himemvln.envs.mesh.axis import choose_up_axis
@@ -142,7 +146,7 @@ def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int =
         made = scene is None
         path = synthetic_scene(Path(tmp), faces, seed) if scene is None else Path(scene)
         mesh, load_ms = _timed(lambda: load_surface_mesh(path, up_axis="y"))
-    axis = choose_up_axis(mesh, up_axis, where=path.name)  # type: ignore[arg-type]
+    axis = choose_up_axis(mesh, up_axis, where=path.name)
     if axis.axis == "z":
         mesh = SurfaceMesh(z_up_to_y_up(mesh.vertices).astype("float32"), mesh.faces,
                            mesh.face_colours, mesh.instance_ids, mesh.labels, mesh.uvs,
@@ -179,7 +183,7 @@ def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int =
                     "floors": round(floors_ms, 1), "level": round(level_ms, 1)},
     }  # fmt: skip
     results: list[dict[str, Any]] = []
-    renderer = scene_renderer(mesh, CameraConfig(threads=threads), lighting,  # type: ignore[arg-type]
+    renderer = scene_renderer(mesh, CameraConfig(threads=threads), lighting,
                               where=path.name, caster=caster)  # fmt: skip
     with renderer:
         out["render_threads"] = renderer.threads
