@@ -4,6 +4,7 @@ import pytest
 
 from himemvln.errors import ConfigError
 from himemvln.eval.config import VALID_KEYS, EvalConfig, load_config
+from himemvln.memory import PAPER_SCHEDULE, ThresholdSchedule
 from himemvln.perception.waypoints.depth import DepthWaypointConfig
 
 
@@ -12,7 +13,11 @@ def test_defaults_are_the_embedded_himemvln() -> None:
     assert config.env.kind == "house" and config.run.split == "house-val"
     assert config.navigator.kind == "heuristic" and config.encoder.name == "efficientnet-lite0"
     assert config.localer.enabled and config.globaler.enabled
-    assert config.localer.initial_threshold == 0.85 and config.localer.momentum == 0.15
+    # the ring Localer's schedule (fitted on house-train) starts where ThresholdSchedule does;
+    # the paper's 0.85 stays one flag away (README, "Localer")
+    assert config.localer.initial_threshold == ThresholdSchedule().thresholds[0]
+    assert config.localer.ring_matching and config.localer.momentum == 0.15
+    assert PAPER_SCHEDULE.thresholds[0] == 0.85
 
 
 def test_yaml_then_overrides(tmp_path: Path) -> None:

@@ -161,8 +161,14 @@ agent: {stop_protocol: navigator, fixed_steps: 6}
 def test_an_earlier_runs_config_yaml_reads_as_the_settings_it_ran_with(tmp_path: Path) -> None:
     path = tmp_path / "config.yaml"
     path.write_text(OLD_CONFIG.replace("NAV", "heuristic"))
-    now = load_config(None, ["run.split=house-test", "run.workers=2"])
+    # the Localer of that release: the paper's (no ring), at its 0.85 schedule
+    paper_localer = [
+        "localer.initial_threshold=0.85", "localer.ring_matching=false",
+        "localer.house_centring=0", "localer.depth_weight=0",
+    ]  # fmt: skip
+    now = load_config(None, ["run.split=house-test", "run.workers=2", *paper_localer])
     assert load_config(path).behaviour_dict() == now.behaviour_dict()
+    assert load_config(path).behaviour_dict() != load_config(None).behaviour_dict()
     path.write_text(OLD_CONFIG.replace("NAV", "llm"))
     llm = load_config(path).navigator
     assert llm.kind == "llm" and llm.url == "http://gpu:8001/v1"

@@ -554,6 +554,9 @@ class EvalConfig(_Section):
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
+# The Localer a flat-layout config.yaml ran with (release 0.1.0: the paper's, before the ring):
+# keys it could not name, so a reader must not take today's defaults for them.
+FLAT_LAYOUT_LOCALER = {"ring_matching": False, "house_centring": 0.0, "depth_weight": 0.0}
 # Keys named otherwise before the navigator and env sections were the components' own.
 RENAMED_KEYS = {
     "navigator.llm_url": "navigator.url", "navigator.move_length_weight": "navigator.w_distance",
@@ -587,6 +590,8 @@ def _from_flat_layout(data: dict[str, Any]) -> dict[str, Any]:
         except KeyError:
             continue  # an unknown kind: the validation names it
         out[section] = {k: v for k, v in renamed.items() if k in model.model_fields}
+    if isinstance(out.get("localer"), dict):
+        out["localer"] = {**FLAT_LAYOUT_LOCALER, **out["localer"]}
     return out
 
 
