@@ -124,14 +124,14 @@ BAD_INPUTS: dict[str, tuple[int, str, Any]] = {
         422,
         "NaN",
         lambda p: _arrays(p.rgb, np.where(p.depth > 2, np.nan, p.depth).astype(np.float32)),
-    ),  # fmt: skip
+    ),
     "millimetres as float": (422, "millimetres", lambda p: _arrays(p.rgb, p.depth * 1000)),
     "tiny images": (422, "16-", lambda p: _arrays(p.rgb[:, :8, :8], p.depth[:, :8, :8])),
     "semantic shape": (
         422,
         "match",
         lambda p: _arrays(p.rgb, p.depth, semantic=p.semantic[:, :32]),
-    ),  # fmt: skip
+    ),
     "no depth": (422, "no 'depth'", lambda p: _no_depth(p)),
     "pickled objects": (422, "objects", _pickled),
     "extra member": (422, "unknown array", _with_extra_member),
@@ -140,13 +140,13 @@ BAD_INPUTS: dict[str, tuple[int, str, Any]] = {
         422,
         "heading",
         lambda p: _arrays(p.rgb, p.depth, meta={"pose": {"position": [0, 0, 0]}}),
-    ),  # fmt: skip
+    ),
     "unknown meta key": (422, "colour", lambda p: _arrays(p.rgb, p.depth, meta={"colour": 1})),
     "labels without semantic": (
         422,
         "semantic",
         lambda p: _arrays(p.rgb, p.depth, meta={"labels": {"3": {"category": "sofa"}}}),
-    ),  # fmt: skip
+    ),
     "corrupt image": (422, "rgb[3]", _corrupt_view),
     "8-bit depth png": (422, "16-bit", _eight_bit_depth),
     "11 images": (422, "11 images", lambda p: panorama_files(p)[1:]),
@@ -376,8 +376,13 @@ def test_too_many_episodes(serve: Any) -> None:
 def test_openapi_documents_the_endpoints(serve: Any) -> None:
     with serve() as url, httpx.Client(base_url=url) as http:
         spec = http.get("/openapi.json").json()
-        assert {"/v1/episodes", "/v1/episodes/{episode_id}/step", "/health",
-                "/v1/episodes/{episode_id}/executed", "/v1/episodes/{episode_id}"} <= set(spec["paths"])  # fmt: skip
+        assert {
+            "/v1/episodes",
+            "/v1/episodes/{episode_id}/step",
+            "/health",
+            "/v1/episodes/{episode_id}/executed",
+            "/v1/episodes/{episode_id}",
+        } <= set(spec["paths"])
         body = spec["paths"]["/v1/episodes/{episode_id}/step"]["post"]["requestBody"]["content"]
         assert {"application/x-npz", "multipart/form-data"} <= set(body)
         # JSON bodies are parsed by the routes themselves (off the event loop), still documented
@@ -387,8 +392,9 @@ def test_openapi_documents_the_endpoints(serve: Any) -> None:
         ref = schema["properties"]["settings"]["$ref"].rsplit("/", 1)[1]
         assert ref in spec["components"]["schemas"]
         executed = spec["paths"]["/v1/episodes/{episode_id}/executed"]["post"]["requestBody"]
-        assert {"turned", "travelled"} <= set(executed["content"]["application/json"]["schema"]
-                                              ["properties"])  # fmt: skip
+        assert {"turned", "travelled"} <= set(
+            executed["content"]["application/json"]["schema"]["properties"]
+        )
         assert http.get("/docs").status_code == 200
 
 

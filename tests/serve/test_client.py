@@ -11,8 +11,15 @@ import pytest
 from himemvln.core import Panorama, Stop
 from himemvln.serve.client import NavigatorClient, NavigatorServerError
 
-REPLY = {"episode_id": "e" * 32, "step": 0, "action": {"type": "stop"}, "done": True,
-         "end_reason": "stopped", "candidates": [], "reasoning": {}}  # fmt: skip
+REPLY = {
+    "episode_id": "e" * 32,
+    "step": 0,
+    "action": {"type": "stop"},
+    "done": True,
+    "end_reason": "stopped",
+    "candidates": [],
+    "reasoning": {},
+}
 
 
 def _client(responses: list[Any], seen: list[httpx.Request]) -> NavigatorClient:
@@ -24,14 +31,20 @@ def _client(responses: list[Any], seen: list[httpx.Request]) -> NavigatorClient:
         status, body = item
         return httpx.Response(status, json=body)
 
-    return NavigatorClient("http://server", transport=httpx.MockTransport(handler), token="t" * 20,
-                           retries=2, backoff_s=0.0)  # fmt: skip
+    return NavigatorClient(
+        "http://server",
+        transport=httpx.MockTransport(handler),
+        token="t" * 20,
+        retries=2,
+        backoff_s=0.0,
+    )
 
 
 def test_step_retries_and_sends_its_index(panorama: Panorama) -> None:
     seen: list[httpx.Request] = []
-    client = _client([httpx.ReadTimeout("slow"), (409, {"code": "busy", "detail": "wait"}),
-                      (200, REPLY)], seen)  # fmt: skip
+    client = _client(
+        [httpx.ReadTimeout("slow"), (409, {"code": "busy", "detail": "wait"}), (200, REPLY)], seen
+    )
     reply = client.step("e" * 32, panorama, step=0)
     assert isinstance(reply.action, Stop) and reply.done and len(seen) == 3
     assert seen[0].headers["authorization"] == "Bearer " + "t" * 20

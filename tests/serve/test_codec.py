@@ -26,8 +26,7 @@ from himemvln.serve.codec import (
 
 
 def test_npz_round_trip_is_exact_for_float_depth(panorama: Panorama) -> None:
-    body = encode_npz(panorama.rgb, panorama.depth, semantic=panorama.semantic,
-                      meta={"step": 2})  # fmt: skip
+    body = encode_npz(panorama.rgb, panorama.depth, semantic=panorama.semantic, meta={"step": 2})
     raw = decode_npz(body)
     assert raw.meta is not None and '"step": 2' in raw.meta
     labels = {1: ObjectLabel("floor", "kitchen")}
@@ -63,8 +62,9 @@ def test_object_arrays_are_never_unpickled(panorama: Panorama) -> None:
 
 def test_zip_bomb_refused_before_inflating() -> None:
     buf = io.BytesIO()
-    np.savez_compressed(buf, rgb=np.zeros((12, 512, 512, 3), np.uint8),
-                        depth=np.zeros((12, 512, 512), np.float32))  # fmt: skip
+    np.savez_compressed(
+        buf, rgb=np.zeros((12, 512, 512, 3), np.uint8), depth=np.zeros((12, 512, 512), np.float32)
+    )
     assert len(buf.getvalue()) < 200_000  # tiny on the wire, ~22 MB inflated
     with pytest.raises(PayloadError, match="inflates to"):
         decode_npz(buf.getvalue(), CodecLimits(max_decoded_bytes=1_000_000))

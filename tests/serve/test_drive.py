@@ -10,8 +10,12 @@ import pytest
 
 from himemvln.cli.main import main
 
-SETTINGS = ["env.rgb_size=64", "env.depth_size=64", "env.max_decision_steps=6",
-            "localer.enabled=false"]  # fmt: skip
+SETTINGS = [
+    "env.rgb_size=64",
+    "env.depth_size=64",
+    "env.max_decision_steps=6",
+    "localer.enabled=false",
+]
 
 
 @pytest.fixture(scope="module")
@@ -48,9 +52,18 @@ def test_drive_equals_the_in_process_run(
 
     app = create_app(ServeSettings(agent=config, log_dir=tmp_path / "logs"))
     with running_server(app) as url:
-        argv = ["drive", "--server", url, "--house-episode", episode.episode_id,
-                "--episodes", str(tiny_split.episodes_path), "--gt", str(tiny_split.gt_path),
-                "--json"] + [f"--set={s}" for s in SETTINGS]  # fmt: skip
+        argv = [
+            "drive",
+            "--server",
+            url,
+            "--house-episode",
+            episode.episode_id,
+            "--episodes",
+            str(tiny_split.episodes_path),
+            "--gt",
+            str(tiny_split.gt_path),
+            "--json",
+        ] + [f"--set={s}" for s in SETTINGS]
         assert main(argv) == 0
     served = json.loads(capsys.readouterr().out)
     assert served["seed"] == seed
@@ -73,7 +86,16 @@ def test_drive_equals_the_in_process_run(
 def test_unknown_episode_is_a_user_error(
     tiny_split: Any, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["drive", "--server", "http://127.0.0.1:9", "--house-episode", "nope",
-            "--episodes", str(tiny_split.episodes_path), "--gt", str(tiny_split.gt_path)]  # fmt: skip
+    argv = [
+        "drive",
+        "--server",
+        "http://127.0.0.1:9",
+        "--house-episode",
+        "nope",
+        "--episodes",
+        str(tiny_split.episodes_path),
+        "--gt",
+        str(tiny_split.gt_path),
+    ]
     assert main(argv) == 2
     assert "--house-episode nope" in capsys.readouterr().err

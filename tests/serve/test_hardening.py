@@ -100,8 +100,9 @@ def _decision(reply: dict[str, Any]) -> dict[str, Any]:
 
 
 # -- authentication and the cheap checks come before the body ------------------------------------
-@pytest.mark.parametrize("path", ["/v1/episodes", f"/v1/episodes/{'a' * 32}/step",
-                                  f"/v1/episodes/{'a' * 32}/executed"])  # fmt: skip
+@pytest.mark.parametrize(
+    "path", ["/v1/episodes", f"/v1/episodes/{'a' * 32}/step", f"/v1/episodes/{'a' * 32}/executed"]
+)
 def test_wrong_token_answered_before_any_body_byte(
     serve: Any, monkeypatch: pytest.MonkeyPatch, path: str
 ) -> None:
@@ -110,8 +111,16 @@ def test_wrong_token_answered_before_any_body_byte(
         sock = _connect(url)
         kind = "application/x-npz" if path.endswith("/step") else "application/json"
         # The head announces 32 MiB; not one byte of it is sent, yet the answer comes.
-        sock.sendall(_head("POST", path, url, Content_Type=kind, Content_Length=str(BIG),
-                           Authorization="Bearer wrong-token"))  # fmt: skip
+        sock.sendall(
+            _head(
+                "POST",
+                path,
+                url,
+                Content_Type=kind,
+                Content_Length=str(BIG),
+                Authorization="Bearer wrong-token",
+            )
+        )
         status, headers, body = _response(sock)
         sock.close()
         assert status == 401 and headers["www-authenticate"] == "Bearer"
@@ -125,8 +134,11 @@ def test_a_whole_big_body_with_a_wrong_token_is_refused_and_health_answers(
 ) -> None:
     monkeypatch.setenv("HIMEMVLN_TEST_TOKEN", TOKEN)
     with serve(token_env="HIMEMVLN_TEST_TOKEN") as url, httpx.Client(base_url=url) as http:
-        r = http.post("/v1/episodes", content=b"{" * BIG, headers={
-            "Content-Type": "application/json", "Authorization": "Bearer wrong"})  # fmt: skip
+        r = http.post(
+            "/v1/episodes",
+            content=b"{" * BIG,
+            headers={"Content-Type": "application/json", "Authorization": "Bearer wrong"},
+        )
         assert r.status_code == 401 and r.json()["code"] == "unauthorized"
         assert http.get("/health").json()["active_episodes"] == 0
 
@@ -157,8 +169,15 @@ def test_an_over_limit_chunked_body_is_refused_before_it_ends(
     with serve(max_request_bytes=limit) as url, httpx.Client(base_url=url) as http:
         eid = _episode(http)
         sock = _connect(url)
-        sock.sendall(_head("POST", f"/v1/episodes/{eid}/step", url,
-                           Content_Type="application/x-npz", Transfer_Encoding="chunked"))  # fmt: skip
+        sock.sendall(
+            _head(
+                "POST",
+                f"/v1/episodes/{eid}/step",
+                url,
+                Content_Type="application/x-npz",
+                Transfer_Encoding="chunked",
+            )
+        )
         chunk = b"%x\r\n%s\r\n" % (len(body), body)
         for _ in range(3):  # 1.5 times the cap, and never the closing "0" chunk
             sock.sendall(chunk)
@@ -193,8 +212,12 @@ def test_an_endless_request_head_is_refused(serve: Any) -> None:
 def test_a_body_that_stops_gets_408_and_the_connection_closes(serve: Any) -> None:
     with serve(body_timeout_s=0.5) as url:
         sock = _connect(url)
-        sock.sendall(_head("POST", "/v1/episodes", url, Content_Type="application/json",
-                           Content_Length="100") + b'{"instruction": ')  # fmt: skip
+        sock.sendall(
+            _head(
+                "POST", "/v1/episodes", url, Content_Type="application/json", Content_Length="100"
+            )
+            + b'{"instruction": '
+        )
         status, headers, body = _response(sock)
         assert status == 408 and json.loads(body)["code"] == "body_timeout"
         assert headers.get("connection") == "close" and _closed(sock)
@@ -231,9 +254,16 @@ def test_stalled_step_upload_does_not_pin_the_episode(
         eid = _episode(http)
         body = panorama_npz(panoramas[0], step=0)
         stalled = _connect(url)
-        stalled.sendall(_head("POST", f"/v1/episodes/{eid}/step", url,
-                              Content_Type="application/x-npz",
-                              Content_Length=str(len(body))) + body[: len(body) // 2])  # fmt: skip
+        stalled.sendall(
+            _head(
+                "POST",
+                f"/v1/episodes/{eid}/step",
+                url,
+                Content_Type="application/x-npz",
+                Content_Length=str(len(body)),
+            )
+            + body[: len(body) // 2]
+        )
         # The robot reconnects: its step and a DELETE go through on a second connection.
         good = http.post(f"/v1/episodes/{eid}/step", content=body, headers=NPZ)
         assert good.status_code == 200, good.text
@@ -252,9 +282,16 @@ def test_client_gone_mid_upload_is_one_info_line(
         eid = _episode(http)
         body = panorama_npz(panoramas[0])
         sock = _connect(url)
-        sock.sendall(_head("POST", f"/v1/episodes/{eid}/step", url,
-                           Content_Type="application/x-npz",
-                           Content_Length=str(len(body))) + body[:1000])  # fmt: skip
+        sock.sendall(
+            _head(
+                "POST",
+                f"/v1/episodes/{eid}/step",
+                url,
+                Content_Type="application/x-npz",
+                Content_Length=str(len(body)),
+            )
+            + body[:1000]
+        )
         sock.close()
         deadline = time.monotonic() + WAIT_S
         while "disconnected during the upload" not in caplog.text:
@@ -445,8 +482,9 @@ def test_an_unexpected_error_is_the_json_error_body(serve: Any) -> None:
 def _multipart(panorama: Panorama, meta: str) -> tuple[bytes, str]:
     from himemvln.serve.client import panorama_files
 
-    request = httpx.Request("POST", "http://x/", files=panorama_files(panorama),
-                            data={"meta": meta})  # fmt: skip
+    request = httpx.Request(
+        "POST", "http://x/", files=panorama_files(panorama), data={"meta": meta}
+    )
     return request.read(), request.headers["content-type"]
 
 
@@ -509,8 +547,12 @@ def test_concurrent_episodes_decide_as_alone(
 ) -> None:
     """With the Localer on (the image encoder shared): four episodes at once, each step's
     reply equal to the one it gets served alone."""
-    instructions = [INSTRUCTION, "Turn around and stop at the fridge.",
-                    "Go past the plant and stop by the tv.", FAR_INSTRUCTION]  # fmt: skip
+    instructions = [
+        INSTRUCTION,
+        "Turn around and stop at the fridge.",
+        "Go past the plant and stop by the tv.",
+        FAR_INSTRUCTION,
+    ]
 
     def play(url: str, i: int) -> list[Any]:
         with httpx.Client(base_url=url, timeout=120) as http:

@@ -11,10 +11,16 @@ def test_each_session_counts_its_own_llm_use_and_its_own_schema_call() -> None:
     schema = '{"PrimaryDir": "left", "FinalTarget": "the lamp", "NavPattern": "lamp"}'
     with ScriptedServer(default=Reply(json_answer(0))) as server:
         server.push(Reply('{"ok": true}'))  # the template's negotiation probe, at load
-        config = load_config(None, [
-            "localer.enabled=false", "navigator.kind=llm", f"navigator.url={server.url}",
-            "globaler.extractor=llm", "globaler.schema_cache=''",  # every call reaches the server
-        ])  # fmt: skip
+        config = load_config(
+            None,
+            [
+                "localer.enabled=false",
+                "navigator.kind=llm",
+                f"navigator.url={server.url}",
+                "globaler.extractor=llm",
+                "globaler.schema_cache=''",  # every call reaches the server
+            ],
+        )
         models = SharedModels.load(config)
         a, b = models.new_agent(), models.new_agent()
         assert a.navigator.llm is not b.navigator.llm  # counters of their own ...

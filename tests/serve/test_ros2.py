@@ -38,8 +38,9 @@ def test_colour_encodings_and_row_padding() -> None:
 
 def test_depth_encodings() -> None:
     mm = np.array([[0, 1500], [65535, 250]], np.uint16)
-    np.testing.assert_allclose(ros2.depth_to_metres("16UC1", 2, 2, 4, mm.tobytes()),
-                               [[0, 1.5], [65.535, 0.25]], rtol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        ros2.depth_to_metres("16UC1", 2, 2, 4, mm.tobytes()), [[0, 1.5], [65.535, 0.25]], rtol=1e-6
+    )
     big = ros2.depth_to_metres("16UC1", 2, 2, 4, mm.astype(">u2").tobytes(), is_bigendian=True)
     np.testing.assert_allclose(big, mm / 1000.0, rtol=1e-6)
     metres = np.array([[np.nan, 2.0], [np.inf, -1.0]], np.float32)
@@ -141,8 +142,10 @@ def test_bridge_runs_sweep_decide_move_report() -> None:
     assert seen[0][0].rgb.shape == (12, 32, 32, 3)
     assert seen[0][1].heading == pytest.approx(0.25)  # view 0 = the yaw when the sweep began
     assert goal is not None
-    assert (goal.x, goal.y) == (pytest.approx(2.0 + 1.5 * math.cos(0.25 + math.pi / 2)),
-                                pytest.approx(1.0 + 1.5 * math.sin(0.25 + math.pi / 2)))  # fmt: skip
+    assert (goal.x, goal.y) == (
+        pytest.approx(2.0 + 1.5 * math.cos(0.25 + math.pi / 2)),
+        pytest.approx(1.0 + 1.5 * math.sin(0.25 + math.pi / 2)),
+    )
     assert len(reports) == 1
     turned, travelled, step = reports[0]
     assert step == 0 and travelled == pytest.approx(1.5) and turned == pytest.approx(math.pi / 2)

@@ -31,8 +31,21 @@ def test_bench_serve_json(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_bench_serve_concurrent_json(capsys: pytest.CaptureFixture[str]) -> None:
     """A ``himemvln serve`` subprocess, 2 episodes alone then at once, and the attacks."""
-    argv = ["bench", "serve", "--concurrent", "2", "--steps", "2", "--rgb-size", "32",
-            "--depth-size", "32", "--set", "localer.enabled=false", "--json"]  # fmt: skip
+    argv = [
+        "bench",
+        "serve",
+        "--concurrent",
+        "2",
+        "--steps",
+        "2",
+        "--rgb-size",
+        "32",
+        "--depth-size",
+        "32",
+        "--set",
+        "localer.enabled=false",
+        "--json",
+    ]
     assert main(argv) == 0
     figures = json.loads(capsys.readouterr().out)
     assert figures["errors"] == 0, figures["error_messages"]

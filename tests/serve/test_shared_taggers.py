@@ -60,8 +60,13 @@ def _vision_answer(body: dict[str, Any]) -> Reply:
     text, images = _text_and_images(body)
     if images:
         h = _digest(images[0])
-        objects = [{"name": OBJECTS[(h >> (3 * k)) % len(OBJECTS)],
-                    "position": POSITIONS[(h >> (3 * k + 1)) % 3]} for k in range(3)]  # fmt: skip
+        objects = [
+            {
+                "name": OBJECTS[(h >> (3 * k)) % len(OBJECTS)],
+                "position": POSITIONS[(h >> (3 * k + 1)) % 3],
+            }
+            for k in range(3)
+        ]
         return Reply(json.dumps({"room": "kitchen" if h % 2 else None, "objects": objects}))
     if '{"ok": true}' in text:  # the negotiation probe
         return Reply('{"ok": true}')
@@ -83,10 +88,17 @@ def vision_server() -> Iterator[ScriptedServer]:
 
 @pytest.fixture(scope="module")
 def vlm_models(vision_server: ScriptedServer) -> SharedModels:
-    return SharedModels.load(load_config(None, [
-        "localer.enabled=false", "navigator.kind=llm", f"navigator.llm_url={vision_server.url}",
-        "describer.tagger=vlm",
-    ]))  # fmt: skip
+    return SharedModels.load(
+        load_config(
+            None,
+            [
+                "localer.enabled=false",
+                "navigator.kind=llm",
+                f"navigator.llm_url={vision_server.url}",
+                "describer.tagger=vlm",
+            ],
+        )
+    )
 
 
 @pytest.fixture(scope="module")
@@ -126,8 +138,11 @@ def test_concurrent_vlm_sessions_decide_as_alone(
             eid = r.json()["episode_id"]
             for k in range(3):
                 body = panorama_npz(panoramas[(i + k) % len(panoramas)], step=k)
-                step = http.post(f"/v1/episodes/{eid}/step", content=body,
-                                 headers={"Content-Type": "application/x-npz"})  # fmt: skip
+                step = http.post(
+                    f"/v1/episodes/{eid}/step",
+                    content=body,
+                    headers={"Content-Type": "application/x-npz"},
+                )
                 assert step.status_code == 200, step.text
                 reply = step.json()
                 replies.append(_decision(reply))
@@ -206,5 +221,7 @@ def test_a_shared_ram_tagger_runs_its_model_one_call_at_a_time(
     for t in threads:
         t.join(60)
     assert len(results) == 6 and stand_in_ram.most == 1
-    assert all(r.room == "kitchen" and [o.category for o in r.objects] == ["fridge", "chair"]
-               for r in results)  # fmt: skip
+    assert all(
+        r.room == "kitchen" and [o.category for o in r.objects] == ["fridge", "chair"]
+        for r in results
+    )

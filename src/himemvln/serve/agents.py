@@ -138,8 +138,9 @@ class SharedModels:
         if t.globaler is not None:  # the schema call counts in this session's LLM counters
             extractor = navigator.llm if t.globaler.extractor is not None else None
             globaler = Globaler(t.globaler.config, extractor=extractor)
-        return HiMemVLNAgent(self.waypoints, self.encoder, tagger, localer, globaler,
-                             navigator, t.config)  # fmt: skip
+        return HiMemVLNAgent(
+            self.waypoints, self.encoder, tagger, localer, globaler, navigator, t.config
+        )
 
     def _session_tagger(self, navigator: Any) -> Any:
         """The session's tagger: its own per-panorama cache around the shared parts."""
@@ -149,8 +150,9 @@ class SharedModels:
         if isinstance(tagger, VLMTagger):
             # Its calls go through the session's client, so they count in this episode's LLM
             # use (as in an evaluation, where the tagger shares the navigator's client).
-            return VLMTagger(navigator.llm.complete, max_objects=tagger.max_objects,
-                             describer=tagger.describer)  # fmt: skip
+            return VLMTagger(
+                navigator.llm.complete, max_objects=tagger.max_objects, describer=tagger.describer
+            )
         # RAMTagger: the copy shares the model and the lock that runs it one call at a time.
         return copy.copy(tagger) if tagger is not None else None
 
@@ -165,8 +167,12 @@ class SharedModels:
             # One connection pool for all sessions, per-session counters; no server check each
             # time (the template negotiated when the server started).
             config = dataclasses.replace(nav.config, check_on_start=False)
-            return LLMNavigator(config, client=nav.client.fork(), repair=nav.repair,
-                                max_consecutive_failures=nav.max_consecutive_failures)  # fmt: skip
+            return LLMNavigator(
+                config,
+                client=nav.client.fork(),
+                repair=nav.repair,
+                max_consecutive_failures=nav.max_consecutive_failures,
+            )
         return copy.deepcopy(nav)
 
     def checkpoint(self, agent: Any) -> Any:

@@ -95,8 +95,7 @@ STEP_BODY = {
                     "type": "object",
                     "properties": {
                         "rgb": {"type": "array", "items": {"type": "string", "format": "binary"}},
-                        "depth": {"type": "array",
-                                  "items": {"type": "string", "format": "binary"}},
+                        "depth": {"type": "array", "items": {"type": "string", "format": "binary"}},
                         "panorama": {"type": "string", "format": "binary"},
                         "meta": {"type": "string"},
                     },
@@ -104,7 +103,7 @@ STEP_BODY = {
             },
         },
     }
-}  # fmt: skip
+}
 
 
 # Declared for OpenAPI (the "Authorize" button of /docs); the check itself is the guard's.
@@ -121,8 +120,7 @@ def _json_body(model: type[BaseModel]) -> dict[str, Any]:
     """OpenAPI of a JSON body the route parses itself (in a worker thread)."""
     schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
     schema.pop("$defs", None)
-    return {"requestBody": {"required": True,
-                            "content": {"application/json": {"schema": schema}}}}  # fmt: skip
+    return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
 
 
 Model = TypeVar("Model", bound=BaseModel)
@@ -136,8 +134,7 @@ def _parse_json(model: type[Model], body: bytes) -> Model:
         raise RequestValidationError(errors) from None
 
 
-_EXPECTED = (ApiError, SessionError, PayloadError, RequestValidationError,
-             StarletteHTTPException)  # fmt: skip
+_EXPECTED = (ApiError, SessionError, PayloadError, RequestValidationError, StarletteHTTPException)
 Result = TypeVar("Result")
 
 
@@ -152,8 +149,11 @@ async def _in_worker(work: Callable[[], Result]) -> Result:
             raise
         except Exception as exc:
             log.error("request failed", exc_info=exc)
-            raise ApiError(500, "internal_error", f"the server failed ({type(exc).__name__}: "
-                           f"{exc}); the request was not applied") from exc  # fmt: skip
+            raise ApiError(
+                500,
+                "internal_error",
+                f"the server failed ({type(exc).__name__}: {exc}); the request was not applied",
+            ) from exc
 
     return await run_in_threadpool(guarded)
 
@@ -199,7 +199,7 @@ def create_app(
         ),
         MultipartLimits(
             max_part_bytes=settings.max_part_bytes, max_meta_bytes=settings.max_meta_bytes
-        ),  # fmt: skip
+        ),
     )
     app = FastAPI(
         title="HiMemVLN navigator server",
@@ -255,16 +255,20 @@ def _auth_dependency(token: str | None) -> Callable[..., Awaitable[None]]:
         if token is None:
             return
         if not auth.bearer_matches(request.headers.get("authorization"), token):
-            raise ApiError(401, "unauthorized",
-                           "missing or wrong bearer token: send 'Authorization: Bearer <token>'")  # fmt: skip
+            raise ApiError(
+                401,
+                "unauthorized",
+                "missing or wrong bearer token: send 'Authorization: Bearer <token>'",
+            )
 
     return check
 
 
 def _error(status: int, code: str, detail: str, **extra: Any) -> JSONResponse:
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-    return JSONResponse({"detail": detail, "code": code, **extra}, status_code=status,
-                        headers=headers)  # fmt: skip
+    return JSONResponse(
+        {"detail": detail, "code": code, **extra}, status_code=status, headers=headers
+    )
 
 
 def _add_error_handlers(app: FastAPI) -> None:
@@ -287,17 +291,18 @@ def _add_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = [
-            {"loc": [str(p) for p in e["loc"]], "msg": e["msg"]} for e in exc.errors()
-        ]  # fmt: skip
+        errors = [{"loc": [str(p) for p in e["loc"]], "msg": e["msg"]} for e in exc.errors()]
         detail = "; ".join(f"{'.'.join(e['loc'])}: {e['msg']}" for e in errors)
         return _error(422, "invalid_request", detail, errors=errors)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
-        return _error(500, "internal_error",
-                      f"the server failed ({type(exc).__name__}); the request was not applied")  # fmt: skip
+        return _error(
+            500,
+            "internal_error",
+            f"the server failed ({type(exc).__name__}); the request was not applied",
+        )
 
 
 def _add_routes(
@@ -310,8 +315,7 @@ def _add_routes(
 ) -> None:
     started = time.time()
     episode_id_param = PathParam(pattern=EPISODE_ID_PATTERN, description="32 hex digits")
-    secured: dict[str, Any] = {"dependencies": [Depends(check_token)],
-                               "responses": ERROR_RESPONSES}  # fmt: skip
+    secured: dict[str, Any] = {"dependencies": [Depends(check_token)], "responses": ERROR_RESPONSES}
 
     @app.get("/health", response_model=Health, tags=["server"])
     async def health() -> Health:
@@ -324,9 +328,14 @@ def _add_routes(
             uptime_s=round(time.time() - started, 3),
         )
 
-    @app.post("/v1/episodes", response_model=CreateEpisodeResponse, status_code=201,
-              tags=["episodes"], openapi_extra=_json_body(CreateEpisodeRequest),
-              **secured)  # fmt: skip
+    @app.post(
+        "/v1/episodes",
+        response_model=CreateEpisodeResponse,
+        status_code=201,
+        tags=["episodes"],
+        openapi_extra=_json_body(CreateEpisodeRequest),
+        **secured,
+    )
     async def create_episode(request: Request) -> CreateEpisodeResponse:
         """Start an episode from its instruction; the id is the server's."""
         body = await request.body()  # read by the guard already: in memory
@@ -345,8 +354,13 @@ def _add_routes(
             max_decision_steps=manager.config.max_decision_steps,
         )
 
-    @app.post("/v1/episodes/{episode_id}/step", response_model=StepResponse, tags=["episodes"],
-              openapi_extra=STEP_BODY, **secured)  # fmt: skip
+    @app.post(
+        "/v1/episodes/{episode_id}/step",
+        response_model=StepResponse,
+        tags=["episodes"],
+        openapi_extra=STEP_BODY,
+        **secured,
+    )
     async def step(request: Request, episode_id: str = episode_id_param) -> Response:
         """Send the panorama; get the decision: `move_to` {angle, distance} or `stop`."""
         now = time.perf_counter()
@@ -360,9 +374,15 @@ def _add_routes(
             with manager.decision_slot():
                 t0, cpu0 = time.perf_counter(), time.thread_time()
                 decoded = decode_step_body(body, content_type, limits)
-                data = StepInput(decoded.panorama, decoded.meta, received_at,
-                                 read_done - received_at, time.perf_counter() - t0, cpu0,
-                                 queue_s=t0 - queued)  # fmt: skip
+                data = StepInput(
+                    decoded.panorama,
+                    decoded.meta,
+                    received_at,
+                    read_done - received_at,
+                    time.perf_counter() - t0,
+                    cpu0,
+                    queue_s=t0 - queued,
+                )
                 with manager.locked(session):
                     reply = manager.step(session, data)
             t = reply.timings  # a replay's are its first answer's: it did no agent work now
@@ -373,9 +393,13 @@ def _add_routes(
 
         return await _in_worker(decide)
 
-    @app.post("/v1/episodes/{episode_id}/executed", response_model=ExecutedResponse,
-              tags=["episodes"], openapi_extra=_json_body(ExecutedRequest),
-              **secured)  # fmt: skip
+    @app.post(
+        "/v1/episodes/{episode_id}/executed",
+        response_model=ExecutedResponse,
+        tags=["episodes"],
+        openapi_extra=_json_body(ExecutedRequest),
+        **secured,
+    )
     async def executed(request: Request, episode_id: str = episode_id_param) -> ExecutedResponse:
         """Report the last move as executed (the robot may have been cut short). Optional: a
         step with no report before it counts the previous move as executed in full."""
@@ -389,16 +413,16 @@ def _add_routes(
 
         return await _in_worker(report)
 
-    @app.get("/v1/episodes/{episode_id}", response_model=EpisodeState, tags=["episodes"],
-             **secured)  # fmt: skip
+    @app.get("/v1/episodes/{episode_id}", response_model=EpisodeState, tags=["episodes"], **secured)
     async def episode_state(
         episode_id: str = episode_id_param,
         records: bool = Query(False, description="include the agent's full records (prompts)"),
     ) -> EpisodeState:
         return await _in_worker(lambda: manager.state(episode_id, records=records))
 
-    @app.delete("/v1/episodes/{episode_id}", response_model=DeleteResponse, tags=["episodes"],
-                **secured)  # fmt: skip
+    @app.delete(
+        "/v1/episodes/{episode_id}", response_model=DeleteResponse, tags=["episodes"], **secured
+    )
     async def delete_episode(
         episode_id: str = episode_id_param,
         purge: bool = Query(False, description="also remove the episode's log"),

@@ -174,8 +174,9 @@ class PanoramaAssembler:
         k, offset = self.bin_of(yaw)
         held = self._rgb.get(k)
         if held is None or offset < held.offset:
-            rgb_k = self.rgb_intrinsics or Intrinsics.from_hfov(rgb.shape[1], rgb.shape[0],
-                                                                self.rgb_hfov_deg)  # fmt: skip
+            rgb_k = self.rgb_intrinsics or Intrinsics.from_hfov(
+                rgb.shape[1], rgb.shape[0], self.rgb_hfov_deg
+            )
             dep_k = self.depth_intrinsics or Intrinsics.from_hfov(
                 depth.shape[1], depth.shape[0], self.depth_hfov_deg
             )
@@ -188,10 +189,12 @@ class PanoramaAssembler:
         """Per view, the fraction of columns covered (the lower of colour and depth), before
         gap filling."""
         return tuple(
-            min(_column_coverage(self._rgb, self._yaw(k), self.rgb_size),
-                _column_coverage(self._depth, self._yaw(k), self.depth_size))
+            min(
+                _column_coverage(self._rgb, self._yaw(k), self.rgb_size),
+                _column_coverage(self._depth, self._yaw(k), self.depth_size),
+            )
             for k in range(NUM_VIEWS)
-        )  # fmt: skip
+        )
 
     def missing_views(self) -> tuple[int, ...]:
         return self._missing(self._filled_coverage())
@@ -231,10 +234,8 @@ class PanoramaAssembler:
         depth = np.zeros((NUM_VIEWS, self.depth_size, self.depth_size), np.float32)
         interpolated = []
         for k in range(NUM_VIEWS):
-            filled_rgb = _render(self._rgb, self._yaw(k), rgb[k], self._max_gap,
-                                 depth=False)  # fmt: skip
-            filled_depth = _render(self._depth, self._yaw(k), depth[k],
-                                   self._max_gap, depth=True)  # fmt: skip
+            filled_rgb = _render(self._rgb, self._yaw(k), rgb[k], self._max_gap, depth=False)
+            filled_depth = _render(self._depth, self._yaw(k), depth[k], self._max_gap, depth=True)
             if filled_rgb or filled_depth:
                 interpolated.append(k)
         np.minimum(depth, np.float32(self.max_depth), out=depth)
@@ -254,9 +255,14 @@ def _depth_metres(depth: np.ndarray) -> np.ndarray:
 
 
 def _downsampled(
-    image: np.ndarray, intrinsics: Intrinsics, out_size: int, yaw: float, offset: float, *,
+    image: np.ndarray,
+    intrinsics: Intrinsics,
+    out_size: int,
+    yaw: float,
+    offset: float,
+    *,
     smooth: bool,
-) -> _Frame:  # fmt: skip
+) -> _Frame:
     """The frame at about the target view's pixel density (area-averaged colour; nearest
     depth, since averaging depth across an edge invents points in mid-air)."""
     target_f = (out_size / 2.0) / math.tan(math.radians(HFOV_DEG) / 2.0)

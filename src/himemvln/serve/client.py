@@ -121,8 +121,10 @@ def panorama_files(
 def _meta(pose: Pose | None, step: int | None, labels: Mapping[int, Any] | None) -> dict[str, Any]:
     meta: dict[str, Any] = {}
     if pose is not None:
-        meta["pose"] = {"position": [float(v) for v in pose.position],
-                        "heading": float(pose.heading)}  # fmt: skip
+        meta["pose"] = {
+            "position": [float(v) for v in pose.position],
+            "heading": float(pose.heading),
+        }
     if step is not None:
         meta["step"] = int(step)
     if labels:
@@ -231,16 +233,22 @@ class NavigatorClient:
         index = step if step is not None else self._next_step.get(episode_id, 0)
         url = f"/v1/episodes/{episode_id}/step"
         if form == "npz":
-            body = panorama_npz(panorama, pose=pose, step=index, depth_format=depth_format,
-                                send_semantics=send_semantics, compress=compress)  # fmt: skip
-            data = self._request("POST", url, content=body,
-                                 headers={"Content-Type": "application/x-npz"})  # fmt: skip
+            body = panorama_npz(
+                panorama,
+                pose=pose,
+                step=index,
+                depth_format=depth_format,
+                send_semantics=send_semantics,
+                compress=compress,
+            )
+            data = self._request(
+                "POST", url, content=body, headers={"Content-Type": "application/x-npz"}
+            )
         elif form == "images":
             import json
 
             meta = json.dumps(_meta(pose, index, None))
-            data = self._request("POST", url, files=panorama_files(panorama),
-                                 data={"meta": meta})  # fmt: skip
+            data = self._request("POST", url, files=panorama_files(panorama), data={"meta": meta})
         else:
             raise ValueError(f"form {form!r}: use 'npz' or 'images'")
         reply = StepReply.from_json(data)
@@ -275,5 +283,4 @@ def _error_of(response: httpx.Response) -> tuple[str, str]:
     return "http_error", str(data)[:500]
 
 
-__all__ = ["NavigatorClient", "NavigatorServerError", "StepReply", "panorama_files",
-           "panorama_npz"]  # fmt: skip
+__all__ = ["NavigatorClient", "NavigatorServerError", "StepReply", "panorama_files", "panorama_npz"]

@@ -132,8 +132,9 @@ def decode_npz(data: bytes, limits: CodecLimits | None = None) -> RawPanorama:
     names = list(members)
     deflated = sum(members[n].compress_type != zipfile.ZIP_STORED for n in names) > 1
     read = lambda n: _read_member(view, n, members[n])  # noqa: E731
-    arrays = dict(zip(names, _pool().map(read, names) if deflated else map(read, names),
-                      strict=True))  # fmt: skip
+    arrays = dict(
+        zip(names, _pool().map(read, names) if deflated else map(read, names), strict=True)
+    )
     return RawPanorama(
         rgb=arrays["rgb"],
         depth=arrays["depth"],
@@ -242,8 +243,10 @@ def encode_npz(
 ) -> bytes:
     """The NPZ body of a step (``compress`` trades client CPU for bytes on a slow link)."""
     # Any: numpy's stub types savez's **kwds as its allow_pickle flag as well as arrays
-    arrays: dict[str, Any] = {"rgb": np.ascontiguousarray(rgb),
-                                     "depth": np.ascontiguousarray(depth)}  # fmt: skip
+    arrays: dict[str, Any] = {
+        "rgb": np.ascontiguousarray(rgb),
+        "depth": np.ascontiguousarray(depth),
+    }
     if semantic is not None:
         arrays["semantic"] = np.ascontiguousarray(semantic)
     if meta is not None:
@@ -395,8 +398,9 @@ def build_panorama(
         raise PayloadError("labels came without a 'semantic' array", field="labels")
     if len(labels) > limits.max_labels:
         raise PayloadError(f"{len(labels):,} labels, over {limits.max_labels:,}", field="labels")
-    return Panorama(rgb=rgb, depth=depth, semantic=semantic, labels=labels,
-                    max_depth=limits.clip_depth_m)  # fmt: skip
+    return Panorama(
+        rgb=rgb, depth=depth, semantic=semantic, labels=labels, max_depth=limits.clip_depth_m
+    )
 
 
 def _views_shape(name: str, array: np.ndarray, ndim: int, expected: str) -> None:
@@ -449,8 +453,9 @@ def _check_depth(depth: np.ndarray, limits: CodecLimits) -> np.ndarray:
 def _check_semantic(semantic: np.ndarray, depth_shape: tuple[int, ...]) -> np.ndarray:
     _views_shape("semantic", semantic, 3, "[12, H, W] (12 views)")
     if semantic.dtype != np.int32:
-        raise PayloadError(f"semantic: dtype {semantic.dtype}; expected int32 instance ids",
-                           field="semantic")  # fmt: skip
+        raise PayloadError(
+            f"semantic: dtype {semantic.dtype}; expected int32 instance ids", field="semantic"
+        )
     if semantic.shape != depth_shape:
         raise PayloadError(
             f"semantic: shape {semantic.shape}; it must match the depth's {depth_shape}",

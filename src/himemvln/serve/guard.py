@@ -119,17 +119,26 @@ class RequestGuard:
         name = host_name(host or "")
         ok = auth.is_loopback(name) if allowed == {"<loopback>"} else name in allowed
         if not ok:
-            what = "loopback names (localhost, 127.0.0.1, ::1)" if allowed == {"<loopback>"} \
-                else ", ".join(sorted(allowed))  # fmt: skip
-            raise _Refused(400, "host_not_allowed",
-                           f"Host {host!r} is not accepted; this server answers {what} only "
-                           "(set allowed_hosts, or a token to listen for other names)")  # fmt: skip
+            what = (
+                "loopback names (localhost, 127.0.0.1, ::1)"
+                if allowed == {"<loopback>"}
+                else ", ".join(sorted(allowed))
+            )
+            raise _Refused(
+                400,
+                "host_not_allowed",
+                f"Host {host!r} is not accepted; this server answers {what} only "
+                "(set allowed_hosts, or a token to listen for other names)",
+            )
 
     def _check_token(self, header: str | None) -> None:
         token = self.settings.token
         if token is not None and not auth.bearer_matches(header, token):
-            raise _Refused(401, "unauthorized",
-                           "missing or wrong bearer token: send 'Authorization: Bearer <token>'")  # fmt: skip
+            raise _Refused(
+                401,
+                "unauthorized",
+                "missing or wrong bearer token: send 'Authorization: Bearer <token>'",
+            )
 
     def _body_limit(self, method: str, path: str, headers: dict[str, str]) -> int | None:
         """The byte limit of this route's body (None: the route takes none)."""
@@ -143,11 +152,17 @@ class RequestGuard:
             return None
         content_type = headers.get("content-type", "").split(";")[0].strip().lower()
         if content_type not in kinds:
-            expected = "application/json" if kinds is JSON_TYPES else \
-                "application/x-npz (one NPZ) or multipart/form-data (files rgb x12, depth x12, " \
-                "or panorama; field meta)"  # fmt: skip
-            raise _Refused(415, "unsupported_media_type",
-                           f"content type {content_type or 'none'!r}: send {expected}")  # fmt: skip
+            expected = (
+                "application/json"
+                if kinds is JSON_TYPES
+                else "application/x-npz (one NPZ) or multipart/form-data (files rgb x12, depth x12, "
+                "or panorama; field meta)"
+            )
+            raise _Refused(
+                415,
+                "unsupported_media_type",
+                f"content type {content_type or 'none'!r}: send {expected}",
+            )
         length = headers.get("content-length")
         if length is not None and (not length.isdigit() or int(length) > limit):
             raise _Refused(413, "too_large", _too_large(length, limit, flag))
@@ -162,14 +177,25 @@ class RequestGuard:
             try:
                 message = await asyncio.wait_for(receive(), timeout)
             except asyncio.TimeoutError:
-                log.info("%s: request body paused over %g s after %d bytes; answered 408",
-                         _who(scope), timeout, size)  # fmt: skip
-                raise _Refused(408, "body_timeout",
-                               f"the request body paused over {timeout:g} s (received {size:,} "
-                               "bytes); send the whole body again", close=True) from None  # fmt: skip
+                log.info(
+                    "%s: request body paused over %g s after %d bytes; answered 408",
+                    _who(scope),
+                    timeout,
+                    size,
+                )
+                raise _Refused(
+                    408,
+                    "body_timeout",
+                    f"the request body paused over {timeout:g} s (received {size:,} "
+                    "bytes); send the whole body again",
+                    close=True,
+                ) from None
             if message["type"] == "http.disconnect":
-                log.info("%s: the client disconnected during the upload (%d bytes received)",
-                         _who(scope), size)  # fmt: skip
+                log.info(
+                    "%s: the client disconnected during the upload (%d bytes received)",
+                    _who(scope),
+                    size,
+                )
                 raise _Disconnected
             chunk = message.get("body", b"")
             size += len(chunk)
@@ -183,8 +209,10 @@ class RequestGuard:
 def _too_large(length: str | None, limit: int, flag: str) -> str:
     got = f"{int(length):,} bytes" if length is not None and length.isdigit() else "larger"
     fix = f"; raise {flag}" if flag.startswith("--") else ""
-    return (f"request body is {got}, over the server's limit of {limit:,} bytes: send smaller "
-            f"images (JPEG colour, uint16 depth){fix}")  # fmt: skip
+    return (
+        f"request body is {got}, over the server's limit of {limit:,} bytes: send smaller "
+        f"images (JPEG colour, uint16 depth){fix}"
+    )
 
 
 def _timed_send(scope: dict[str, Any], send: Send) -> Send:
@@ -195,8 +223,10 @@ def _timed_send(scope: dict[str, Any], send: Send) -> Send:
         if message["type"] == "http.response.start" and step is not None:
             (received, read_done), (queue_ms, agent_ms) = scope[BODY_TIMES_KEY], step
             value = server_timing(received, read_done, queue_ms, agent_ms, time.perf_counter())
-            message = {**message, "headers": [*message.get("headers", []),
-                                              (b"server-timing", value.encode())]}  # fmt: skip
+            message = {
+                **message,
+                "headers": [*message.get("headers", []), (b"server-timing", value.encode())],
+            }
         await send(message)
 
     return timed
@@ -211,8 +241,13 @@ def server_timing(
     write, serialisation) and ``total`` (= read + queue + agent + server)."""
     total_ms, read_ms = (now - received) * 1e3, (read_done - received) * 1e3
     server_ms = total_ms - read_ms - queue_ms - agent_ms
-    parts = {"read": read_ms, "queue": queue_ms, "agent": agent_ms, "server": server_ms,
-             "total": total_ms}  # fmt: skip
+    parts = {
+        "read": read_ms,
+        "queue": queue_ms,
+        "agent": agent_ms,
+        "server": server_ms,
+        "total": total_ms,
+    }
     return ", ".join(f"{name};dur={value:.3f}" for name, value in parts.items())
 
 
@@ -247,8 +282,7 @@ async def _send_error(send: Send, status: int, code: str, detail: str, close: bo
     import json
 
     body = json.dumps({"detail": detail, "code": code}).encode()
-    headers = [(b"content-type", b"application/json"),
-               (b"content-length", str(len(body)).encode())]  # fmt: skip
+    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
     if status == 401:
         headers.append((b"www-authenticate", b"Bearer"))
     if close:

@@ -121,10 +121,19 @@ def parse_form(body: bytes, content_type: str, limits: MultipartLimits) -> list[
             "multipart/form-data without a boundary in its Content-Type", field="content-type"
         )
     reader = _Reader(limits)
-    callbacks = {name: getattr(reader, name) for name in (
-        "on_part_begin", "on_header_field", "on_header_value", "on_header_end",
-        "on_headers_finished", "on_part_data", "on_part_end", "on_end",
-    )}  # fmt: skip
+    callbacks = {
+        name: getattr(reader, name)
+        for name in (
+            "on_part_begin",
+            "on_header_field",
+            "on_header_value",
+            "on_header_end",
+            "on_headers_finished",
+            "on_part_data",
+            "on_part_end",
+            "on_end",
+        )
+    }
     parser = MultipartParser(boundary, callbacks)  # type: ignore[arg-type]
     try:
         parser.write(body)

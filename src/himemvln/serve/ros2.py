@@ -104,13 +104,15 @@ def depth_to_metres(
 
 
 def msg_to_rgb(msg: Any) -> np.ndarray:
-    return image_to_rgb(msg.encoding, msg.height, msg.width, msg.step, msg.data,
-                        bool(msg.is_bigendian))  # fmt: skip
+    return image_to_rgb(
+        msg.encoding, msg.height, msg.width, msg.step, msg.data, bool(msg.is_bigendian)
+    )
 
 
 def msg_to_depth(msg: Any) -> np.ndarray:
-    return depth_to_metres(msg.encoding, msg.height, msg.width, msg.step, msg.data,
-                           bool(msg.is_bigendian))  # fmt: skip
+    return depth_to_metres(
+        msg.encoding, msg.height, msg.width, msg.step, msg.data, bool(msg.is_bigendian)
+    )
 
 
 def stamp_seconds(msg: Any) -> float:
@@ -297,8 +299,10 @@ class BridgeLogic:
         error = wrap_angle(target - odom.yaw)
         if abs(error) > self.config.yaw_tolerance:
             self._still_since = None
-            rate = max(-self.config.max_angular, min(self.config.max_angular,
-                                                     self.config.turn_gain * error))  # fmt: skip
+            rate = max(
+                -self.config.max_angular,
+                min(self.config.max_angular, self.config.turn_gain * error),
+            )
             return [Twist(0.0, rate)]
         if self._still_since is None:
             self._still_since = now
@@ -340,8 +344,12 @@ class BridgeLogic:
         if self.config.mode == "nav2":
             return [GoalPose(self._goal)]
         turn = wrap_angle(self.heading + action.angle - odom.yaw)
-        self._plan = velocity_plan(turn, action.distance, max_linear=self.config.max_linear,
-                                   max_angular=self.config.max_angular)  # fmt: skip
+        self._plan = velocity_plan(
+            turn,
+            action.distance,
+            max_linear=self.config.max_linear,
+            max_angular=self.config.max_angular,
+        )
         self._segment_end = now
         return self._move(now, odom)
 
@@ -454,8 +462,9 @@ def make_node(
     episode_id = client.create_episode(instruction)
 
     def decide(panorama: Panorama, pose: Pose, step: int) -> MoveTo | Stop:
-        return client.step(episode_id, panorama, pose=pose, step=step, depth_format="uint16",
-                           compress=True).action  # fmt: skip
+        return client.step(
+            episode_id, panorama, pose=pose, step=step, depth_format="uint16", compress=True
+        ).action
 
     def report(turned: float, travelled: float, step: int) -> None:
         client.executed(episode_id, turned, travelled, step=step)

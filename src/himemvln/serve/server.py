@@ -67,9 +67,12 @@ class GuardedProtocol(HttpToolsProtocol):
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
         if len(self.connections) > self.limits.max_connections:
-            log.warning("refused a connection from %s: %d open, the limit is %d",
-                        _peer(self.client), len(self.connections) - 1,
-                        self.limits.max_connections)  # fmt: skip
+            log.warning(
+                "refused a connection from %s: %d open, the limit is %d",
+                _peer(self.client),
+                len(self.connections) - 1,
+                self.limits.max_connections,
+            )
             transport.write(_BUSY)
             transport.close()
             return
@@ -87,8 +90,11 @@ class GuardedProtocol(HttpToolsProtocol):
         super().data_received(data)
         # Still no complete head (on_headers_complete resets the count) after this much:
         if self._head_bytes > self.limits.max_head_bytes and self._waiting_for_head():
-            log.info("closed a connection from %s: request head over %d bytes",
-                     _peer(self.client), self.limits.max_head_bytes)  # fmt: skip
+            log.info(
+                "closed a connection from %s: request head over %d bytes",
+                _peer(self.client),
+                self.limits.max_head_bytes,
+            )
             self.transport.write(_HEAD_TOO_LARGE)
             self.transport.close()
 
@@ -127,15 +133,21 @@ class GuardedProtocol(HttpToolsProtocol):
     def _head_late(self) -> None:
         self._head_timer = None
         if not self.transport.is_closing():
-            log.info("closed a connection from %s: no complete request head within %g s",
-                     _peer(self.client), self.limits.header_timeout_s)  # fmt: skip
+            log.info(
+                "closed a connection from %s: no complete request head within %g s",
+                _peer(self.client),
+                self.limits.header_timeout_s,
+            )
             self.transport.close()
 
     def _body_late(self) -> None:
         self._body_timer = None
         if self._in_body and not self.transport.is_closing():
-            log.info("closed a connection from %s: its request body paused over %g s",
-                     _peer(self.client), self.limits.body_timeout_s)  # fmt: skip
+            log.info(
+                "closed a connection from %s: its request body paused over %g s",
+                _peer(self.client),
+                self.limits.body_timeout_s,
+            )
             self.transport.close()
 
     def _cancel_timers(self) -> None:

@@ -302,14 +302,26 @@ class SessionManager:
             episode_id = uuid.uuid4().hex
             agent.start(episode_id, instruction, seed=settings.seed)
             now = time.time()
-            session = Session(episode_id, instruction, settings, now, EventLog(
-                self.log_path(episode_id)), agent, last_active=now)  # fmt: skip
+            session = Session(
+                episode_id,
+                instruction,
+                settings,
+                now,
+                EventLog(self.log_path(episode_id)),
+                agent,
+                last_active=now,
+            )
             try:
-                session.log.append({
-                    "event": "start", "episode_id": episode_id, "instruction": instruction,
-                    "settings": settings.model_dump(mode="json"), "time": now,
-                    "max_decision_steps": self.config.max_decision_steps,
-                })  # fmt: skip
+                session.log.append(
+                    {
+                        "event": "start",
+                        "episode_id": episode_id,
+                        "instruction": instruction,
+                        "settings": settings.model_dump(mode="json"),
+                        "time": now,
+                        "max_decision_steps": self.config.max_decision_steps,
+                    }
+                )
             except OSError as exc:
                 raise NotRecorded(f"the episode could not be started: its log: {exc}") from exc
             with self._mutex:
@@ -349,8 +361,13 @@ class SessionManager:
         session.last_active = time.time()
         if end is not None:
             self._close(session, end)
-        log.debug("episode %s step %d: checkpoint %.1f ms, agent %.1f ms", session.episode_id,
-                  reply.step, checkpoint_s * 1e3, agent_s * 1e3)  # fmt: skip
+        log.debug(
+            "episode %s step %d: checkpoint %.1f ms, agent %.1f ms",
+            session.episode_id,
+            reply.step,
+            checkpoint_s * 1e3,
+            agent_s * 1e3,
+        )
         return reply
 
     def _decide(
@@ -383,23 +400,39 @@ class SessionManager:
         elif index + 1 >= self.config.max_decision_steps:
             end = "truncated"
         reply = build_step_response(
-            session.episode_id, index, action, record, episode_log,
-            semantics=data.panorama.semantic is not None, end_reason=end,
-        )  # fmt: skip
+            session.episode_id,
+            index,
+            action,
+            record,
+            episode_log,
+            semantics=data.panorama.semantic is not None,
+            end_reason=end,
+        )
         total_s = time.perf_counter() - data.received_at
         reply.timings = StepTimings(
-            read_ms=_ms(data.read_s), decode_ms=_ms(data.decode_s), agent_ms=_ms(agent_s),
-            server_ms=_ms(total_s - agent_s - queue_s - data.read_s), queue_ms=_ms(queue_s),
-            total_ms=_ms(total_s), server_cpu_ms=_ms(
+            read_ms=_ms(data.read_s),
+            decode_ms=_ms(data.decode_s),
+            agent_ms=_ms(agent_s),
+            server_ms=_ms(total_s - agent_s - queue_s - data.read_s),
+            queue_ms=_ms(queue_s),
+            total_ms=_ms(total_s),
+            server_cpu_ms=_ms(
                 time.thread_time() - data.cpu_started - agent_cpu_s
-                if data.cpu_started is not None else 0.0),
+                if data.cpu_started is not None
+                else 0.0
+            ),
             agent=dict(record.timings),
-        )  # fmt: skip
-        lines.append({
-            "event": "step", "step": index, "time": time.time(),
-            "pose": pose.model_dump(mode="json") if pose else None,
-            "response": reply.model_dump(mode="json"), "record": record.to_json(),
-        })  # fmt: skip
+        )
+        lines.append(
+            {
+                "event": "step",
+                "step": index,
+                "time": time.time(),
+                "pose": pose.model_dump(mode="json") if pose else None,
+                "response": reply.model_dump(mode="json"),
+                "record": record.to_json(),
+            }
+        )
         if end is not None:
             lines.append(_end_record(session, end, index + 1, episode_log))
         self._write(session, lines, f"step {index}")
@@ -442,19 +475,31 @@ class SessionManager:
         now = time.time()
         try:
             agent.report_executed(report.turned, report.travelled)
-            self._write(session, [{
-                "event": "executed", "step": index, "turned": report.turned,
-                "travelled": report.travelled, "assumed": False, "time": now,
-            }], f"the report of step {index}")  # fmt: skip
+            self._write(
+                session,
+                [
+                    {
+                        "event": "executed",
+                        "step": index,
+                        "turned": report.turned,
+                        "travelled": report.travelled,
+                        "assumed": False,
+                        "time": now,
+                    }
+                ],
+                f"the report of step {index}",
+            )
         except BaseException:
             session.agent = before
             raise
         session.pending = None
         session.last_active = now
         session.last_executed = ExecutedResponse(
-            episode_id=session.episode_id, step=index, turned=report.turned,
+            episode_id=session.episode_id,
+            step=index,
+            turned=report.turned,
             travelled=report.travelled,
-        )  # fmt: skip
+        )
         return session.last_executed
 
     # -- end ------------------------------------------------------------------------------------
@@ -501,9 +546,10 @@ class SessionManager:
         now = time.time() if now is None else now
         with self._mutex:
             stale = [
-                s for s in self._sessions.values()
+                s
+                for s in self._sessions.values()
                 if s.status == "active" and now - s.last_active > self.config.idle_timeout_s
-            ]  # fmt: skip
+            ]
         expired = []
         for session in stale:
             if not session.lock.acquire(blocking=False):
@@ -556,8 +602,14 @@ def _assume_executed(session: Session, agent: ServedAgent) -> dict[str, Any]:
     assert move is not None
     travelled = move.forward_steps * FORWARD_STEP
     agent.report_executed(move.angle, travelled)
-    return {"event": "executed", "step": session.steps - 1, "turned": move.angle,
-            "travelled": travelled, "assumed": True, "time": time.time()}  # fmt: skip
+    return {
+        "event": "executed",
+        "step": session.steps - 1,
+        "turned": move.angle,
+        "travelled": travelled,
+        "assumed": True,
+        "time": time.time(),
+    }
 
 
 def _end_record(
@@ -568,8 +620,13 @@ def _end_record(
         "localer": data.localer.to_json() if data is not None and data.localer else None,
         "globaler": data.globaler.to_json() if data is not None and data.globaler else None,
     }
-    return {"event": "end", "reason": reason, "time": time.time(), "steps": steps,
-            "summary": summary}  # fmt: skip
+    return {
+        "event": "end",
+        "reason": reason,
+        "time": time.time(),
+        "steps": steps,
+        "summary": summary,
+    }
 
 
 def _agent_failure(session: Session, exc: Exception) -> AgentFailed:
@@ -703,6 +760,10 @@ def _localization(localization: Localization | None) -> dict[str, Any] | None:
 
 def _action_model(action: Action) -> ActionModel:
     if isinstance(action, MoveTo):
-        return ActionModel(type="move_to", angle=action.angle, distance=action.distance,
-                           forward_steps=action.forward_steps)  # fmt: skip
+        return ActionModel(
+            type="move_to",
+            angle=action.angle,
+            distance=action.distance,
+            forward_steps=action.forward_steps,
+        )
     return ActionModel(type="stop")
