@@ -93,10 +93,15 @@ def textured_room() -> SurfaceMesh:
     texture = np.arange(4 * 4 * 3, dtype=np.uint8).reshape(4, 4, 3) * 5
     n = len(f)
     colours = np.tile([0.8, 0.7, 0.6], (n, 1)).astype(np.float32)
-    return SurfaceMesh(np.array(v, np.float32), np.array(f, np.int32), colours,
-                       np.repeat(np.arange(1, n // 2 + 1, dtype=np.int32), 2),
-                       uvs=np.array(uv, np.float32), texture_ids=np.array(tex, np.int32),
-                       textures=(texture,))  # fmt: skip
+    return SurfaceMesh(
+        np.array(v, np.float32),
+        np.array(f, np.int32),
+        colours,
+        np.repeat(np.arange(1, n // 2 + 1, dtype=np.int32), 2),
+        uvs=np.array(uv, np.float32),
+        texture_ids=np.array(tex, np.int32),
+        textures=(texture,),
+    )
 
 
 @pytest.mark.parametrize("camera", sorted(CAMERAS))

@@ -57,10 +57,12 @@ def make_episode(
     episode_id="7",
 ) -> Episode:
     return Episode(
-        episode_id=episode_id, trajectory_id=1, scene_id=scene_id,
+        episode_id=episode_id,
+        trajectory_id=1,
+        scene_id=scene_id,
         start_position=tuple(float(v) for v in start),
         start_rotation=quaternion_from_heading(heading),
         goals=(Goal(tuple(float(v) for v in goal), 3.0),),
         instruction=Instruction("walk to the kitchen"),
         geodesic_distance=math.dist(start, goal),
-    )  # fmt: skip
+    )

@@ -8,8 +8,19 @@ from himemvln.cli.main import main
 
 
 def test_bench_habitat_prints_the_overhead_and_compares_the_trajectories(capsys):
-    argv = ["bench", "habitat", "--steps", "3", "--rgb-size", "32", "--depth-size", "32",
-            "--double-version", "0.1.7", "--json"]  # fmt: skip
+    argv = [
+        "bench",
+        "habitat",
+        "--steps",
+        "3",
+        "--rgb-size",
+        "32",
+        "--depth-size",
+        "32",
+        "--double-version",
+        "0.1.7",
+        "--json",
+    ]
     assert main(argv) == 0
     figures = json.loads(capsys.readouterr().out)
     assert figures["identical_trajectories"] is True

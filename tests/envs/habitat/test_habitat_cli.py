@@ -28,12 +28,24 @@ def test_a_copy_outside_the_package_serves_on_its_own(tmp_path, scenes_dir, caps
     sock = tmp_path / "h.sock"
     env = sidecar_env("0.1.7")
     proc = subprocess.Popen(
-        [PYTHON, "-I", "-c", "import sys; sys.modules['himemvln'] = None; "  # unimportable
-         "sys.path.insert(0, sys.argv[1]); import runpy; "
-         "sys.argv = sys.argv[2:]; runpy.run_path(sys.argv[0], run_name='__main__')",
-         env["PYTHONPATH"], str(copy), "--listen", f"unix://{sock}", "--once"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=folder,
-    )  # fmt: skip
+        [
+            PYTHON,
+            "-I",
+            "-c",
+            "import sys; sys.modules['himemvln'] = None; "  # unimportable
+            "sys.path.insert(0, sys.argv[1]); import runpy; "
+            "sys.argv = sys.argv[2:]; runpy.run_path(sys.argv[0], run_name='__main__')",
+            env["PYTHONPATH"],
+            str(copy),
+            "--listen",
+            f"unix://{sock}",
+            "--once",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        cwd=folder,
+    )
     try:
         assert proc.stdout is not None
         assert proc.stdout.readline().decode().startswith("READY unix://")

@@ -46,10 +46,12 @@ def test_the_sidecar_configures_each_version_with_its_own_fields(version):
     hs = habitat_sim_double(version)
     rig = RigConfig(rgb_size=224, depth_size=256, semantic=True)
     args = {
-        "scene": "/s/x.glb", "sensors": [dataclasses.asdict(s) for s in sensor_specs(rig)],
-        "agent": {"radius": 0.1, "height": 1.5, "forward_step": 0.25}, "allow_sliding": True,
+        "scene": "/s/x.glb",
+        "sensors": [dataclasses.asdict(s) for s in sensor_specs(rig)],
+        "agent": {"radius": 0.1, "height": 1.5, "forward_step": 0.25},
+        "allow_sliding": True,
         "gpu_device_id": 2,
-    }  # fmt: skip
+    }
     cfg = sidecar.build_configuration(hs, args)
     assert cfg.sim_cfg.scene_id == "/s/x.glb" and cfg.sim_cfg.allow_sliding
     assert cfg.sim_cfg.gpu_device_id == 2

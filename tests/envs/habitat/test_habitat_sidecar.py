@@ -87,12 +87,22 @@ def _landing(pose, c):
 def test_is_navigable_over_the_sidecar_keeps_the_agents_candidates_on_the_navmesh(
     small_rig, scenes_dir, version
 ):
-    probes = [(1.0, 0.0, 1.0), (X1 + 0.05, 0.0, 0.0), (6.0, 0.0, 0.0), (9.0, 0.0, 0.0),
-              (1.0, 0.6, 1.0), (1.0, 1.0)]  # fmt: skip
+    probes = [
+        (1.0, 0.0, 1.0),
+        (X1 + 0.05, 0.0, 0.0),
+        (6.0, 0.0, 0.0),
+        (9.0, 0.0, 0.0),
+        (1.0, 0.6, 1.0),
+        (1.0, 1.0),
+    ]
     episode = make_episode(start=(0.0, 0.0, Z0 + 1.0), heading=0.0)  # facing -z, 1 m to the wall
     local = HabitatEnv(scenes_dir, backend=LocalBackend(habitat_sim_double(version)), rig=small_rig)
-    remote = HabitatEnv(scenes_dir, backend=spawn_sidecar(PYTHON, env=sidecar_env(version)),
-                        rig=small_rig, max_decision_steps=3)  # fmt: skip
+    remote = HabitatEnv(
+        scenes_dir,
+        backend=spawn_sidecar(PYTHON, env=sidecar_env(version)),
+        rig=small_rig,
+        max_decision_steps=3,
+    )
     answers = []
     for env in (local, remote):
         env.reset(episode, seed=0)
@@ -101,9 +111,15 @@ def test_is_navigable_over_the_sidecar_keeps_the_agents_candidates_on_the_navmes
     local.close()
     steps = {}
     for on in (False, True):  # the runner hands the sidecar env's floor test to the agent
-        agent = HiMemVLNAgent(_FixedCandidates(), None, None, None, None,
-                              make_navigator("heuristic"),
-                              AgentConfig(navigable_candidates=on))  # fmt: skip
+        agent = HiMemVLNAgent(
+            _FixedCandidates(),
+            None,
+            None,
+            None,
+            None,
+            make_navigator("heuristic"),
+            AgentConfig(navigable_candidates=on),
+        )
         outcome = run_episode(remote, agent, episode, seed=0)
         assert outcome.error is None and outcome.log is not None
         steps[on] = outcome.log.steps
@@ -111,16 +127,19 @@ def test_is_navigable_over_the_sidecar_keeps_the_agents_candidates_on_the_navmes
     back = round(math.pi, 4)  # the step records keep 4 decimals
     assert first == {False: [(0.0, 3.0), (back, 1.0)], True: [(back, 1.0)]}
     remote.reset(episode, seed=0)
-    assert all(remote.is_navigable(_landing(step.pose, c))
-               for step in steps[True] for c in step.candidates)  # fmt: skip
+    assert all(
+        remote.is_navigable(_landing(step.pose, c)) for step in steps[True] for c in step.candidates
+    )
     remote.close()
 
 
 def test_errors_in_the_sidecar_come_back_as_env_errors(small_rig, scenes_dir):
     env = HabitatEnv(
-        scenes_dir, backend=spawn_sidecar(PYTHON, env=sidecar_env("0.1.7")), rig=small_rig,
+        scenes_dir,
+        backend=spawn_sidecar(PYTHON, env=sidecar_env("0.1.7")),
+        rig=small_rig,
         scene_dataset_config="/data/mp3d.scene_dataset_config.json",
-    )  # fmt: skip
+    )
     with pytest.raises(EnvError, match="open_scene failed: ValueError: .*0.1.7 has no scene"):
         env.reset(make_episode())
     with pytest.raises(EnvError, match="unknown operation 'teleport'"):
@@ -154,8 +173,10 @@ def _start_tcp(token: str) -> tuple[subprocess.Popen, str]:
     env[wire.TOKEN_ENV] = token
     proc = subprocess.Popen(
         [PYTHON, str(SIDECAR_PATH), "--listen", "tcp://127.0.0.1:0"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
     assert proc.stdout is not None
     line = proc.stdout.readline().decode().strip()
     assert line.startswith("READY tcp://127.0.0.1:"), line
@@ -215,9 +236,22 @@ def test_the_wire_format_is_json_headers_and_raw_buffers_never_pickle():
         if isinstance(node, ast.Import | ast.ImportFrom)
         for alias in (node.names if isinstance(node, ast.Import) else [ast.alias(node.module)])
     }
-    assert imported == {"argparse", "hmac", "json", "math", "mmap", "os", "socket", "struct",
-                        "sys", "tempfile", "threading", "time", "numpy",
-                        "habitat_sim"}  # fmt: skip
+    assert imported == {
+        "argparse",
+        "hmac",
+        "json",
+        "math",
+        "mmap",
+        "os",
+        "socket",
+        "struct",
+        "sys",
+        "tempfile",
+        "threading",
+        "time",
+        "numpy",
+        "habitat_sim",
+    }
     with pytest.raises(wire.ProtocolError):
         wire.send_message(a, {}, {"o": np.array([object()])})
     a.sendall(wire._LENGTH.pack(5) + b"[1,2]")
@@ -305,8 +339,10 @@ def test_a_running_sidecar_serves_one_client_after_another(small_rig, scenes_dir
     sock = tmp_path / "h.sock"
     proc = subprocess.Popen(
         [PYTHON, str(SIDECAR_PATH), "--listen", f"unix://{sock}"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=sidecar_env("0.3.4"),
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=sidecar_env("0.3.4"),
+    )
     try:
         assert proc.stdout is not None and proc.stdout.readline().startswith(b"READY ")
         for _ in range(2):  # each client maps (and unlinks) its own shared-memory file

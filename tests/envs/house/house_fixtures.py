@@ -56,10 +56,15 @@ def make_episode(
     episode_id: str = "1",
 ) -> Episode:
     return Episode(
-        episode_id, 1, spec.scene_id, (start[0], 0.0, start[1]), quaternion_from_heading(heading),
-        (Goal((goal[0], 0.0, goal[1]), 3.0),), Instruction("walk to the bedroom and stop"),
+        episode_id,
+        1,
+        spec.scene_id,
+        (start[0], 0.0, start[1]),
+        quaternion_from_heading(heading),
+        (Goal((goal[0], 0.0, goal[1]), 3.0),),
+        Instruction("walk to the bedroom and stop"),
         math.dist(start, goal),
-    )  # fmt: skip
+    )
 
 
 def episode_between_rooms(spec: HouseSpec, grid: NavGrid, seed: int = 0) -> Episode:

@@ -9,8 +9,9 @@ import numpy as np
 import trimesh
 
 
-def box(lo: Sequence[float], hi: Sequence[float],
-        colour: Sequence[int] = (180, 180, 180)) -> trimesh.Trimesh:  # fmt: skip
+def box(
+    lo: Sequence[float], hi: Sequence[float], colour: Sequence[int] = (180, 180, 180)
+) -> trimesh.Trimesh:
     lo_, hi_ = np.asarray(lo, float), np.asarray(hi, float)
     m = trimesh.creation.box(extents=hi_ - lo_)
     m.apply_translation((lo_ + hi_) / 2)
@@ -18,14 +19,15 @@ def box(lo: Sequence[float], hi: Sequence[float],
     return m
 
 
-def walls_around(x0: float, z0: float, x1: float, z1: float, height: float = 2.6,
-                 t: float = 0.1) -> list[trimesh.Trimesh]:  # fmt: skip
+def walls_around(
+    x0: float, z0: float, x1: float, z1: float, height: float = 2.6, t: float = 0.1
+) -> list[trimesh.Trimesh]:
     return [
         box((x0 - t, 0, z0 - t), (x1 + t, height, z0)),
         box((x0 - t, 0, z1), (x1 + t, height, z1 + t)),
         box((x0 - t, 0, z0), (x0, height, z1)),
         box((x1, 0, z0), (x1 + t, height, z1)),
-    ]  # fmt: skip
+    ]
 
 
 def write_glb(meshes: Sequence[trimesh.Trimesh], path: Path) -> Path:
@@ -52,9 +54,13 @@ def open_sided_room(backdrop: bool = True) -> list[trimesh.Trimesh]:
     """A 6 x 4 m floor (x in [0, 6], z in [0, 4]) with walls on three sides and a table; the
     z = 4 side is open: the floor ends there over nothing. ``backdrop``: a low wall 12 m past
     the edge (beyond the 10 m depth range), as the far side of a scan shows through an opening."""
-    parts = [box((0, -0.1, 0), (6, 0, 4)), box((-0.1, 0, -0.1), (6.1, 2.6, 0)),
-             box((-0.1, 0, 0), (0, 2.6, 4)), box((6, 0, 0), (6.1, 2.6, 4)),
-             box((2.5, 0, 1.5), (3.5, 0.75, 2.2))]  # fmt: skip
+    parts = [
+        box((0, -0.1, 0), (6, 0, 4)),
+        box((-0.1, 0, -0.1), (6.1, 2.6, 0)),
+        box((-0.1, 0, 0), (0, 2.6, 4)),
+        box((6, 0, 0), (6.1, 2.6, 4)),
+        box((2.5, 0, 1.5), (3.5, 0.75, 2.2)),
+    ]
     if backdrop:
         parts.append(box((-3, 0, 16), (9, 1.0, 16.2)))
     return parts
@@ -66,8 +72,12 @@ def platform_room(drop: float = 0.3) -> list[trimesh.Trimesh]:
     (depth returns) but is not the start's level, a step down the agent cannot take."""
     parts = [box((0, -0.1, 0), (4, 0, 6)), box((4, -drop - 0.1, 0), (8, -drop, 6))]
     t, top = 0.1, 2.6
-    parts += [box((-t, -drop, -t), (8 + t, top, 0)), box((-t, -drop, 6), (8 + t, top, 6 + t)),
-              box((-t, -drop, 0), (0, top, 6)), box((8, -drop, 0), (8 + t, top, 6))]  # fmt: skip
+    parts += [
+        box((-t, -drop, -t), (8 + t, top, 0)),
+        box((-t, -drop, 6), (8 + t, top, 6 + t)),
+        box((-t, -drop, 0), (0, top, 6)),
+        box((8, -drop, 0), (8 + t, top, 6)),
+    ]
     return parts
 
 
@@ -93,8 +103,12 @@ def two_storey_house(
 def uv_room(image: np.ndarray | None = None) -> trimesh.Trimesh:
     """A closed room (4 x 4 x 2.6 m, a table) as one mesh with per-vertex UVs and, with
     ``image``, that texture (without one, written as PLY, trimesh makes up a 2 x 2 grey)."""
-    parts = [box((-2, -0.1, -2), (2, 0, 2)), *walls_around(-2, -2, 2, 2),
-             box((-2, 2.6, -2), (2, 2.7, 2)), box((-0.5, 0, -0.5), (0.5, 0.75, 0.5))]  # fmt: skip
+    parts = [
+        box((-2, -0.1, -2), (2, 0, 2)),
+        *walls_around(-2, -2, 2, 2),
+        box((-2, 2.6, -2), (2, 2.7, 2)),
+        box((-0.5, 0, -0.5), (0.5, 0.75, 0.5)),
+    ]
     mesh = trimesh.util.concatenate(parts)
     v = np.asarray(mesh.vertices)
     uv = np.stack([(v[:, 0] + v[:, 1]) / 2.0, (v[:, 2] + v[:, 1]) / 2.0], axis=1)

@@ -25,8 +25,12 @@ def _z_up(meshes):
     out = []
     for m in meshes:
         v = m.vertices
-        z = trimesh.Trimesh(np.stack([v[:, 0], -v[:, 2], v[:, 1]], axis=1), m.faces.copy(),
-                            face_colors=m.visual.face_colors, process=False)  # fmt: skip
+        z = trimesh.Trimesh(
+            np.stack([v[:, 0], -v[:, 2], v[:, 1]], axis=1),
+            m.faces.copy(),
+            face_colors=m.visual.face_colors,
+            process=False,
+        )
         out.append(z)
     return trimesh.util.concatenate(out)
 
@@ -56,21 +60,24 @@ def test_face_colours_survive_the_glb_round_trip(tmp_path):
     assert not mesh.textured
     floor = mesh.face_normals()[:, 1] > 0.99
     low = mesh.triangles()[:, :, 1].max(axis=1) < 0.01
-    np.testing.assert_allclose(mesh.face_colours[floor & low][0], [200 / 255, 40 / 255, 40 / 255],
-                               atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        mesh.face_colours[floor & low][0], [200 / 255, 40 / 255, 40 / 255], atol=1e-6
+    )
 
 
 def _textured_wall(path):
     """A 2 m x 2 m wall at z = -1 facing +z, centred at the camera height, with a 2 x 2 texture:
     red | green over blue | white (row 0 is the image's top)."""
-    img = Image.fromarray(np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]],
-                                   np.uint8))  # fmt: skip
+    img = Image.fromarray(
+        np.array([[[255, 0, 0], [0, 255, 0]], [[0, 0, 255], [255, 255, 255]]], np.uint8)
+    )
     v = np.array([[-1, 0.25, -1], [1, 0.25, -1], [1, 2.25, -1], [-1, 2.25, -1]], float)
     uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)  # trimesh's: origin bottom-left
     f = np.array([[0, 1, 2], [0, 2, 3]])
     material = trimesh.visual.material.PBRMaterial(baseColorTexture=img)
-    wall = trimesh.Trimesh(v, f, visual=trimesh.visual.TextureVisuals(uv=uv, material=material),
-                           process=False)  # fmt: skip
+    wall = trimesh.Trimesh(
+        v, f, visual=trimesh.visual.TextureVisuals(uv=uv, material=material), process=False
+    )
     floor = box((-3, -0.1, -3), (3, 0, 3))
     return write_glb([wall, floor], path)
 
@@ -100,8 +107,16 @@ def test_scene_ids_resolve_under_a_folder(tmp_path):
 
 
 def _episode(start, goal, scene_id="mp3d/abc/abc.glb"):
-    return Episode("1", 1, scene_id, start, quaternion_from_heading(0.0),
-                   (Goal(goal, 3.0),), Instruction("go"), 0.0)  # fmt: skip
+    return Episode(
+        "1",
+        1,
+        scene_id,
+        start,
+        quaternion_from_heading(0.0),
+        (Goal(goal, 3.0),),
+        Instruction("go"),
+        0.0,
+    )
 
 
 def test_a_start_just_off_the_navigable_area_is_moved_onto_it(tmp_path):

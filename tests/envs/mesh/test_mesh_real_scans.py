@@ -48,8 +48,16 @@ TEXTURE = np.random.default_rng(0).integers(0, 256, (16, 16, 3)).astype(np.uint8
 
 
 def _episode(start, goal, heading=0.0, scene_id="scene"):
-    return Episode("1", 1, scene_id, start, quaternion_from_heading(heading),
-                   (Goal(goal, 3.0),), Instruction("go"), 0.0)  # fmt: skip
+    return Episode(
+        "1",
+        1,
+        scene_id,
+        start,
+        quaternion_from_heading(heading),
+        (Goal(goal, 3.0),),
+        Instruction("go"),
+        0.0,
+    )
 
 
 def _view_std(mesh, lighting):
@@ -106,8 +114,10 @@ def _z_up(parts):
 
 
 def _bench_render_mesh(capsys, scene, *flags):
-    assert main(["bench", "render-mesh", "--scene", str(scene), "--repeats", "1", "--json",
-                 *flags]) == 0  # fmt: skip
+    assert (
+        main(["bench", "render-mesh", "--scene", str(scene), "--repeats", "1", "--json", *flags])
+        == 0
+    )
     return json.loads(capsys.readouterr().out)
 
 
@@ -125,7 +135,8 @@ def test_a_z_up_scene_in_bench_render_mesh_is_detected(tmp_path, capsys):
 
 
 def test_the_env_reads_a_z_up_scene_from_its_start_and_warns_on_a_forced_wrong_axis(
-        tmp_path, caplog):  # fmt: skip
+    tmp_path, caplog
+):
     zup = write_glb(_z_up(open_sided_room(backdrop=False)), tmp_path / "zup.glb")
     env = MeshEnv(zup, MeshEnvConfig(rgb_size=16, depth_size=16, semantic=False))
     env.reset(_episode((1.0, 0.0, 1.0), (5.0, 0.0, 1.0)))
@@ -170,15 +181,18 @@ def _walk_towards_the_opening(env, predictor, starts, steps=8):
 
 
 def test_an_open_side_gets_no_candidate_beyond_the_edge_and_collisions_fall(tmp_path):
-    env = MeshEnv(write_glb(open_sided_room(), tmp_path / "open.glb"),
-                  MeshEnvConfig(rgb_size=16, semantic=False))  # fmt: skip
+    env = MeshEnv(
+        write_glb(open_sided_room(), tmp_path / "open.glb"),
+        MeshEnvConfig(rgb_size=16, semantic=False),
+    )
     assert isinstance(env, NavigabilityQuery)
     with pytest.raises(EnvError, match="before reset"):
         env.is_navigable((1.0, 0.0, 1.0))
     starts = [(1.0, 1.0, 0.0), (4.5, 2.8, 3.0)]
     with_drops = _walk_towards_the_opening(env, DepthWaypointPredictor(), starts)
-    blind = DepthWaypointPredictor(DepthWaypointConfig(
-        free_space=FreeSpaceConfig(no_return_drops=False)))  # fmt: skip
+    blind = DepthWaypointPredictor(
+        DepthWaypointConfig(free_space=FreeSpaceConfig(no_return_drops=False))
+    )
     without = _walk_towards_the_opening(env, blind, starts)
     env.close()
     assert with_drops[1] == 0 and with_drops[2] > 40  # no candidate off the floor
@@ -293,8 +307,9 @@ def test_eval_maps_of_a_mesh_scene_draw_its_floor(tmp_path):
     floor = (pixels == image[env.grid.navigable][0]).all(axis=1)  # a navigable floor's colour
     assert floor.mean() > 0.05
     blank = plot_episode(tmp_path / "blank.png", line, episode, None, None)
-    assert (np.asarray(Image.open(blank).convert("RGB")).reshape(-1, 3)
-            == image[env.grid.navigable][0]).all(axis=1).mean() == 0.0  # fmt: skip
+    assert (
+        np.asarray(Image.open(blank).convert("RGB")).reshape(-1, 3) == image[env.grid.navigable][0]
+    ).all(axis=1).mean() == 0.0
     env.close()
 
 
@@ -305,22 +320,33 @@ def test_with_navigable_only_the_agent_keeps_candidates_on_the_floor(tmp_path):
     from himemvln.eval.episode_loop import run_episode
     from himemvln.navigator import make_navigator
 
-    env = MeshEnv(write_glb(open_sided_room(), tmp_path / "open.glb"),
-                  MeshEnvConfig(rgb_size=16, semantic=False, max_decision_steps=6))  # fmt: skip
-    blind = DepthWaypointPredictor(DepthWaypointConfig(
-        free_space=FreeSpaceConfig(no_return_drops=False)))  # fmt: skip
+    env = MeshEnv(
+        write_glb(open_sided_room(), tmp_path / "open.glb"),
+        MeshEnvConfig(rgb_size=16, semantic=False, max_decision_steps=6),
+    )
+    blind = DepthWaypointPredictor(
+        DepthWaypointConfig(free_space=FreeSpaceConfig(no_return_drops=False))
+    )
     episode = _episode((3.0, 0.0, 2.6), (3.0, 0.0, 3.5), heading=math.pi)  # facing the edge
     off_floor = {}
     for on in (False, True):
-        agent = HiMemVLNAgent(blind, None, None, None, None, make_navigator("heuristic"),
-                              AgentConfig(navigable_candidates=on, max_decision_steps=6))  # fmt: skip
+        agent = HiMemVLNAgent(
+            blind,
+            None,
+            None,
+            None,
+            None,
+            make_navigator("heuristic"),
+            AgentConfig(navigable_candidates=on, max_decision_steps=6),
+        )
         outcome = run_episode(env, agent, episode, seed=0)
         assert outcome.error is None
         env.reset(episode)  # the floor test of the episode's level
         off_floor[on] = sum(
             not env.is_navigable(_landing(step.pose, c.angle, c.distance))
-            for step in outcome.log.steps for c in step.candidates
-        )  # fmt: skip
+            for step in outcome.log.steps
+            for c in step.candidates
+        )
     env.close()
     assert off_floor[False] > 0 and off_floor[True] == 0
 
@@ -332,14 +358,28 @@ def _platform_split(tmp_path):
     scenes.mkdir()
     write_glb(platform_room(), scenes / "platform.glb")
     episodes, gt = [], {}
-    for i, (start, goal) in enumerate([((2.0, 0.0, 3.0), (3.2, 0.0, 5.0)),
-                                       ((1.0, 0.0, 1.5), (3.3, 0.0, 1.0)),
-                                       ((3.0, 0.0, 4.5), (0.8, 0.0, 0.8))], 1):  # fmt: skip
+    for i, (start, goal) in enumerate(
+        [
+            ((2.0, 0.0, 3.0), (3.2, 0.0, 5.0)),
+            ((1.0, 0.0, 1.5), (3.3, 0.0, 1.0)),
+            ((3.0, 0.0, 4.5), (0.8, 0.0, 0.8)),
+        ],
+        1,
+    ):
         eid = str(i)
-        episodes.append(Episode(eid, i, "platform", start, quaternion_from_heading(-math.pi / 2),
-                                (Goal(goal, 3.0),), Instruction("Walk to the edge of the "
-                                "platform and stop there."), math.dist(start, goal),
-                                reference_path=(start, goal)))  # fmt: skip
+        episodes.append(
+            Episode(
+                eid,
+                i,
+                "platform",
+                start,
+                quaternion_from_heading(-math.pi / 2),
+                (Goal(goal, 3.0),),
+                Instruction("Walk to the edge of the platform and stop there."),
+                math.dist(start, goal),
+                reference_path=(start, goal),
+            )
+        )
         gt[eid] = GroundTruthPath(eid, (start, goal), (1, 0), 1)
     save_episodes(tmp_path / "ep.json.gz", episodes)
     save_ground_truth(tmp_path / "ep_gt.json.gz", gt)
@@ -355,12 +395,30 @@ def test_eval_env_mesh_with_navigable_candidates_keeps_them_on_the_start_level(t
     off_floor = {}
     for on in (False, True):
         out = tmp_path / f"run-{on}"
-        argv = ["eval", "--env", "mesh", "--episodes", str(tmp_path / "ep.json.gz"),
-                "--gt", str(tmp_path / "ep_gt.json.gz"), "--scenes-dir", str(scenes),
-                "--out", str(out), "--quiet", "--no-plots", "--no-localer",
-                "--set", "env.rgb_size=32", "--set", "env.depth_size=32",
-                "--set", "env.max_decision_steps=5",
-                "--set", f"agent.navigable_candidates={str(on).lower()}"]  # fmt: skip
+        argv = [
+            "eval",
+            "--env",
+            "mesh",
+            "--episodes",
+            str(tmp_path / "ep.json.gz"),
+            "--gt",
+            str(tmp_path / "ep_gt.json.gz"),
+            "--scenes-dir",
+            str(scenes),
+            "--out",
+            str(out),
+            "--quiet",
+            "--no-plots",
+            "--no-localer",
+            "--set",
+            "env.rgb_size=32",
+            "--set",
+            "env.depth_size=32",
+            "--set",
+            "env.max_decision_steps=5",
+            "--set",
+            f"agent.navigable_candidates={str(on).lower()}",
+        ]
         assert main(argv) == 0
         lines = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
         assert len(lines) == 3 and all(line["error"] is None for line in lines)
@@ -370,8 +428,9 @@ def test_eval_env_mesh_with_navigable_candidates_keeps_them_on_the_start_level(t
             for step in line["log"]["steps"]:
                 pose = step["pose"]
                 for c in step["candidates"]:
-                    point = _landing_xyz(pose["position"], pose["heading"] + c["angle"],
-                                         c["distance"])  # fmt: skip
+                    point = _landing_xyz(
+                        pose["position"], pose["heading"] + c["angle"], c["distance"]
+                    )
                     off_floor[on] += not env.is_navigable(point)
     env.close()
     assert off_floor[False] > 0 and off_floor[True] == 0

@@ -108,8 +108,16 @@ def test_matterport_scene_gets_labels_in_its_panoramas(tmp_path):
     sources = find_semantic_sources(root / "mp3d" / "scan" / "scan.glb")
     assert sources is not None and sources.kind == "mp3d"
     env = MeshEnv(root, MeshEnvConfig(rgb_size=16, depth_size=32))
-    ep = Episode("1", 1, "mp3d/scan/scan.glb", (0.0, 0.0, 0.5), quaternion_from_heading(0.0),
-                 (Goal((0.0, 0.0, 1.5), 3.0),), Instruction("go"), 1.0)  # fmt: skip
+    ep = Episode(
+        "1",
+        1,
+        "mp3d/scan/scan.glb",
+        (0.0, 0.0, 0.5),
+        quaternion_from_heading(0.0),
+        (Goal((0.0, 0.0, 1.5), 3.0),),
+        Instruction("go"),
+        1.0,
+    )
     pano = env.reset(ep).panorama
     check_panorama(pano)
     assert pano.semantic is not None
@@ -141,8 +149,16 @@ def test_hm3d_scene_labels_from_colours(tmp_path):
         'HM3D Semantic Annotations\n1,FF0000,"floor",0\n2,00FF00,"chair",0\n3,0000FF,"couch",0\n'
     )
     env = MeshEnv(tmp_path / "00001-abc.glb", MeshEnvConfig(rgb_size=16, depth_size=32))
-    ep = Episode("1", 1, "hm3d/00001-abc.glb", (0.0, 0.0, 0.5), quaternion_from_heading(0.0),
-                 (Goal((0.0, 0.0, 1.5), 3.0),), Instruction("go"), 1.0)  # fmt: skip
+    ep = Episode(
+        "1",
+        1,
+        "hm3d/00001-abc.glb",
+        (0.0, 0.0, 0.5),
+        quaternion_from_heading(0.0),
+        (Goal((0.0, 0.0, 1.5), 3.0),),
+        Instruction("go"),
+        1.0,
+    )
     pano = env.reset(ep).panorama
     seen = {pano.labels[int(i)].category for i in np.unique(pano.semantic[0]) if int(i)}
     assert {"chair", "couch", "floor"} <= seen
@@ -154,8 +170,16 @@ def test_a_scene_without_annotations_has_no_labels(tmp_path):
     path = write_glb([m for ms in parts.values() for m in ms], tmp_path / "plain.glb")
     assert find_semantic_sources(path) is None
     env = MeshEnv(path, MeshEnvConfig(rgb_size=8, depth_size=8))
-    ep = Episode("1", 1, "x", (0.0, 0.0, 0.5), quaternion_from_heading(0.0),
-                 (Goal((0.0, 0.0, 1.5), 3.0),), Instruction("go"), 1.0)  # fmt: skip
+    ep = Episode(
+        "1",
+        1,
+        "x",
+        (0.0, 0.0, 0.5),
+        quaternion_from_heading(0.0),
+        (Goal((0.0, 0.0, 1.5), 3.0),),
+        Instruction("go"),
+        1.0,
+    )
     pano = env.reset(ep).panorama
     assert pano.labels == {0: ObjectLabel("nothing")}
     assert pano.semantic is not None and not pano.semantic.any()

@@ -96,12 +96,14 @@ def test_walk_takes_full_steps_slides_along_walls_and_stops_when_blocked():
 
 def test_surface_mesh_normals_follow_the_winding():
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 0, -1]], np.float32)  # counter-clockwise from above
-    m = SurfaceMesh(v, np.array([[0, 1, 2]], np.int32), np.ones((1, 3), np.float32),
-                    np.zeros(1, np.int32))  # fmt: skip
+    m = SurfaceMesh(
+        v, np.array([[0, 1, 2]], np.int32), np.ones((1, 3), np.float32), np.zeros(1, np.int32)
+    )
     np.testing.assert_allclose(m.face_normals(), [[0, 1, 0]], atol=1e-6)
     with pytest.raises(ValueError, match="one entry per face"):
-        SurfaceMesh(v, np.array([[0, 1, 2]], np.int32), np.ones((2, 3), np.float32),
-                    np.zeros(1, np.int32))  # fmt: skip
+        SurfaceMesh(
+            v, np.array([[0, 1, 2]], np.int32), np.ones((2, 3), np.float32), np.zeros(1, np.int32)
+        )
 
 
 def test_view_k_looks_k_times_thirty_degrees_left():

@@ -32,8 +32,19 @@ from himemvln.envs.habitat.sensors import (
 )
 
 __all__ = [
-    "SIDECAR_PATH", "HabitatBackend", "HabitatEnv", "LocalBackend", "RigConfig",
-    "SidecarClient", "assemble_panorama", "labels_from_records", "labels_from_semantic_objects",
-    "make_backend", "make_habitat_env", "panorama_from_views", "resolve_scene", "sensor_specs",
+    "SIDECAR_PATH",
+    "HabitatBackend",
+    "HabitatEnv",
+    "LocalBackend",
+    "RigConfig",
+    "SidecarClient",
+    "assemble_panorama",
+    "labels_from_records",
+    "labels_from_semantic_objects",
+    "make_backend",
+    "make_habitat_env",
+    "panorama_from_views",
+    "resolve_scene",
+    "sensor_specs",
     "spawn_sidecar",
-]  # fmt: skip
+]

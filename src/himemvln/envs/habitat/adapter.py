@@ -221,8 +221,10 @@ class HabitatEnv:
             )
         logger.info(
             "episode %s: start %.3f m off the navmesh (within %.2f m), kept as given",
-            episode.episode_id, off, self.start_tolerance,
-        )  # fmt: skip
+            episode.episode_id,
+            off,
+            self.start_tolerance,
+        )
 
     def step(self, action: Action) -> StepResult:
         rec = self._running()
@@ -367,6 +369,12 @@ def make_habitat_env(
 
 
 __all__ = [
-    "AGENT_HEIGHT", "AGENT_RADIUS", "NAVIGABLE_Y_DELTA", "START_TOLERANCE", "HabitatEnv",
-    "make_backend", "make_habitat_env", "resolve_scene",
-]  # fmt: skip
+    "AGENT_HEIGHT",
+    "AGENT_RADIUS",
+    "NAVIGABLE_Y_DELTA",
+    "START_TOLERANCE",
+    "HabitatEnv",
+    "make_backend",
+    "make_habitat_env",
+    "resolve_scene",
+]

@@ -136,10 +136,13 @@ class SidecarClient:
         if self._use_shm and op == "render":
             args = dict(args, shm=True)
         if self._use_shm and op == "batch":
-            args = dict(args, calls=[
-                dict(c, args=dict(c.get("args") or {}, shm=True)) if c["op"] == "render" else c
-                for c in args["calls"]
-            ])  # fmt: skip
+            args = dict(
+                args,
+                calls=[
+                    dict(c, args=dict(c.get("args") or {}, shm=True)) if c["op"] == "render" else c
+                    for c in args["calls"]
+                ],
+            )
         t0, sent = time.perf_counter(), time.monotonic()
         try:
             json.dumps(args, allow_nan=False)  # a NaN must not take the connection down
@@ -166,8 +169,9 @@ class SidecarClient:
             try:
                 buffers.update(self._from_shared(part.pop("shm"), part.pop("shm_buffers")))
             except OSError as exc:  # same machine and user, so not expected: fall back
-                log.warning("%s: cannot map its shared memory (%s): panoramas go by socket",
-                            self.where, exc)  # fmt: skip
+                log.warning(
+                    "%s: cannot map its shared memory (%s): panoramas go by socket", self.where, exc
+                )
                 self._use_shm = False
                 if op == "render":  # no side effects: ask again, by socket
                     return self.call(op, **{k: v for k, v in args.items() if k != "shm"})
@@ -333,6 +337,10 @@ def local_backend() -> LocalBackend:
 
 
 __all__ = [
-    "SIDECAR_PATH", "HabitatBackend", "LocalBackend", "SidecarClient", "local_backend",
+    "SIDECAR_PATH",
+    "HabitatBackend",
+    "LocalBackend",
+    "SidecarClient",
+    "local_backend",
     "spawn_sidecar",
-]  # fmt: skip
+]

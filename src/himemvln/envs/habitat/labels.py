@@ -65,8 +65,7 @@ MP3D_REGIONS: dict[str, tuple[str, str | None]] = {
     "Z": ("junk", None),
     "-": ("no label", None),
 }
-_ROOM_BY_HABITAT_NAME: dict[str, str | None] = {name: room for name, room in
-                                                MP3D_REGIONS.values()}  # fmt: skip
+_ROOM_BY_HABITAT_NAME: dict[str, str | None] = {name: room for name, room in MP3D_REGIONS.values()}
 
 
 def mp3d_room_from_code(code: str) -> str | None:
@@ -129,8 +128,9 @@ def labels_from_records(
             continue
         if inst == background_id:
             continue
-        labels[inst] = ObjectLabel(clean_category(str(cat)), room_from_region_name(
-            record.get("region")), instance=inst)  # fmt: skip
+        labels[inst] = ObjectLabel(
+            clean_category(str(cat)), room_from_region_name(record.get("region")), instance=inst
+        )
     if skipped:
         logger.debug("semantic scene: %d objects without an id or category skipped", skipped)
     return labels
@@ -149,7 +149,12 @@ def labels_from_semantic_objects(
 
 
 __all__ = [
-    "MP3D_REGIONS", "CategoryMapping", "clean_category", "labels_from_records",
-    "labels_from_semantic_objects", "mp3d_room_from_code", "room_from_region_name",
+    "MP3D_REGIONS",
+    "CategoryMapping",
+    "clean_category",
+    "labels_from_records",
+    "labels_from_semantic_objects",
+    "mp3d_room_from_code",
+    "room_from_region_name",
     "semantic_instance_id",
-]  # fmt: skip
+]

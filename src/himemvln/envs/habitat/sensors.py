@@ -91,11 +91,17 @@ def sensor_specs(rig: RigConfig) -> tuple[SensorSpecData, ...]:
     for kind in kinds:
         size = rig.rgb_size if kind == "rgb" else rig.depth_size
         for k in range(NUM_VIEWS):
-            out.append(SensorSpecData(
-                uuid=sensor_uuid(kind, k), kind=kind, view=k, resolution=(size, size),
-                hfov_deg=float(rig.hfov_deg), position=(0.0, float(rig.camera_height), 0.0),
-                orientation=(0.0, k * VIEW_SPACING, 0.0),
-            ))  # fmt: skip
+            out.append(
+                SensorSpecData(
+                    uuid=sensor_uuid(kind, k),
+                    kind=kind,
+                    view=k,
+                    resolution=(size, size),
+                    hfov_deg=float(rig.hfov_deg),
+                    position=(0.0, float(rig.camera_height), 0.0),
+                    orientation=(0.0, k * VIEW_SPACING, 0.0),
+                )
+            )
     return tuple(out)
 
 
@@ -209,6 +215,14 @@ def view_heading(heading: float, view: int) -> float:
 
 
 __all__ = [
-    "KINDS", "RigConfig", "SensorKind", "SensorSpecData", "assemble_panorama",
-    "depth_to_metres", "panorama_from_views", "sensor_specs", "sensor_uuid", "view_heading",
-]  # fmt: skip
+    "KINDS",
+    "RigConfig",
+    "SensorKind",
+    "SensorSpecData",
+    "assemble_panorama",
+    "depth_to_metres",
+    "panorama_from_views",
+    "sensor_specs",
+    "sensor_uuid",
+    "view_heading",
+]

@@ -213,12 +213,14 @@ def semantic_object_records(objects, mapping="mpcat40"):
         if obj is None:  # habitat-sim lists holes as None
             continue
         sid = getattr(obj, "semantic_id", None)
-        records.append({
-            "semantic_id": sid if isinstance(sid, int) and not isinstance(sid, bool) else None,
-            "id": None if getattr(obj, "id", None) is None else str(obj.id),
-            "category": _category_name(getattr(obj, "category", None), mapping),
-            "region": _region_name(obj),
-        })  # fmt: skip
+        records.append(
+            {
+                "semantic_id": sid if isinstance(sid, int) and not isinstance(sid, bool) else None,
+                "id": None if getattr(obj, "id", None) is None else str(obj.id),
+                "category": _category_name(getattr(obj, "category", None), mapping),
+                "region": _region_name(obj),
+            }
+        )
     return records
 
 
@@ -301,12 +303,27 @@ class HabitatSession:
             "numpy": np.__version__,
         }
 
-    def op_open_scene(self, scene, sensors, agent, allow_sliding=True, gpu_device_id=0,
-                      scene_dataset_config=None, category_mapping="mpcat40"):  # fmt: skip
-        cfg = build_configuration(self.hs, {
-            "scene": scene, "sensors": sensors, "agent": agent, "allow_sliding": allow_sliding,
-            "gpu_device_id": gpu_device_id, "scene_dataset_config": scene_dataset_config,
-        })  # fmt: skip
+    def op_open_scene(
+        self,
+        scene,
+        sensors,
+        agent,
+        allow_sliding=True,
+        gpu_device_id=0,
+        scene_dataset_config=None,
+        category_mapping="mpcat40",
+    ):
+        cfg = build_configuration(
+            self.hs,
+            {
+                "scene": scene,
+                "sensors": sensors,
+                "agent": agent,
+                "allow_sliding": allow_sliding,
+                "gpu_device_id": gpu_device_id,
+                "scene_dataset_config": scene_dataset_config,
+            },
+        )
         reconfigured = False
         if self.sim is not None and hasattr(self.sim, "reconfigure"):
             self.sim.reconfigure(cfg)  # habitat-lab's way: keeps the GL context
@@ -418,8 +435,9 @@ class HabitatSession:
             scalar = {"rgb": np.uint8, "depth": np.float32, "semantic": np.uint32}[kind]
             stacks.append((kind, np.dtype(scalar), views))
         if not shm:
-            return {}, {kind: np.stack(views).astype(dtype, copy=False)
-                        for kind, dtype, views in stacks}  # fmt: skip
+            return {}, {
+                kind: np.stack(views).astype(dtype, copy=False) for kind, dtype, views in stacks
+            }
         layout, offset = [], 0
         for kind, dtype, views in stacks:
             shape = [len(views)] + list(views[0].shape)
@@ -479,8 +497,10 @@ def parse_address(address):
         host, _, port = address[len("tcp://") :].rpartition(":")
         host = host.strip("[]")
         if host not in ("127.0.0.1", "localhost", "::1"):
-            raise ValueError(f"tcp address {address!r}: the sidecar listens on loopback only "
-                             "(127.0.0.1, ::1, localhost)")  # fmt: skip
+            raise ValueError(
+                f"tcp address {address!r}: the sidecar listens on loopback only "
+                "(127.0.0.1, ::1, localhost)"
+            )
         try:
             return "tcp", (host, int(port))
         except ValueError:
@@ -572,8 +592,10 @@ def main(argv=None):
     parser.add_argument(
         "--listen", required=True, help="unix:///path/to.sock or tcp://127.0.0.1:PORT (port 0: any)"
     )
-    parser.add_argument("--token-file", help="file holding the token clients must send "
-                        f"(default: ${TOKEN_ENV}; required for tcp)")  # fmt: skip
+    parser.add_argument(
+        "--token-file",
+        help=f"file holding the token clients must send (default: ${TOKEN_ENV}; required for tcp)",
+    )
     parser.add_argument(
         "--once", action="store_true", help="exit when the first client disconnects"
     )
@@ -596,7 +618,7 @@ def main(argv=None):
     try:
         session = HabitatSession()
     except ImportError as exc:
-        sys.stderr.write(f"habitat sidecar: cannot import habitat_sim in {sys.executable}: {exc}\n")  # fmt: skip
+        sys.stderr.write(f"habitat sidecar: cannot import habitat_sim in {sys.executable}: {exc}\n")
         return 3
     if args.watch_stdin:
         threading.Thread(target=_watch_stdin, daemon=True).start()

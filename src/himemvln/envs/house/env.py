@@ -303,9 +303,14 @@ class HouseEnv:
         :func:`himemvln.envs.grid.walk`), recording each with its geodesic distance."""
         assert self._scene is not None
         field = self._field
-        moved = walk(self._scene.grid, (self._x, self._z), self._heading, n,
-                     forward_step=self.config.forward_step,
-                     allow_sliding=self.config.allow_sliding)  # fmt: skip
+        moved = walk(
+            self._scene.grid,
+            (self._x, self._z),
+            self._heading,
+            n,
+            forward_step=self.config.forward_step,
+            allow_sliding=self.config.allow_sliding,
+        )
         self._collisions += moved.collisions
         for x, z in moved.points:
             self._positions.append((x, 0.0, z))

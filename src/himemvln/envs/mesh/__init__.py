@@ -12,6 +12,12 @@ from himemvln.envs.mesh.floors import FloorSettings, floor_layers, level_grid
 from himemvln.envs.mesh.loader import load_surface_mesh
 
 __all__ = [
-    "FloorSettings", "MeshEnv", "MeshEnvConfig", "floor_layers", "level_grid",
-    "load_surface_mesh", "make_mesh_env", "resolve_scene_file",
-]  # fmt: skip
+    "FloorSettings",
+    "MeshEnv",
+    "MeshEnvConfig",
+    "floor_layers",
+    "level_grid",
+    "load_surface_mesh",
+    "make_mesh_env",
+    "resolve_scene_file",
+]

@@ -45,8 +45,12 @@ class UpAxisChoice:
     plausible: bool
 
     def to_json(self) -> dict[str, object]:
-        return {"axis": self.axis, "reason": self.reason, "plausible": self.plausible,
-                "up_area_m2": {k: round(v, 2) for k, v in self.up_area_m2.items()}}  # fmt: skip
+        return {
+            "axis": self.axis,
+            "reason": self.reason,
+            "plausible": self.plausible,
+            "up_area_m2": {k: round(v, 2) for k, v in self.up_area_m2.items()},
+        }
 
 
 def up_facing_area(mesh: SurfaceMesh, max_slope_deg: float = 45.0) -> dict[str, float]:
@@ -85,11 +89,15 @@ def choose_up_axis(
     if requested != "auto":
         axis, reason = requested, "forced"
     elif fits is not None and fits(by_area):
-        axis, reason = by_area, f"a floor lies under the start read {by_area}-up, the larger " \
-            "up-facing area"  # fmt: skip
+        axis, reason = (
+            by_area,
+            f"a floor lies under the start read {by_area}-up, the larger up-facing area",
+        )
     elif fits is not None and fits(other_of(by_area)):
-        axis, reason = other_of(by_area), "a floor lies under the start only read " \
-            f"{other_of(by_area)}-up"  # fmt: skip
+        axis, reason = (
+            other_of(by_area),
+            f"a floor lies under the start only read {other_of(by_area)}-up",
+        )
     else:
         axis, reason = by_area, "the larger up-facing area"
     other = other_of(axis)
@@ -100,13 +108,25 @@ def choose_up_axis(
         logger.warning(
             "%s: read %s-up (%s), but only %.1f m^2 faces up that way against %.1f m^2 "
             "%s-up: the floor is probably a wall; pass --up-axis %s (env.up_axis: %s) if so",
-            where or mesh.name, axis, reason, areas[axis], areas[other], other, other, other,
-        )  # fmt: skip
+            where or mesh.name,
+            axis,
+            reason,
+            areas[axis],
+            areas[other],
+            other,
+            other,
+            other,
+        )
     else:
-        logger.info("%s: %s-up (%s; up-facing area y %.1f, z %.1f m^2)", where or mesh.name,
-                    axis, reason, areas["y"], areas["z"])  # fmt: skip
+        logger.info(
+            "%s: %s-up (%s; up-facing area y %.1f, z %.1f m^2)",
+            where or mesh.name,
+            axis,
+            reason,
+            areas["y"],
+            areas["z"],
+        )
     return choice
 
 
-__all__ = ["IMPLAUSIBLE_RATIO", "AxisRequest", "UpAxisChoice", "choose_up_axis",
-           "up_facing_area"]  # fmt: skip
+__all__ = ["IMPLAUSIBLE_RATIO", "AxisRequest", "UpAxisChoice", "choose_up_axis", "up_facing_area"]

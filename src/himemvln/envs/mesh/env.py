@@ -116,17 +116,30 @@ class MeshEnvConfig:
         if self.forward_step <= 0:
             raise ValueError(f"forward_step must be positive, got {self.forward_step}")
         if self.lighting not in get_args(SceneLighting):
-            raise ValueError(f"lighting must be one of {', '.join(get_args(SceneLighting))}, "
-                             f"got {self.lighting!r}")  # fmt: skip
+            raise ValueError(
+                f"lighting must be one of {', '.join(get_args(SceneLighting))}, "
+                f"got {self.lighting!r}"
+            )
 
     def camera(self) -> CameraConfig:
-        return CameraConfig(self.rgb_size, self.depth_size, self.semantic, self.hfov_deg,
-                            self.camera_height, self.max_depth, self.render_threads)  # fmt: skip
+        return CameraConfig(
+            self.rgb_size,
+            self.depth_size,
+            self.semantic,
+            self.hfov_deg,
+            self.camera_height,
+            self.max_depth,
+            self.render_threads,
+        )
 
     def floors(self) -> FloorSettings:
-        return FloorSettings(cell=self.grid_cell, agent_radius=self.agent_radius,
-                             agent_height=self.agent_height, max_step=self.max_step,
-                             max_slope_deg=self.max_slope_deg)  # fmt: skip
+        return FloorSettings(
+            cell=self.grid_cell,
+            agent_radius=self.agent_radius,
+            agent_height=self.agent_height,
+            max_step=self.max_step,
+            max_slope_deg=self.max_slope_deg,
+        )
 
 
 NOTHING = ObjectLabel("nothing")  # id 0: no surface, or one no annotation covers
@@ -134,19 +147,34 @@ NOTHING = ObjectLabel("nothing")  # id 0: no surface, or one no annotation cover
 
 def untextured(mesh: SurfaceMesh) -> SurfaceMesh:
     """The mesh with its textures dropped (per-face colours only)."""
-    return SurfaceMesh(mesh.vertices, mesh.faces, mesh.face_colours, mesh.instance_ids,
-                       mesh.labels, name=mesh.name, normals=mesh.normals)  # fmt: skip
+    return SurfaceMesh(
+        mesh.vertices,
+        mesh.faces,
+        mesh.face_colours,
+        mesh.instance_ids,
+        mesh.labels,
+        name=mesh.name,
+        normals=mesh.normals,
+    )
 
 
-def scene_renderer(mesh: SurfaceMesh, camera: CameraConfig, lighting: SceneLighting, *,
-                   where: str = "", caster: RayCaster | None = None) -> MeshRenderer:  # fmt: skip
+def scene_renderer(
+    mesh: SurfaceMesh,
+    camera: CameraConfig,
+    lighting: SceneLighting,
+    *,
+    where: str = "",
+    caster: RayCaster | None = None,
+) -> MeshRenderer:
     """The renderer of a scene mesh under one of the scene lightings (see the module doc)."""
     mode: Lighting
     if lighting == "textured":
         if not mesh.textured:
-            raise EnvError(f"{where or mesh.name}: lighting 'textured' but the mesh has no "
-                           "texture image (UVs without an image, or one colour): use "
-                           "env.lighting auto, lambert or flat")  # fmt: skip
+            raise EnvError(
+                f"{where or mesh.name}: lighting 'textured' but the mesh has no "
+                "texture image (UVs without an image, or one colour): use "
+                "env.lighting auto, lambert or flat"
+            )
         mode = "flat"
     elif lighting == "flat":
         mesh, mode = untextured(mesh), "flat"
@@ -169,30 +197,54 @@ def with_semantics(mesh: SurfaceMesh, path: Path, mapping: CategoryMapping) -> S
     unknown = set(np.unique(ids).tolist()) - set(labels)
     if unknown:  # ids in the file's extras without a label entry
         ids = np.where(np.isin(ids, list(unknown)), 0, ids).astype(np.int32)
-    return SurfaceMesh(mesh.vertices, mesh.faces, mesh.face_colours, ids, labels, mesh.uvs,
-                       mesh.texture_ids, mesh.textures, mesh.name)  # fmt: skip
+    return SurfaceMesh(
+        mesh.vertices,
+        mesh.faces,
+        mesh.face_colours,
+        ids,
+        labels,
+        mesh.uvs,
+        mesh.texture_ids,
+        mesh.textures,
+        mesh.name,
+    )
 
 
 class MeshScene:
     """One loaded scene: the mesh, its renderer, floor candidates and level grids."""
 
-    def __init__(self, path: Path, config: MeshEnvConfig, up_axis: UpAxis = "y", *,
-                 mesh: SurfaceMesh | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        path: Path,
+        config: MeshEnvConfig,
+        up_axis: UpAxis = "y",
+        *,
+        mesh: SurfaceMesh | None = None,
+    ) -> None:
         """``mesh``: the file already loaded (y-up as read); ``up_axis`` turns it."""
         self.path = path
         self.up_axis = up_axis
         if mesh is None:
             mesh = load_surface_mesh(path, up_axis=up_axis)
         elif up_axis == "z":
-            mesh = SurfaceMesh(z_up_to_y_up(mesh.vertices).astype(np.float32), mesh.faces,
-                               mesh.face_colours, mesh.instance_ids, mesh.labels, mesh.uvs,
-                               mesh.texture_ids, mesh.textures, mesh.name)  # fmt: skip
+            mesh = SurfaceMesh(
+                z_up_to_y_up(mesh.vertices).astype(np.float32),
+                mesh.faces,
+                mesh.face_colours,
+                mesh.instance_ids,
+                mesh.labels,
+                mesh.uvs,
+                mesh.texture_ids,
+                mesh.textures,
+                mesh.name,
+            )
         if config.semantic:
             mesh = with_semantics(mesh, path, config.category_mapping)
         self.mesh = mesh
         self.caster = RayCaster(mesh.vertices, mesh.faces)
-        self.renderer = scene_renderer(mesh, config.camera(), config.lighting, where=path.name,
-                                       caster=self.caster)  # fmt: skip
+        self.renderer = scene_renderer(
+            mesh, config.camera(), config.lighting, where=path.name, caster=self.caster
+        )
         self._settings = config.floors()
         self._layers: FloorLayers | None = None
         self._levels: dict[tuple[int, int], NavigableGrid] = {}
@@ -219,8 +271,10 @@ class MeshScene:
         """A floor point of the largest step-connected level (a default view point)."""
         layers = self.layers
         if not len(layers.cells):
-            raise EnvError(f"{self.path.name}: no walkable floor found (is the up axis right? "
-                           "--up-axis / env.up_axis)")  # fmt: skip
+            raise EnvError(
+                f"{self.path.name}: no walkable floor found (is the up axis right? "
+                "--up-axis / env.up_axis)"
+            )
         counts = np.bincount(layers.component)
         nodes = np.flatnonzero(layers.component == int(np.argmax(counts)))
         node = int(nodes[len(nodes) // 2])
@@ -255,14 +309,19 @@ def resolve_scene_file(root: Path, scene_id: str) -> Path:
         bases.append(root / Path(*sid.parts[1:]))
     tried = []
     for base in bases:
-        options = [base] if base.suffix.lower() in MESH_SUFFIXES else \
-            [base.with_name(base.name + s) for s in MESH_SUFFIXES]  # fmt: skip
+        options = (
+            [base]
+            if base.suffix.lower() in MESH_SUFFIXES
+            else [base.with_name(base.name + s) for s in MESH_SUFFIXES]
+        )
         for p in options:
             tried.append(p)
             if p.is_file():
                 return p
-    raise EnvError(f"scene {scene_id!r}: no mesh file under {root} (tried "
-                   f"{', '.join(str(p) for p in tried[:6])})")  # fmt: skip
+    raise EnvError(
+        f"scene {scene_id!r}: no mesh file under {root} (tried "
+        f"{', '.join(str(p) for p in tried[:6])})"
+    )
 
 
 class MeshEnv:
@@ -311,8 +370,7 @@ class MeshEnv:
             return tried[axis]
 
         fits = None if start is None else (lambda axis: read(axis).has_floor(start))
-        choice = choose_up_axis(raw, self.config.up_axis, floor_under_start=fits,
-                                where=path.name)  # fmt: skip
+        choice = choose_up_axis(raw, self.config.up_axis, floor_under_start=fits, where=path.name)
         scene = read(choice.axis)
         for axis, other in tried.items():
             if axis != choice.axis:
@@ -341,23 +399,31 @@ class MeshEnv:
         # the episode's height convention: its start's height above the floor under it
         self.height_offset = float(episode.start_position[1]) - grid.floor_height((x, z))
         if abs(self.height_offset) > 0.01:
-            logger.info("%s: positions recorded %.3f m above the mesh floor (the start's "
-                        "height)", where, self.height_offset)  # fmt: skip
+            logger.info(
+                "%s: positions recorded %.3f m above the mesh floor (the start's height)",
+                where,
+                self.height_offset,
+            )
         self._heading = heading_from_quaternion(episode.start_rotation)
-        self._recorder = EpisodeRecorder(episode.episode_id, self._position(x, z), d0,
-                                         self._heading, self.max_decision_steps)  # fmt: skip
+        self._recorder = EpisodeRecorder(
+            episode.episode_id, self._position(x, z), d0, self._heading, self.max_decision_steps
+        )
         self._obs = self._observe()
         return self._obs
 
-    def _start_on_grid(self, grid: NavigableGrid, episode: Episode,
-                       where: str) -> tuple[float, float]:  # fmt: skip
+    def _start_on_grid(
+        self, grid: NavigableGrid, episode: Episode, where: str
+    ) -> tuple[float, float]:
         x, _, z = (float(v) for v in episode.start_position)
         if grid.is_navigable((x, z)):
             return x, z
         near = grid.nearest_navigable((x, z))
         if near is None or math.dist(near, (x, z)) > self.config.start_snap:
-            hint = f"; the nearest navigable point is {math.dist(near, (x, z)):.2f} m away" \
-                if near else ""  # fmt: skip
+            hint = (
+                f"; the nearest navigable point is {math.dist(near, (x, z)):.2f} m away"
+                if near
+                else ""
+            )
             raise EnvError(f"{where}: start ({x:.2f}, {z:.2f}) is off the navigable area{hint}")
         return near
 
@@ -371,8 +437,12 @@ class MeshEnv:
         pos = self._recorder.position
         floor = (pos[0], pos[1] - self.height_offset, pos[2])  # the camera stands on the mesh
         pano = self._scene.renderer.render(floor, self._heading)
-        return Observation(panorama=pano, instruction=self._episode.instruction.text,
-                           pose=Pose(pos, self._heading), step=self._recorder.steps)  # fmt: skip
+        return Observation(
+            panorama=pano,
+            instruction=self._episode.instruction.text,
+            pose=Pose(pos, self._heading),
+            step=self._recorder.steps,
+        )
 
     def step(self, action: Action) -> StepResult:
         if self._recorder is None or self._grid is None:
@@ -382,27 +452,43 @@ class MeshEnv:
         if isinstance(action, Stop):
             rec.add_stop(self._heading)
             assert self._obs is not None
-            self._obs = Observation(self._obs.panorama, self._obs.instruction,
-                                    Pose(rec.position, self._heading), rec.steps)  # fmt: skip
+            self._obs = Observation(
+                self._obs.panorama,
+                self._obs.instruction,
+                Pose(rec.position, self._heading),
+                rec.steps,
+            )
             return StepResult(self._obs, stopped=True, truncated=False)
         if not isinstance(action, MoveTo):
             raise EnvError(f"MeshEnv.step takes MoveTo or Stop, got {type(action).__name__}")
-        if not (math.isfinite(action.angle) and math.isfinite(action.distance)) or \
-                action.distance < 0:  # fmt: skip
+        if (
+            not (math.isfinite(action.angle) and math.isfinite(action.distance))
+            or action.distance < 0
+        ):
             raise EnvError(f"invalid MoveTo(angle={action.angle}, distance={action.distance})")
         self._heading = wrap_angle(self._heading + action.angle)
         here = (rec.position[0], rec.position[2])
         n = int(math.floor(action.distance / self.config.forward_step + 1e-6))
-        moved = walk(self._grid, here, self._heading, n, forward_step=self.config.forward_step,
-                     allow_sliding=self.config.allow_sliding)  # fmt: skip
+        moved = walk(
+            self._grid,
+            here,
+            self._heading,
+            n,
+            forward_step=self.config.forward_step,
+            allow_sliding=self.config.allow_sliding,
+        )
         positions = [self._position(px, pz) for px, pz in moved.points]
         field = self._field
-        distances = [field.distance_at(p) if field is not None else math.nan
-                     for p in moved.points]  # fmt: skip
+        distances = [field.distance_at(p) if field is not None else math.nan for p in moved.points]
         rec.add_move(positions, distances, moved.collisions, self._heading)
         self._obs = self._observe()
-        return StepResult(self._obs, stopped=False, truncated=rec.truncated,
-                          collided=moved.collided, forward_steps_taken=len(positions))  # fmt: skip
+        return StepResult(
+            self._obs,
+            stopped=False,
+            truncated=rec.truncated,
+            collided=moved.collided,
+            forward_steps_taken=len(positions),
+        )
 
     def trajectory(self) -> TrajectoryRecord:
         if self._recorder is None:
@@ -437,5 +523,13 @@ def make_mesh_env(scene_path_or_dir: str | Path, **options: Any) -> MeshEnv:
     return MeshEnv(scene_path_or_dir, MeshEnvConfig(**options))
 
 
-__all__ = ["MeshEnv", "MeshEnvConfig", "MeshScene", "SceneLighting", "make_mesh_env",
-           "resolve_scene_file", "scene_renderer", "untextured"]  # fmt: skip
+__all__ = [
+    "MeshEnv",
+    "MeshEnvConfig",
+    "MeshScene",
+    "SceneLighting",
+    "make_mesh_env",
+    "resolve_scene_file",
+    "scene_renderer",
+    "untextured",
+]

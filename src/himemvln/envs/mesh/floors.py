@@ -80,8 +80,9 @@ class FloorLayers:
         return np.arange(lo, hi)
 
 
-def _column_hits(caster: RayCaster, mesh: SurfaceMesh, frame: GridFrame,
-                 max_layers: int) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:  # fmt: skip
+def _column_hits(
+    caster: RayCaster, mesh: SurfaceMesh, frame: GridFrame, max_layers: int
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """Per layer: (column indices, hit heights, front-facing-up flag) of continued rays."""
     xs, zs = frame.centres()
     xs, zs = xs.ravel() + _JITTER[0], zs.ravel() + _JITTER[1]
@@ -111,7 +112,9 @@ def _column_hits(caster: RayCaster, mesh: SurfaceMesh, frame: GridFrame,
 _CHUNK = 200_000  # steep triangles rasterised at a time (bounds the memory of the samples)
 
 
-def _steep_spans(mesh: SurfaceMesh, frame: GridFrame, cos_slope: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def _steep_spans(
+    mesh: SurfaceMesh, frame: GridFrame, cos_slope: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where steep triangles stand: (flat cell index, bottom, top) per cell a triangle's
     footprint touches, with the triangle's whole height range (tight for the small triangles
     of scans; a wall's two big triangles cover its full height anyway)."""
@@ -157,8 +160,12 @@ def _footprint_cells(tri: np.ndarray, frame: GridFrame) -> tuple[np.ndarray, np.
     return row[ok] * frame.shape[1] + col[ok], which[ok]  # repeats are harmless
 
 
-def _blocked_by_steep(cells: np.ndarray, heights: np.ndarray, spans: tuple[np.ndarray, np.ndarray, np.ndarray],
-                      s: FloorSettings) -> np.ndarray:  # fmt: skip
+def _blocked_by_steep(
+    cells: np.ndarray,
+    heights: np.ndarray,
+    spans: tuple[np.ndarray, np.ndarray, np.ndarray],
+    s: FloorSettings,
+) -> np.ndarray:
     """Candidates whose body space (h + max_step, h + agent_height) a steep span overlaps.
 
     A span [lo, hi] in the cell overlaps (A, B) when lo < B and hi > A: among the cell's
@@ -183,14 +190,16 @@ def _blocked_by_steep(cells: np.ndarray, heights: np.ndarray, spans: tuple[np.nd
     return hit & (run_hi[np.maximum(last, 0)] > cells * span + a)
 
 
-def floor_layers(mesh: SurfaceMesh, settings: FloorSettings | None = None, *,
-                 caster: RayCaster | None = None) -> FloorLayers:  # fmt: skip
+def floor_layers(
+    mesh: SurfaceMesh, settings: FloorSettings | None = None, *, caster: RayCaster | None = None
+) -> FloorLayers:
     """All clear floor candidates of the scene, with their step-connected components."""
     s = settings or FloorSettings()
     caster = caster or RayCaster(mesh.vertices, mesh.faces)
     lo, hi = mesh.bounds()
-    frame = GridFrame.around((float(lo[0]), float(lo[2]), float(hi[0]), float(hi[2])), s.cell,
-                             s.margin)  # fmt: skip
+    frame = GridFrame.around(
+        (float(lo[0]), float(lo[2]), float(hi[0]), float(hi[2])), s.cell, s.margin
+    )
     cos_slope = math.cos(math.radians(s.max_slope_deg))
     layer_cols, layer_h, layer_ny = _column_hits(caster, mesh, frame, s.max_layers)
     cand_cells, cand_h = [], []
@@ -211,8 +220,9 @@ def floor_layers(mesh: SurfaceMesh, settings: FloorSettings | None = None, *,
     return FloorLayers(frame, cells, heights, component, s)
 
 
-def _connect(frame: GridFrame, cells: np.ndarray, heights: np.ndarray,
-             max_step: float) -> np.ndarray:  # fmt: skip
+def _connect(
+    frame: GridFrame, cells: np.ndarray, heights: np.ndarray, max_step: float
+) -> np.ndarray:
     """Component label per node: 4-neighbour cells whose heights differ <= max_step."""
     n = len(cells)
     if n == 0:
@@ -298,8 +308,9 @@ def level_grid(
     free = np.isfinite(heights)
     free &= ~_ledges(heights, s.max_step)
     navigable = erode(free, s.agent_radius, f.cell)
-    logger.debug("level at y=%.2f: %d free, %d navigable cells", y0, int(free.sum()),
-                 int(navigable.sum()))  # fmt: skip
+    logger.debug(
+        "level at y=%.2f: %d free, %d navigable cells", y0, int(free.sum()), int(navigable.sum())
+    )
     return NavigableGrid(f, navigable, heights=heights, name=name)
 
 

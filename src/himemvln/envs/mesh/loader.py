@@ -168,8 +168,9 @@ def _labels_from_extras(table: Any) -> dict[int, ObjectLabel]:
         except (TypeError, ValueError):
             continue
         if isinstance(value, Mapping) and value.get("category"):
-            labels[inst] = ObjectLabel(str(value["category"]), value.get("room"),
-                                       value.get("instance"))  # fmt: skip
+            labels[inst] = ObjectLabel(
+                str(value["category"]), value.get("room"), value.get("instance")
+            )
     return labels
 
 
@@ -227,11 +228,19 @@ def load_surface_mesh(path: str | Path, *, up_axis: UpAxis = "y") -> SurfaceMesh
         name=path.name,
     )
     if textures.placeholders:
-        logger.warning("%s: %d one-colour texture image(s) (a placeholder where the file has "
-                       "UVs but no image) used as plain colours: the mesh renders untextured",
-                       path.name, textures.placeholders)  # fmt: skip
-    logger.info("%s: %d faces, %d textures, %d labels", path.name, mesh.num_faces,
-                len(mesh.textures), len(labels))  # fmt: skip
+        logger.warning(
+            "%s: %d one-colour texture image(s) (a placeholder where the file has "
+            "UVs but no image) used as plain colours: the mesh renders untextured",
+            path.name,
+            textures.placeholders,
+        )
+    logger.info(
+        "%s: %d faces, %d textures, %d labels",
+        path.name,
+        mesh.num_faces,
+        len(mesh.textures),
+        len(labels),
+    )
     return mesh
 
 

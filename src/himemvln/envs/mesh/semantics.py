@@ -55,15 +55,19 @@ def find_semantic_sources(scene: Path) -> SemanticSources | None:
     candidates = [
         SemanticSources("mp3d", d / f"{stem}.house", d / f"{stem}_semantic.ply"),
         SemanticSources("hm3d", d / f"{stem}.semantic.txt", d / f"{stem}.semantic.glb"),
-        SemanticSources("replica", d / "habitat" / "info_semantic.json",
-                        d / "habitat" / "mesh_semantic.ply"),
-    ]  # fmt: skip
+        SemanticSources(
+            "replica", d / "habitat" / "info_semantic.json", d / "habitat" / "mesh_semantic.ply"
+        ),
+    ]
     for c in candidates:
         if c.labels_file.is_file() and c.mesh_file.is_file():
             return c
         if c.labels_file.is_file() != c.mesh_file.is_file():
-            have, lack = ((c.labels_file, c.mesh_file) if c.labels_file.is_file()
-                          else (c.mesh_file, c.labels_file))  # fmt: skip
+            have, lack = (
+                (c.labels_file, c.mesh_file)
+                if c.labels_file.is_file()
+                else (c.mesh_file, c.labels_file)
+            )
             logger.warning("%s: found %s but not %s; no labels from it", scene, have, lack)
     return None
 
@@ -117,8 +121,9 @@ def parse_hm3d_semantics(path: Path) -> tuple[dict[int, int], dict[int, ObjectLa
         try:
             inst, colour, name = int(row[0]), int(row[1], 16), row[2]
         except (IndexError, ValueError) as exc:
-            raise EnvError(f"{path}:{lineno}: expected id,HEXCOLOUR,\"category\",region "
-                           f"({exc})") from exc  # fmt: skip
+            raise EnvError(
+                f'{path}:{lineno}: expected id,HEXCOLOUR,"category",region ({exc})'
+            ) from exc
         colours[colour] = inst
         if name.strip():
             labels[inst] = ObjectLabel(clean_category(name), None, inst)
@@ -153,8 +158,11 @@ def _ply_face_ids(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     names = getattr(getattr(raw, "dtype", None), "names", None) or ()
     if "object_id" not in names:
         raise EnvError(f"{path}: the faces carry no 'object_id' property")
-    return (np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64),
-            np.asarray(raw["object_id"], np.int64).ravel())  # fmt: skip
+    return (
+        np.asarray(mesh.vertices, np.float64),
+        np.asarray(mesh.faces, np.int64),
+        np.asarray(raw["object_id"], np.int64).ravel(),
+    )
 
 
 def _colour_face_ids(mesh: SurfaceMesh, colours: dict[int, int]) -> np.ndarray:
@@ -186,8 +194,9 @@ def _bounds_overlap(a: np.ndarray, b: tuple[np.ndarray, np.ndarray]) -> float:
     return inter / max(vol_a + vol_b - inter, 1e-12)
 
 
-def transfer_face_ids(target: SurfaceMesh, vertices: np.ndarray, faces: np.ndarray,
-                      face_ids: np.ndarray) -> np.ndarray:  # fmt: skip
+def transfer_face_ids(
+    target: SurfaceMesh, vertices: np.ndarray, faces: np.ndarray, face_ids: np.ndarray
+) -> np.ndarray:
     """Each target face takes the id of the nearest source face (by centroid); the source is
     first put in the target's frame (as is, or z-up -> y-up, whichever bounds agree best)."""
     from scipy.spatial import cKDTree
@@ -201,8 +210,9 @@ def transfer_face_ids(target: SurfaceMesh, vertices: np.ndarray, faces: np.ndarr
     return np.asarray(face_ids, np.int64)[nearest].astype(np.int32)
 
 
-def scene_semantics(target: SurfaceMesh, sources: SemanticSources, *,
-                    mapping: CategoryMapping = "mpcat40") -> tuple[np.ndarray, dict[int, ObjectLabel]]:  # fmt: skip
+def scene_semantics(
+    target: SurfaceMesh, sources: SemanticSources, *, mapping: CategoryMapping = "mpcat40"
+) -> tuple[np.ndarray, dict[int, ObjectLabel]]:
     """(instance id per target face, id -> label) from a scene's annotation files.
 
     Panorama ids are the annotation ids plus one, so that 0 keeps meaning "nothing" (a miss,
@@ -226,6 +236,11 @@ def scene_semantics(target: SurfaceMesh, sources: SemanticSources, *,
 
 
 __all__ = [
-    "SemanticSources", "find_semantic_sources", "parse_hm3d_semantics", "parse_house_file",
-    "parse_replica_info", "scene_semantics", "transfer_face_ids",
-]  # fmt: skip
+    "SemanticSources",
+    "find_semantic_sources",
+    "parse_hm3d_semantics",
+    "parse_house_file",
+    "parse_replica_info",
+    "scene_semantics",
+    "transfer_face_ids",
+]

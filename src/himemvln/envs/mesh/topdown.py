@@ -49,8 +49,9 @@ def floor_map(grid: NavigableGrid) -> tuple[np.ndarray, tuple[float, float, floa
     return image, extent
 
 
-def episode_floor_map(env: MeshEnv, episode: Episode) -> tuple[np.ndarray,
-                                                                tuple[float, float, float, float]]:  # fmt: skip
+def episode_floor_map(
+    env: MeshEnv, episode: Episode
+) -> tuple[np.ndarray, tuple[float, float, float, float]]:
     """:func:`floor_map` of the level under an episode's start (its scene loaded by ``env``,
     the up axis told as in ``reset``)."""
     x, y, z = (float(v) for v in episode.start_position)

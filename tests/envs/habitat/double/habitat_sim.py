@@ -117,51 +117,114 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
         NONE, PINHOLE, ORTHOGRAPHIC = "NONE", "PINHOLE", "ORTHOGRAPHIC"
 
     _sensor_defaults = {
-        "uuid": "", "sensor_type": SensorType.COLOR, "sensor_subtype": SensorSubType.PINHOLE,
-        "position": lambda: [0.0, 1.5, 0.0], "orientation": lambda: [0.0, 0.0, 0.0],
-        "resolution": lambda: [128, 128], "channels": 4, "noise_model": "None",
-        "noise_model_kwargs": dict, "gpu2gpu_transfer": False,
-    }  # fmt: skip
+        "uuid": "",
+        "sensor_type": SensorType.COLOR,
+        "sensor_subtype": SensorSubType.PINHOLE,
+        "position": lambda: [0.0, 1.5, 0.0],
+        "orientation": lambda: [0.0, 0.0, 0.0],
+        "resolution": lambda: [128, 128],
+        "channels": 4,
+        "noise_model": "None",
+        "noise_model_kwargs": dict,
+        "gpu2gpu_transfer": False,
+    }
     if legacy:
 
         class SensorSpec(Strict):
-            __slots__ = ("uuid", "sensor_type", "sensor_subtype", "parameters", "position",
-                         "orientation", "resolution", "channels", "encoding",
-                         "gpu2gpu_transfer", "observation_space", "noise_model",
-                         "noise_model_kwargs")  # fmt: skip
-            _defaults = dict(_sensor_defaults, encoding="", observation_space="",
-                             parameters=lambda: {"hfov": "90", "near": "0.01",
-                                                 "far": "1000"})  # fmt: skip
+            __slots__ = (
+                "uuid",
+                "sensor_type",
+                "sensor_subtype",
+                "parameters",
+                "position",
+                "orientation",
+                "resolution",
+                "channels",
+                "encoding",
+                "gpu2gpu_transfer",
+                "observation_space",
+                "noise_model",
+                "noise_model_kwargs",
+            )
+            _defaults = dict(
+                _sensor_defaults,
+                encoding="",
+                observation_space="",
+                parameters=lambda: {"hfov": "90", "near": "0.01", "far": "1000"},
+            )
 
         mod.SensorSpec = SensorSpec
     else:
 
         class CameraSensorSpec(Strict):
-            __slots__ = ("uuid", "sensor_type", "sensor_subtype", "position", "orientation",
-                         "noise_model", "noise_model_kwargs", "near", "far", "resolution",
-                         "gpu2gpu_transfer", "channels", "clear_color", "hfov",
-                         "ortho_scale")  # fmt: skip
-            _defaults = dict(_sensor_defaults, near=0.01, far=1000.0, hfov=90.0,
-                             ortho_scale=0.1, clear_color=lambda: [0, 0, 0, 1])  # fmt: skip
+            __slots__ = (
+                "uuid",
+                "sensor_type",
+                "sensor_subtype",
+                "position",
+                "orientation",
+                "noise_model",
+                "noise_model_kwargs",
+                "near",
+                "far",
+                "resolution",
+                "gpu2gpu_transfer",
+                "channels",
+                "clear_color",
+                "hfov",
+                "ortho_scale",
+            )
+            _defaults = dict(
+                _sensor_defaults,
+                near=0.01,
+                far=1000.0,
+                hfov=90.0,
+                ortho_scale=0.1,
+                clear_color=lambda: [0, 0, 0, 1],
+            )
 
         mod.CameraSensorSpec = CameraSensorSpec
         mod.SensorSpec = CameraSensorSpec  # still exported; has no ``parameters``
 
-    sim_fields = ["scene_id", "default_agent_id", "default_camera_uuid", "gpu_device_id",
-                  "random_seed", "compress_textures", "create_renderer", "allow_sliding",
-                  "frustum_culling", "enable_physics", "physics_config_file",
-                  "scene_light_setup", "load_semantic_mesh", "requires_textures"]  # fmt: skip
+    sim_fields = [
+        "scene_id",
+        "default_agent_id",
+        "default_camera_uuid",
+        "gpu_device_id",
+        "random_seed",
+        "compress_textures",
+        "create_renderer",
+        "allow_sliding",
+        "frustum_culling",
+        "enable_physics",
+        "physics_config_file",
+        "scene_light_setup",
+        "load_semantic_mesh",
+        "requires_textures",
+    ]
     if not legacy:
-        sim_fields += ["scene_dataset_config_file", "override_scene_light_defaults",
-                       "enable_gfx_replay_save", "force_separate_semantic_scene_graph"]  # fmt: skip
+        sim_fields += [
+            "scene_dataset_config_file",
+            "override_scene_light_defaults",
+            "enable_gfx_replay_save",
+            "force_separate_semantic_scene_graph",
+        ]
 
     class SimulatorConfiguration(Strict):
         __slots__ = tuple(sim_fields)
-        _defaults = {"scene_id": "", "default_agent_id": 0, "default_camera_uuid": "rgba_camera",
-                     "gpu_device_id": 0, "random_seed": 0, "allow_sliding": True,
-                     "create_renderer": True, "frustum_culling": True,
-                     "scene_dataset_config_file": "default", "load_semantic_mesh": True,
-                     "requires_textures": True}  # fmt: skip
+        _defaults = {
+            "scene_id": "",
+            "default_agent_id": 0,
+            "default_camera_uuid": "rgba_camera",
+            "gpu_device_id": 0,
+            "random_seed": 0,
+            "allow_sliding": True,
+            "create_renderer": True,
+            "frustum_culling": True,
+            "scene_dataset_config_file": "default",
+            "load_semantic_mesh": True,
+            "requires_textures": True,
+        }
 
     class ActuationSpec(Strict):
         __slots__ = ("amount", "constraint")
@@ -176,16 +239,38 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
             super().__init__(name=name, actuation=actuation)
 
     class AgentConfiguration(Strict):
-        __slots__ = ("height", "radius", "mass", "linear_acceleration",
-                     "angular_acceleration", "linear_friction", "angular_friction",
-                     "coefficient_of_restitution", "sensor_specifications", "action_space",
-                     "body_type")  # fmt: skip
-        _defaults = {"height": 1.5, "radius": 0.1, "mass": 32.0, "sensor_specifications": list,
-                     "action_space": dict, "body_type": "cylinder"}  # fmt: skip
+        __slots__ = (
+            "height",
+            "radius",
+            "mass",
+            "linear_acceleration",
+            "angular_acceleration",
+            "linear_friction",
+            "angular_friction",
+            "coefficient_of_restitution",
+            "sensor_specifications",
+            "action_space",
+            "body_type",
+        )
+        _defaults = {
+            "height": 1.5,
+            "radius": 0.1,
+            "mass": 32.0,
+            "sensor_specifications": list,
+            "action_space": dict,
+            "body_type": "cylinder",
+        }
 
     class AgentState(Strict):
-        __slots__ = ("position", "rotation", "velocity", "angular_velocity", "force",
-                     "torque", "sensor_states")  # fmt: skip
+        __slots__ = (
+            "position",
+            "rotation",
+            "velocity",
+            "angular_velocity",
+            "force",
+            "torque",
+            "sensor_states",
+        )
         _defaults = {
             "position": lambda: np.zeros(3, np.float32),
             "rotation": lambda: Quaternion(1, 0, 0, 0),
@@ -203,9 +288,12 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
 
     class ShortestPath(Strict):
         __slots__ = ("requested_start", "requested_end", "points", "geodesic_distance")
-        _defaults = {"requested_start": lambda: np.zeros(3, np.float32),
-                     "requested_end": lambda: np.zeros(3, np.float32), "points": list,
-                     "geodesic_distance": math.inf}  # fmt: skip
+        _defaults = {
+            "requested_start": lambda: np.zeros(3, np.float32),
+            "requested_end": lambda: np.zeros(3, np.float32),
+            "points": list,
+            "geodesic_distance": math.inf,
+        }
 
     class PathFinder:
         is_loaded = True
@@ -277,10 +365,11 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
             self._rotation = Quaternion(1, 0, 0, 0)
 
         def get_state(self):
-            return AgentState(position=self._position.copy(),
-                              rotation=_as_quaternion(self._rotation),
-                              sensor_states={s.uuid: "pose" for s in
-                                             self.agent_config.sensor_specifications})  # fmt: skip
+            return AgentState(
+                position=self._position.copy(),
+                rotation=_as_quaternion(self._rotation),
+                sensor_states={s.uuid: "pose" for s in self.agent_config.sensor_specifications},
+            )
 
         def _set_state(self, state, reset_sensors):
             if not isinstance(state, AgentState):
@@ -298,8 +387,9 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
                 self._set_state(state, reset_sensors)
         else:
 
-            def set_state(self, state, reset_sensors=True, infer_sensor_states=True,
-                          is_initial=False):  # fmt: skip
+            def set_state(
+                self, state, reset_sensors=True, infer_sensor_states=True, is_initial=False
+            ):
                 self._set_state(state, reset_sensors)
 
         def act(self, action_id):
@@ -332,7 +422,9 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
                 raise RuntimeError(f"cannot load scene {sim_cfg.scene_id!r}: no such file")
             if not legacy and sim_cfg.scene_dataset_config_file not in ("default", ""):
                 if not os.path.isfile(sim_cfg.scene_dataset_config_file):
-                    raise RuntimeError(f"no scene dataset config {sim_cfg.scene_dataset_config_file!r}")  # fmt: skip
+                    raise RuntimeError(
+                        f"no scene dataset config {sim_cfg.scene_dataset_config_file!r}"
+                    )
             (agent_cfg,) = config.agents
             self.config = config
             self._cameras = [self._camera(s) for s in agent_cfg.sensor_specifications]
@@ -349,8 +441,15 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
                     raise ValueError("the double renders pinhole cameras only")
                 hfov = float(spec.hfov)
             h, w = (int(v) for v in spec.resolution)
-            return (spec.uuid, spec.sensor_type, h, w, math.radians(hfov),
-                    float(spec.position[1]), float(spec.orientation[1]))  # fmt: skip
+            return (
+                spec.uuid,
+                spec.sensor_type,
+                h,
+                w,
+                math.radians(hfov),
+                float(spec.position[1]),
+                float(spec.orientation[1]),
+            )
 
         def reconfigure(self, config):
             self._check_open()
@@ -417,9 +516,12 @@ def make(version=DEFAULT_VERSION):  # noqa: C901 - one closure per version
     mod.Simulator, mod.ShortestPath, mod.PathFinder = Simulator, ShortestPath, PathFinder
     mod.AgentState = AgentState
     mod.agent = types.SimpleNamespace(
-        AgentConfiguration=AgentConfiguration, ActionSpec=ActionSpec,
-        ActuationSpec=ActuationSpec, AgentState=AgentState, Agent=Agent,
-    )  # fmt: skip
+        AgentConfiguration=AgentConfiguration,
+        ActionSpec=ActionSpec,
+        ActuationSpec=ActuationSpec,
+        AgentState=AgentState,
+        Agent=Agent,
+    )
     mod.AgentConfiguration = AgentConfiguration
     mod.ActionSpec, mod.ActuationSpec = ActionSpec, ActuationSpec
     return mod
