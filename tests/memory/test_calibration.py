@@ -104,8 +104,11 @@ def test_sweep_finds_the_separating_threshold() -> None:
     for p in [0, 1, 2, 0, 1]:
         noisy = base[p] + 0.3 * rng.standard_normal(D)
         views.append(np.repeat(noisy[None, :], 12, axis=0))
-    w = Walk("n", np.stack(views).astype(np.float32),
-             np.array([[0, 0], [3, 0], [6, 0], [0, 0], [3, 0]], dtype=float))  # fmt: skip
+    w = Walk(
+        "n",
+        np.stack(views).astype(np.float32),
+        np.array([[0, 0], [3, 0], [6, 0], [0, 0], [3, 0]], dtype=float),
+    )
     sweep = dict(sweep_constant_threshold([w], FRONT, [0.99, 0.5]))
     assert sweep[0.5].f1 > sweep[0.99].f1
     strict = LocalerConfig(schedule=ThresholdSchedule.constant(0.999))
@@ -134,11 +137,14 @@ def test_wander_stays_free_and_backtracks_when_told() -> None:
     assert math.isclose(abs(math.remainder(h2 - h1, 2 * math.pi)), math.pi, abs_tol=1e-9)
     # agent without backtracking: every move within 90 deg of the heading while free
     fwd = wander_poses(lambda a, b: True, (0.0, 0.0, 0.0), 30, np.random.default_rng(2), 0.0)
-    assert all(abs(math.remainder(b[2] - a[2], 2 * math.pi)) <= math.pi / 2 + 1e-9
-               for a, b in zip(fwd, fwd[1:], strict=False))  # fmt: skip
+    assert all(
+        abs(math.remainder(b[2] - a[2], 2 * math.pi)) <= math.pi / 2 + 1e-9
+        for a, b in zip(fwd, fwd[1:], strict=False)
+    )
     # uniform: back_prob 1 takes the move nearest straight back
-    (_, _, g0), (_, _, g1) = wander_poses(free, (0.0, 0.0, 0.0), 1, np.random.default_rng(1), 1.0,
-                                          "uniform")  # fmt: skip
+    (_, _, g0), (_, _, g1) = wander_poses(
+        free, (0.0, 0.0, 0.0), 1, np.random.default_rng(1), 1.0, "uniform"
+    )
     assert math.isclose(abs(math.remainder(g1 - g0, 2 * math.pi)), math.pi, abs_tol=1e-9)
     stuck = wander_poses(lambda a, b: False, (1.0, 1.0, 0.0), 1, np.random.default_rng(0), 0.5)
     assert stuck[1][:2] == (1.0, 1.0)
@@ -151,8 +157,11 @@ def test_round_robin_interleaves_houses() -> None:
 
     eps = [Ep("a", 0), Ep("a", 1), Ep("a", 2), Ep("b", 0), Ep("b", 1)]
     assert [(e.scene_id, e.i) for e in round_robin(eps, 4)] == [
-        ("a", 0), ("b", 0), ("a", 1), ("b", 1),
-    ]  # fmt: skip
+        ("a", 0),
+        ("b", 0),
+        ("a", 1),
+        ("b", 1),
+    ]
 
 
 def test_calibrate_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
@@ -185,8 +194,18 @@ def test_calibrate_runs_end_to_end_on_the_house_split(
 
     monkeypatch.setattr(localer_walks.WalkEncoder, "encoder", lambda self: _ColourEncoder())
     plot, space = tmp_path / "hist.png", tmp_path / "colour.features.npz"
-    argv = ["calibrate-localer", "--limit", "1", "--wander-steps", "3", "--gt-spacing", "3",
-            "--json", "--plot", str(plot)]  # fmt: skip
+    argv = [
+        "calibrate-localer",
+        "--limit",
+        "1",
+        "--wander-steps",
+        "3",
+        "--gt-spacing",
+        "3",
+        "--json",
+        "--plot",
+        str(plot),
+    ]
     # the shipped space belongs to the real encoder (1280-d): refused with the fix named
     assert main([*argv, "--no-cache"]) == 2
     assert "--save-feature-space" in capsys.readouterr().err

@@ -24,9 +24,12 @@ from himemvln.memory.globaler import ANSWER_SCHEMA
 
 INSTRUCTION = "Walk past the sofa and turn left into the hallway. Stop at the bathroom door."
 GOOD = json.dumps(
-    {"PrimaryDir": "straight, then left", "FinalTarget": "the bathroom door",
-     "NavPattern": "sofa -> hallway -> bathroom door"}
-)  # fmt: skip
+    {
+        "PrimaryDir": "straight, then left",
+        "FinalTarget": "the bathroom door",
+        "NavPattern": "sofa -> hallway -> bathroom door",
+    }
+)
 
 
 class ScriptedLLM:
@@ -147,8 +150,10 @@ def test_parse_schema_answer_variants() -> None:
         "NavPattern": "a",
     }
     assert parse_schema_answer('{"FinalTarget": "x"}') == {
-        "FinalTarget": "x", "PrimaryDir": "not specified", "NavPattern": "not specified",
-    }  # fmt: skip
+        "FinalTarget": "x",
+        "PrimaryDir": "not specified",
+        "NavPattern": "not specified",
+    }
     for bad in ("", "no json here", "[1, 2]", '{"PrimaryDir": "left"}', "{broken"):
         assert parse_schema_answer(bad) is None
 
@@ -241,8 +246,10 @@ def test_schema_is_named_once_per_episode_not_every_step(tmp_path: Path) -> None
 
 def test_globaler_prompt_is_constant_size(tmp_path: Path) -> None:
     g = globaler(tmp_path, None, repeat_schema=True)
-    g.reset("Go straight past the pool. Walk between the bar and chairs. Stop when you get to "
-            "the corner of the bar. That's where you will wait.")  # fmt: skip
+    g.reset(
+        "Go straight past the pool. Walk between the bar and chairs. Stop when you get to "
+        "the corner of the bar. That's where you will wait."
+    )
     start = g.prompt_text()
     assert start.startswith("Review the direction you came from (none yet")
     assert "the corner of the bar" in start and "aligns with the global state" in start

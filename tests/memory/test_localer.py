@@ -41,9 +41,14 @@ def front_config(**kw: object) -> LocalerConfig:
     = 1 - s and the paper's schedule (0.85 while sparse): every number below can be worked
     out by hand. The ring's own tests are in test_ring.py."""
     base: dict[str, object] = dict(
-        view_weights=FRONT_ONLY, candidate_weights=FRONT_ONLY, novelty_new=0.0,
-        novelty_seen=1.0, candidate_visited=0.85, schedule=PAPER_SCHEDULE, ring_matching=False,
-    )  # fmt: skip
+        view_weights=FRONT_ONLY,
+        candidate_weights=FRONT_ONLY,
+        novelty_new=0.0,
+        novelty_seen=1.0,
+        candidate_visited=0.85,
+        schedule=PAPER_SCHEDULE,
+        ring_matching=False,
+    )
     return LocalerConfig(**{**base, **kw})  # type: ignore[arg-type]
 
 
@@ -80,8 +85,13 @@ def test_threshold_decides_at_the_boundary() -> None:
 def test_threshold_schedule_piecewise_and_validated() -> None:
     s = ThresholdSchedule(thresholds=(0.85, 0.83, 0.80), sizes=(10, 40))
     assert [s.threshold(n) for n in (0, 9, 10, 39, 40, 10_000)] == [
-        0.85, 0.85, 0.83, 0.83, 0.80, 0.80,
-    ]  # fmt: skip
+        0.85,
+        0.85,
+        0.83,
+        0.83,
+        0.80,
+        0.80,
+    ]
     default = ThresholdSchedule()
     assert default.threshold(0) == max(default.thresholds) > default.threshold(10_000)
     assert PAPER_SCHEDULE.threshold(0) == pytest.approx(0.85)
@@ -269,12 +279,14 @@ def test_every_priority_word_the_localer_emits_ranks_in_the_navigator() -> None:
     cosines = np.linspace(0.0, 0.99, 11)
     views = panorama(b, {k + 1: mix(a, unit(k + 2), c) for k, c in enumerate(cosines)})
     emitted = [c.priority_word for c in loc.score_candidates(range(1, 12), views)]
-    emitted += [c.priority_word for c in Localer(LocalerConfig(enabled=False))
-                .score_candidates([0], views)]  # fmt: skip
+    emitted += [
+        c.priority_word for c in Localer(LocalerConfig(enabled=False)).score_candidates([0], views)
+    ]
     emitted += [c.priority_word for c in Localer().score_candidates([0], views)]  # no memory
     assert set(emitted) == set(PRIORITY_WORDS)
-    rank = {w: priority_value(CandidateInfo(0, 0.0, 1.0, "front", priority_word=w))
-            for w in emitted}  # fmt: skip
+    rank = {
+        w: priority_value(CandidateInfo(0, 0.0, 1.0, "front", priority_word=w)) for w in emitted
+    }
     assert all(np.isfinite(r) for r in rank.values())
     assert rank["high"] > rank["normal"] > rank["low"]
 

@@ -18,8 +18,12 @@ def test_measure_localer_reports_one_row() -> None:
 
 
 def test_bench_memory_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["bench", "memory", "--sizes", "20", "1000", "--dim", "16", "--repeats", "5",
-                 "--json"]) == 0  # fmt: skip
+    assert (
+        main(
+            ["bench", "memory", "--sizes", "20", "1000", "--dim", "16", "--repeats", "5", "--json"]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out)
     assert [r["nodes"] for r in out["results"]] == [20, 1000]
     assert out["results"][0]["meets_target"] is None

@@ -173,8 +173,9 @@ def test_house_centring_removes_what_every_view_of_the_house_shares() -> None:
     every view): alike without the per-house normalisation, told apart with it."""
     rng = np.random.default_rng(11)
     house = unit_views(rng.standard_normal((1, D)).astype(np.float32))[0]
-    places = [unit_views(10.0 * house + rng.standard_normal((12, D)).astype(np.float32))
-              for _ in range(2)]  # fmt: skip
+    places = [
+        unit_views(10.0 * house + rng.standard_normal((12, D)).astype(np.float32)) for _ in range(2)
+    ]
     sims = {}
     for share in (0.0, 0.9):
         loc = Localer(ring_config(house_centring=share, schedule=ThresholdSchedule.constant(0.7)))

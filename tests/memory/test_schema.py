@@ -68,35 +68,47 @@ def test_rule_extractor_final_target_on_real_instructions(r2r_episodes_path: Pat
 @pytest.mark.parametrize(
     ("instruction", "head"),
     [
-        ("Walk down the hallway and turn left into the kitchen. Stop in front of the fridge.",
-         "fridge"),
+        (
+            "Walk down the hallway and turn left into the kitchen. Stop in front of the fridge.",
+            "fridge",
+        ),
         ("Go up the stairs, turn right and wait by the window on your left.", "window"),
-        ("Walk out of the bedroom. Walk straight down the hall until you reach the bathroom.",
-         "bathroom"),
+        (
+            "Walk out of the bedroom. Walk straight down the hall until you reach the bathroom.",
+            "bathroom",
+        ),
         ("Exit the office and go left. You will end up in the dining room. Wait there.", "room"),
         ("Walk to the sofa and stop. Then turn right and go into the study.", "study"),
         ("Walk into the kitchen. Stop once you are inside this room.", "kitchen"),
         ("Head towards the lamp. Stop before going outside.", "lamp"),
         ("Stop at the top of the stairs, that's your goal.", "top"),
     ],
-)  # fmt: skip
+)
 def test_final_target_on_hand_made_instructions(instruction: str, head: str) -> None:
     assert head_noun(extract_final_target(instruction)) == head
 
 
 def test_directions_in_order_without_descriptions() -> None:
-    text = ("Turn around and walk straight. Take a slight left at the couch, keep the lamp on "
-            "your right, go up the stairs and make a sharp right.")  # fmt: skip
+    text = (
+        "Turn around and walk straight. Take a slight left at the couch, keep the lamp on "
+        "your right, go up the stairs and make a sharp right."
+    )
     assert extract_directions(text) == (
-        "around", "straight", "slight left", "up the stairs", "sharp right",
-    )  # fmt: skip
+        "around",
+        "straight",
+        "slight left",
+        "up the stairs",
+        "sharp right",
+    )
     assert extract_directions("Wait by the door on your left.") == ()
 
 
 def test_clauses_split_on_verbs_not_on_noun_lists() -> None:
     assert split_clauses("Walk between the bar and chairs and stop at the door, then wait.") == [
-        "walk between the bar and chairs".split(), "stop at the door".split(), ["wait"],
-    ]  # fmt: skip
+        "walk between the bar and chairs".split(),
+        "stop at the door".split(),
+        ["wait"],
+    ]
 
 
 def test_rule_schema_fields_are_short_and_ordered() -> None:

@@ -280,10 +280,13 @@ def measure(walks: Sequence[Walk], weights: ViewWeights, config: LocalerConfig) 
     def stats(v: np.ndarray) -> dict[str, float]:
         if v.size == 0:
             return {"n": 0}
-        return {"n": int(v.size), "mean": round(float(v.mean()), 4),
-                "p05": round(float(np.percentile(v, 5)), 4),
-                "p50": round(float(np.median(v)), 4),
-                "p95": round(float(np.percentile(v, 95)), 4)}  # fmt: skip
+        return {
+            "n": int(v.size),
+            "mean": round(float(v.mean()), 4),
+            "p05": round(float(np.percentile(v, 5)), 4),
+            "p50": round(float(np.median(v)), 4),
+            "p95": round(float(np.percentile(v, 95)), 4),
+        }
 
     match = "paper: one location embedding"
     if cfg.ring_matching:

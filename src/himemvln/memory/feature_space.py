@@ -72,8 +72,12 @@ class FeatureSpace:
         return f"centred (scale {self.scale:g}){red}"
 
     @classmethod
-    def fit(cls, view_embeddings: np.ndarray, basis_dim: int | None = DEFAULT_BASIS_DIM,
-            scale: float = CENTRE_SCALE) -> FeatureSpace:  # fmt: skip
+    def fit(
+        cls,
+        view_embeddings: np.ndarray,
+        basis_dim: int | None = DEFAULT_BASIS_DIM,
+        scale: float = CENTRE_SCALE,
+    ) -> FeatureSpace:
         """The mean of the normalised views, and the top ``basis_dim`` principal directions of
         the centred ones (None or >= D: no reduction)."""
         v = np.asarray(view_embeddings, dtype=np.float64).reshape(-1, np.shape(view_embeddings)[-1])

@@ -131,8 +131,9 @@ class VisualGraphMemory:
             self._ring = np.zeros((self._cap, NUM_VIEWS, r.shape[1]), dtype=np.float32)
             self._ring_mean = np.zeros((self._cap, r.shape[1]), dtype=np.float32)
         if r.shape[1] != self._ring.shape[2]:
-            raise ValueError(f"ring views have dim {r.shape[1]}, the memory holds "
-                             f"{self._ring.shape[2]}")  # fmt: skip
+            raise ValueError(
+                f"ring views have dim {r.shape[1]}, the memory holds {self._ring.shape[2]}"
+            )
         return unit_views(r)
 
     def _store_ring(self, node: int, ring: np.ndarray) -> None:

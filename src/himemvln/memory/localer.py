@@ -326,9 +326,11 @@ class Localer:
         if cfg.ring_matching:
             ring = self._ring(views, depth_thumbnail)
             match, shifts = self.memory.ring_similarities(
-                ring, cfg.ring_weights.vector(0), shifts=cfg.cyclic_shifts,
+                ring,
+                cfg.ring_weights.vector(0),
+                shifts=cfg.cyclic_shifts,
                 shortlist=cfg.shortlist,
-            )  # fmt: skip
+            )
         else:
             match = sims[:, 0]
         best: int | None = None
@@ -432,9 +434,12 @@ class Localer:
     ) -> tuple[Localization, list[CandidateMemory]]:
         """``localize`` then ``score_candidates`` on the same views (one matmul in all)."""
         loc = self.localize(
-            step, view_embeddings, position, candidate_views=candidate_view_indices,
+            step,
+            view_embeddings,
+            position,
+            candidate_views=candidate_view_indices,
             depth_thumbnail=depth_thumbnail,
-        )  # fmt: skip
+        )
         return loc, self.score_candidates(candidate_view_indices, view_embeddings)
 
     # -- prompt ---------------------------------------------------------------------------------

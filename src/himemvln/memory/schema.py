@@ -21,9 +21,14 @@ from himemvln.language import (
 )
 
 __all__ = [
-    "DIRECTION_ANGLES", "NOT_SPECIFIED", "NavigationSchema", "extract_directions",
-    "extract_final_target", "extract_landmarks", "rule_schema",
-]  # fmt: skip
+    "DIRECTION_ANGLES",
+    "NOT_SPECIFIED",
+    "NavigationSchema",
+    "extract_directions",
+    "extract_final_target",
+    "extract_landmarks",
+    "rule_schema",
+]
 
 # PrimaryDir word -> radians CCW (left positive): the language layer's one angle table.
 DIRECTION_ANGLES: Mapping[str, float] = {turn_words(k): turn_angle(k) for k in TURN_ANGLES_DEG}
