@@ -62,20 +62,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="auto",
         help="env.lighting of the mesh env (docs/mesh.md)",
     )
-    parser.add_argument("--faces", type=int, default=1_300_000,
-                        help="triangles of the synthetic scene (default 1.3 M)")  # fmt: skip
+    parser.add_argument(
+        "--faces",
+        type=int,
+        default=1_300_000,
+        help="triangles of the synthetic scene (default 1.3 M)",
+    )
 
 
 def register(subparsers: Any) -> None:
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        "render-mesh", help="mesh scenes: panorama and navigable-grid times",
+        "render-mesh",
+        help="mesh scenes: panorama and navigable-grid times",
         description="Panorama time (target <= 170 ms on a 1.3 M triangle mesh) and the time "
         "to build the navigable grid of a scene mesh.",
-    )  # fmt: skip
+    )
     add_arguments(parser)
     parser.add_argument("--repeats", type=int, default=10, help="timed panoramas")
-    parser.add_argument("--threads", type=int, default=0,
-                        help="render threads (default 0: min(2, cpu count))")  # fmt: skip
+    parser.add_argument(
+        "--threads", type=int, default=0, help="render threads (default 0: min(2, cpu count))"
+    )
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.set_defaults(func=run)
 
@@ -98,8 +104,11 @@ def synthetic_scene(out_dir: Path, faces: int, seed: int = 7) -> Path:
     rounds = min(range(8), key=lambda r: abs(total * 4**r - faces))
     for name, geom in scene.geometry.items():
         v, f = np.asarray(geom.vertices), np.asarray(geom.faces)
-        colour = np.asarray(geom.visual.vertex_colors)[0] if geom.visual.kind == "vertex" \
-            else np.array([180, 180, 180, 255], np.uint8)  # fmt: skip
+        colour = (
+            np.asarray(geom.visual.vertex_colors)[0]
+            if geom.visual.kind == "vertex"
+            else np.array([180, 180, 180, 255], np.uint8)
+        )
         for _ in range(rounds):
             v, f = trimesh.remesh.subdivide(v, f)
         part = trimesh.Trimesh(v, f, vertex_colors=np.tile(colour, (len(v), 1)), process=False)
@@ -122,8 +131,11 @@ def _median_ms(fn: Any, repeats: int, warmup: int = 2) -> dict[str, float]:
         wall.append((time.perf_counter() - t0) * 1000.0)
         cpu.append((time.process_time() - c0) * 1000.0)
     wall.sort()
-    return {"median_ms": statistics.median(wall), "p90_ms": wall[int(0.9 * (len(wall) - 1))],
-            "cpu_ms": statistics.median(cpu)}  # fmt: skip
+    return {
+        "median_ms": statistics.median(wall),
+        "p90_ms": wall[int(0.9 * (len(wall) - 1))],
+        "cpu_ms": statistics.median(cpu),
+    }
 
 
 def _timed(fn: Any) -> tuple[Any, float]:
@@ -132,9 +144,16 @@ def _timed(fn: Any) -> tuple[Any, float]:
     return out, (time.perf_counter() - t0) * 1000.0
 
 
-def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int = 10,
-            threads: int = 0, up_axis: AxisRequest = "auto", lighting: SceneLighting = "auto",
-            seed: int = 7) -> dict[str, Any]:  # fmt: skip
+def measure(
+    scene: Path | None = None,
+    *,
+    faces: int = 1_300_000,
+    repeats: int = 10,
+    threads: int = 0,
+    up_axis: AxisRequest = "auto",
+    lighting: SceneLighting = "auto",
+    seed: int = 7,
+) -> dict[str, Any]:
     """The figures as a dict (see the module doc)."""
     from himemvln.envs.mesh.axis import choose_up_axis
     from himemvln.envs.mesh.env import scene_renderer
@@ -148,9 +167,17 @@ def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int =
         mesh, load_ms = _timed(lambda: load_surface_mesh(path, up_axis="y"))
     axis = choose_up_axis(mesh, up_axis, where=path.name)
     if axis.axis == "z":
-        mesh = SurfaceMesh(z_up_to_y_up(mesh.vertices).astype("float32"), mesh.faces,
-                           mesh.face_colours, mesh.instance_ids, mesh.labels, mesh.uvs,
-                           mesh.texture_ids, mesh.textures, mesh.name)  # fmt: skip
+        mesh = SurfaceMesh(
+            z_up_to_y_up(mesh.vertices).astype("float32"),
+            mesh.faces,
+            mesh.face_colours,
+            mesh.instance_ids,
+            mesh.labels,
+            mesh.uvs,
+            mesh.texture_ids,
+            mesh.textures,
+            mesh.name,
+        )
     caster, embree_ms = _timed(lambda: RayCaster(mesh.vertices, mesh.faces))
     settings = FloorSettings()
     layers, floors_ms = _timed(lambda: floor_layers(mesh, settings, caster=caster))
@@ -171,20 +198,30 @@ def measure(scene: Path | None = None, *, faces: int = 1_300_000, repeats: int =
     points = [p for p in points if p is not None] or [(x, z)]
     lo, hi = mesh.bounds()
     out: dict[str, Any] = {
-        "scene": {"file": "synthetic" if made else str(path), "faces": mesh.num_faces,
-                  "textures": len(mesh.textures), "labels": len(mesh.labels),
-                  "size_m": [round(float(hi[0] - lo[0]), 2), round(float(hi[2] - lo[2]), 2)],
-                  "grid_cells": list(f.shape), "floor_nodes": int(len(layers.cells)),
-                  "navigable_m2": round(grid.navigable_area(), 2)},
+        "scene": {
+            "file": "synthetic" if made else str(path),
+            "faces": mesh.num_faces,
+            "textures": len(mesh.textures),
+            "labels": len(mesh.labels),
+            "size_m": [round(float(hi[0] - lo[0]), 2), round(float(hi[2] - lo[2]), 2)],
+            "grid_cells": list(f.shape),
+            "floor_nodes": int(len(layers.cells)),
+            "navigable_m2": round(grid.navigable_area(), 2),
+        },
         "up_axis": axis.to_json(),
         "cpu_count": os.cpu_count(),
         "load_average": [round(v, 2) for v in os.getloadavg()],
-        "once_ms": {"load": round(load_ms, 1), "embree_scene": round(embree_ms, 1),
-                    "floors": round(floors_ms, 1), "level": round(level_ms, 1)},
-    }  # fmt: skip
+        "once_ms": {
+            "load": round(load_ms, 1),
+            "embree_scene": round(embree_ms, 1),
+            "floors": round(floors_ms, 1),
+            "level": round(level_ms, 1),
+        },
+    }
     results: list[dict[str, Any]] = []
-    renderer = scene_renderer(mesh, CameraConfig(threads=threads), lighting,
-                              where=path.name, caster=caster)  # fmt: skip
+    renderer = scene_renderer(
+        mesh, CameraConfig(threads=threads), lighting, where=path.name, caster=caster
+    )
     with renderer:
         out["render_threads"] = renderer.threads
         out["lighting"] = renderer.lighting
@@ -225,8 +262,14 @@ def run(args: argparse.Namespace) -> int:
     if scene is not None and not scene.is_file():
         raise ConfigError(f"{scene}: no such scene mesh file (--scene)")
     with Console(stderr=True).status("timing the mesh scene"):
-        data = measure(scene, faces=args.faces, repeats=repeats, threads=args.threads,
-                       up_axis=args.up_axis, lighting=args.lighting)  # fmt: skip
+        data = measure(
+            scene,
+            faces=args.faces,
+            repeats=repeats,
+            threads=args.threads,
+            up_axis=args.up_axis,
+            lighting=args.lighting,
+        )
     if getattr(args, "json", False):
         print_json({"bench": "render-mesh", **data})
         return 0
@@ -246,8 +289,14 @@ def run(args: argparse.Namespace) -> int:
     for r in data["results"]:
         ok = {None: "-", True: "yes", False: "NO"}[r["meets_target"]]
         target = "-" if r["target_ms"] is None else f"{r['target_ms']:.0f}"
-        table.add_row(r["figure"], f"{r['median_ms']:.1f}", f"{r['p90_ms']:.1f}",
-                      f"{r['cpu_ms']:.0f}", target, ok)  # fmt: skip
+        table.add_row(
+            r["figure"],
+            f"{r['median_ms']:.1f}",
+            f"{r['p90_ms']:.1f}",
+            f"{r['cpu_ms']:.0f}",
+            target,
+            ok,
+        )
     Console().print(table)
     axis = data["up_axis"]
     areas = axis["up_area_m2"]

@@ -57,18 +57,37 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--repeats", type=int, default=20, help="timed runs per figure")
     parser.add_argument("--no-http", action="store_true", help="skip the uvicorn round trips")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
-    parser.add_argument("--concurrent", type=int, default=0, metavar="N",
-                        help="drive N episodes at once through a 'himemvln serve' subprocess "
-                        "(the real agent) and print server/agent p50/p95, errors, peak RSS")  # fmt: skip
+    parser.add_argument(
+        "--concurrent",
+        type=int,
+        default=0,
+        metavar="N",
+        help="drive N episodes at once through a 'himemvln serve' subprocess "
+        "(the real agent) and print server/agent p50/p95, errors, peak RSS",
+    )
     parser.add_argument("--steps", type=int, default=6, help="--concurrent: steps per episode")
-    parser.add_argument("--max-concurrent-steps", type=int, metavar="K",
-                        help="--concurrent: the server's decision slots (default: its CPU cores)")  # fmt: skip
-    parser.add_argument("--server-src", type=Path, metavar="DIR",
-                        help="--concurrent: run the server from another checkout's src folder "
-                        "(e.g. a git worktree of the baseline), driven by this client")  # fmt: skip
+    parser.add_argument(
+        "--max-concurrent-steps",
+        type=int,
+        metavar="K",
+        help="--concurrent: the server's decision slots (default: its CPU cores)",
+    )
+    parser.add_argument(
+        "--server-src",
+        type=Path,
+        metavar="DIR",
+        help="--concurrent: run the server from another checkout's src folder "
+        "(e.g. a git worktree of the baseline), driven by this client",
+    )
     parser.add_argument("--config", type=Path, help="--concurrent: the served agent's YAML")
-    parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="KEY=VALUE", help="--concurrent: override an agent config key")  # fmt: skip
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="--concurrent: override an agent config key",
+    )
     parser.set_defaults(func=run)
 
 
@@ -129,23 +148,36 @@ class StubAgent:
 
         cands = tuple(
             CandidateRecord(
-                i, round(i * 1.2, 4), 1.5 + 0.25 * i,
+                i,
+                round(i * 1.2, 4),
+                1.5 + 0.25 * i,
                 f"[{i}] front-left {30 * i}°, {1.5 + 0.25 * i:.2f} m: kitchen; fridge 2.1 m "
-                "ahead, counter 2.4 m left, stove 3.0 m right", 0.8, 0.7, False,
+                "ahead, counter 2.4 m left, stove 3.0 m right",
+                0.8,
+                0.7,
+                False,
             )
             for i in range(5)
-        )  # fmt: skip
+        )
         step = len(self._steps)
         action = MoveTo(cands[0].angle, cands[0].distance)
-        self._steps.append(AgentStep(
-            step=step, pose=Pose((0.0, 0.0, 0.0), 0.0), candidates=cands,
-            localization=Localization(step, 0, False, 0.4, None, 0.85, 1, 1),
-            localer_text="Visual memory: 1 places explored. " * 8,
-            globaler_text="Review of the route so far: " * 8,
-            decision=Decision(0, Reasoning(("go to the kitchen",) * 3, 0, 0.2, "the fridge " * 20),
-                              StepRecord(parse_status="ok", llm_calls=1)),
-            action=action, timings={"waypoints_s": 0.0, "navigator_s": 0.0},
-        ))  # fmt: skip
+        self._steps.append(
+            AgentStep(
+                step=step,
+                pose=Pose((0.0, 0.0, 0.0), 0.0),
+                candidates=cands,
+                localization=Localization(step, 0, False, 0.4, None, 0.85, 1, 1),
+                localer_text="Visual memory: 1 places explored. " * 8,
+                globaler_text="Review of the route so far: " * 8,
+                decision=Decision(
+                    0,
+                    Reasoning(("go to the kitchen",) * 3, 0, 0.2, "the fridge " * 20),
+                    StepRecord(parse_status="ok", llm_calls=1),
+                ),
+                action=action,
+                timings={"waypoints_s": 0.0, "navigator_s": 0.0},
+            )
+        )
         return action
 
     def report_executed(self, turned: float, travelled: float) -> None:
@@ -161,10 +193,14 @@ class StubAgent:
         )
 
         return EpisodeLog(
-            "", "", tuple(self._steps), EpisodeCounters(), None,
+            "",
+            "",
+            tuple(self._steps),
+            EpisodeCounters(),
+            None,
             LocalerState(True, 0, {"nodes": []}, ()),
             GlobalerState(True, {"final_target": "fridge"}, None, Origin("back", 1.0, 0.0), (), 1),
-        )  # fmt: skip
+        )
 
 
 # -- measurements ---------------------------------------------------------------------------------
@@ -201,8 +237,9 @@ def measure_reply(repeats: int) -> dict[str, float]:
     log = agent.episode_log()
 
     def reply() -> None:
-        r = build_step_response("0" * 32, 0, MoveTo(0.5, 1.5), log.steps[-1], log,
-                                semantics=False, end_reason=None)  # fmt: skip
+        r = build_step_response(
+            "0" * 32, 0, MoveTo(0.5, 1.5), log.steps[-1], log, semantics=False, end_reason=None
+        )
         r.model_dump_json()
 
     return _timed(reply, repeats)
@@ -268,8 +305,13 @@ def run(args: argparse.Namespace) -> int:
         reply = measure_reply(args.repeats)
         for form in FORMS:
             body, _ = payload(pano, form)
-            rows.append({"form": form, "bytes": len(body),
-                         "decode": measure_decode(pano, form, args.repeats)})  # fmt: skip
+            rows.append(
+                {
+                    "form": form,
+                    "bytes": len(body),
+                    "decode": measure_decode(pano, form, args.repeats),
+                }
+            )
     if not args.no_http:
         with console.status("HTTP round trips (uvicorn on loopback)"):
             http = measure_http(pano, FORMS, args.repeats)
@@ -279,25 +321,47 @@ def run(args: argparse.Namespace) -> int:
         own = row["http"]["server_ms"] if "http" in row else row["decode"]["median_ms"]
         row["overhead_ms"] = own + reply["median_ms"]
         row["meets_target"] = row["overhead_ms"] <= TARGET_MS
-    figures: dict[str, Any] = {"bench": "serve", "rgb_size": args.rgb_size, "depth_size": args.depth_size,
-               "target_ms": TARGET_MS, "reply": reply, "forms": rows,
-               "load_average": list(os.getloadavg())}  # fmt: skip
+    figures: dict[str, Any] = {
+        "bench": "serve",
+        "rgb_size": args.rgb_size,
+        "depth_size": args.depth_size,
+        "target_ms": TARGET_MS,
+        "reply": reply,
+        "forms": rows,
+        "load_average": list(os.getloadavg()),
+    }
     if args.json:
         print_json(figures)
         return 0
-    table = Table(title=f"server overhead per step ({args.rgb_size}/{args.depth_size} px; "
-                  f"target <= {TARGET_MS:g} ms)")  # fmt: skip
-    for col in ("form", "bytes", "decode ms", "server ms", "+ reply ms", "overhead ms", "ok",
-                "read ms", "round trip ms"):  # fmt: skip
+    table = Table(
+        title=f"server overhead per step ({args.rgb_size}/{args.depth_size} px; "
+        f"target <= {TARGET_MS:g} ms)"
+    )
+    for col in (
+        "form",
+        "bytes",
+        "decode ms",
+        "server ms",
+        "+ reply ms",
+        "overhead ms",
+        "ok",
+        "read ms",
+        "round trip ms",
+    ):
         table.add_column(col, justify="left" if col == "form" else "right")
     for row in rows:
         h = row.get("http", {})
         table.add_row(
-            row["form"], f"{row['bytes']:,}", f"{row['decode']['median_ms']:.1f}",
-            f"{h['server_ms']:.1f}" if h else "-", f"{reply['median_ms']:.2f}",
-            f"{row['overhead_ms']:.1f}", "yes" if row["meets_target"] else "NO",
-            f"{h['read_ms']:.1f}" if h else "-", f"{h['round_trip_ms']:.1f}" if h else "-",
-        )  # fmt: skip
+            row["form"],
+            f"{row['bytes']:,}",
+            f"{row['decode']['median_ms']:.1f}",
+            f"{h['server_ms']:.1f}" if h else "-",
+            f"{reply['median_ms']:.2f}",
+            f"{row['overhead_ms']:.1f}",
+            "yes" if row["meets_target"] else "NO",
+            f"{h['read_ms']:.1f}" if h else "-",
+            f"{h['round_trip_ms']:.1f}" if h else "-",
+        )
     Console().print(table)
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     Console().print(f"load average {load} (a busy machine reads slower)")

@@ -35,8 +35,16 @@ RSS_GROWTH_MB = 8.0  # "no RSS growth": well under the 32 MiB body each attacker
 CLOSE_TARGET_S = 15.0  # idle and half-sent connections
 START_TIMEOUT_S = 300.0  # loading the models on a busy machine
 REQUEST_TIMEOUT_S = 600.0
-POSES = ((0.0, 0.0, 0.0), (0.0, -1.0, 0.3), (0.5, -2.0, 6.0), (0.0, -3.0, 0.0),
-         (-1.0, -4.0, 0.8), (0.0, -5.0, 5.5), (1.0, -4.5, 3.1), (1.0, -1.0, 1.6))  # fmt: skip
+POSES = (
+    (0.0, 0.0, 0.0),
+    (0.0, -1.0, 0.3),
+    (0.5, -2.0, 6.0),
+    (0.0, -3.0, 0.0),
+    (-1.0, -4.0, 0.8),
+    (0.0, -5.0, 5.5),
+    (1.0, -4.5, 3.1),
+    (1.0, -1.0, 1.6),
+)
 INSTRUCTIONS = (
     "Walk through the doorway into the living room and stop next to the sofa.",
     "Leave the kitchen, go past the plant and wait by the tv.",
@@ -96,8 +104,12 @@ def run_load(args: argparse.Namespace) -> int:
     together = [r if r is not None else EpisodeRun(errors=["did not finish"]) for r in threads_out]
     identical = sum(_same(a, b) for a, b in zip(solo, together, strict=True))
     figures = {
-        "bench": "serve", "concurrent": n, "steps": steps, "rgb_size": args.rgb_size,
-        "depth_size": args.depth_size, "wall_s": round(wall_s, 2),
+        "bench": "serve",
+        "concurrent": n,
+        "steps": steps,
+        "rgb_size": args.rgb_size,
+        "depth_size": args.depth_size,
+        "wall_s": round(wall_s, 2),
         "server_work_ms": _percentiles([x for r in together for x in r.full_server_ms]),
         "server_ms": _percentiles([x for r in together for x in r.server_ms]),
         "client_overhead_ms": _percentiles([x for r in together for x in r.client_ms]),
@@ -111,21 +123,29 @@ def run_load(args: argparse.Namespace) -> int:
         "solo_agent_ms": _percentiles([x for r in solo for x in r.agent_ms]),
         "errors": sum(len(r.errors) for r in together) + sum(len(r.errors) for r in solo),
         "error_messages": [e for r in [*solo, *together] for e in r.errors][:10],
-        "identical_to_solo": identical, "episodes": n,
-        "rss_after_load_mb": round(loaded_mb, 1), "peak_rss_mb": round(peak_mb, 1),
-        "targets": {"server_p95_ms": SERVER_TARGET_MS, "peak_rss_mb": RSS_TARGET_MB,
-                    "errors": 0, "identical_to_solo": n},
+        "identical_to_solo": identical,
+        "episodes": n,
+        "rss_after_load_mb": round(loaded_mb, 1),
+        "peak_rss_mb": round(peak_mb, 1),
+        "targets": {
+            "server_p95_ms": SERVER_TARGET_MS,
+            "peak_rss_mb": RSS_TARGET_MB,
+            "errors": 0,
+            "identical_to_solo": n,
+        },
         "attack": attack,
         "server_src": str(args.server_src) if args.server_src else None,
         "load_average": list(os.getloadavg()),
-    }  # fmt: skip
+    }
     # A server from before Server-Timing is held to its own in-reply figure (and says so).
     target = "server_work_ms" if figures["server_work_ms"]["n"] else "server_ms"
     figures["target_figure"] = target
     figures["meets_targets"] = bool(
-        figures["errors"] == 0 and identical == n and peak_mb <= RSS_TARGET_MB
+        figures["errors"] == 0
+        and identical == n
+        and peak_mb <= RSS_TARGET_MB
         and figures[target]["p95"] <= SERVER_TARGET_MS
-    )  # fmt: skip
+    )
     if args.json:
         print_json(figures)
     else:
@@ -141,10 +161,20 @@ def _server(args: argparse.Namespace, tmp: Path, n: int, token: str) -> Iterator
     with socket.socket() as probe:  # a free port (the server binds it a moment later)
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
-    command = [sys.executable, "-c", "import sys; from himemvln.cli.main import main; "
-               "sys.exit(main(sys.argv[1:]))", "serve", "--port", str(port),
-               "--log-dir", str(tmp / "logs"), "--max-episodes", str(n),
-               "--max-connections", str(max(64, 4 * n))]  # fmt: skip
+    command = [
+        sys.executable,
+        "-c",
+        "import sys; from himemvln.cli.main import main; sys.exit(main(sys.argv[1:]))",
+        "serve",
+        "--port",
+        str(port),
+        "--log-dir",
+        str(tmp / "logs"),
+        "--max-episodes",
+        str(n),
+        "--max-connections",
+        str(max(64, 4 * n)),
+    ]
     if getattr(args, "max_concurrent_steps", None):
         command += ["--max-concurrent-steps", str(args.max_concurrent_steps)]
     if args.config is not None:
@@ -162,8 +192,10 @@ def _server(args: argparse.Namespace, tmp: Path, n: int, token: str) -> Iterator
         deadline = time.monotonic() + START_TIMEOUT_S
         while True:
             if process.poll() is not None:
-                raise RuntimeError(f"the server exited ({process.returncode}):\n"
-                                   f"{log_path.read_text(errors='replace')[-3000:]}")  # fmt: skip
+                raise RuntimeError(
+                    f"the server exited ({process.returncode}):\n"
+                    f"{log_path.read_text(errors='replace')[-3000:]}"
+                )
             with contextlib.suppress(httpx.HTTPError):
                 if httpx.get(f"{url}/health", timeout=2.0).status_code == 200:
                     break
@@ -198,9 +230,11 @@ def _attack(url: str, pid: int) -> dict[str, Any]:
     RSS growth and /health meanwhile; then how long an idle and a half-sent connection stay
     open."""
     host, port = url.removeprefix("http://").split(":")
-    head = (f"POST /v1/episodes HTTP/1.1\r\nHost: {host}:{port}\r\nContent-Type: "
-            f"application/json\r\nContent-Length: {ATTACK_BODY}\r\nAuthorization: Bearer "
-            "wrong\r\n\r\n").encode()  # fmt: skip
+    head = (
+        f"POST /v1/episodes HTTP/1.1\r\nHost: {host}:{port}\r\nContent-Type: "
+        f"application/json\r\nContent-Length: {ATTACK_BODY}\r\nAuthorization: Bearer "
+        "wrong\r\n\r\n"
+    ).encode()
     request = head + b"[" * ATTACK_BODY
     rss_before = _rss_mb(pid, "VmRSS")
     alone = _wrong_token_requests(url, host, int(port), request, 1)
@@ -211,13 +245,15 @@ def _attack(url: str, pid: int) -> dict[str, Any]:
         half = pool.submit(_closed_after, host, int(port), b"POST /v1/epi")
         idle_s, half_s = idle.result(), half.result()
     return {
-        "wrong_token_401_ms": alone["slowest_ms"], "statuses": alone["statuses"],
+        "wrong_token_401_ms": alone["slowest_ms"],
+        "statuses": alone["statuses"],
         f"wrong_token_401_ms_{ATTACKERS}_at_once": together["slowest_ms"],
         "statuses_at_once": together["statuses"],
         "health_ms_max": max(alone["health_ms_max"], together["health_ms_max"]),
         "rss_growth_mb": round(rss_after - rss_before, 1),
-        "idle_closed_after_s": idle_s, "half_line_closed_after_s": half_s,
-    }  # fmt: skip
+        "idle_closed_after_s": idle_s,
+        "half_line_closed_after_s": half_s,
+    }
 
 
 def _wrong_token_requests(
@@ -248,8 +284,11 @@ def _wrong_token_requests(
         for t in threads:
             t.join(60)
     slowest = max((dt for _, dt in answers), default=float("nan"))
-    return {"slowest_ms": round(slowest * 1000.0, 1), "statuses": sorted(c for c, _ in answers),
-            "health_ms_max": round(max(health_ms), 1)}  # fmt: skip
+    return {
+        "slowest_ms": round(slowest * 1000.0, 1),
+        "statuses": sorted(c for c, _ in answers),
+        "health_ms_max": round(max(health_ms), 1),
+    }
 
 
 def _send_quietly(sock: socket.socket, data: bytes) -> None:
@@ -277,8 +316,10 @@ def _panoramas(rgb_size: int, depth_size: int) -> list[Any]:
     from himemvln.perception.synthetic import demo_scene, render_panorama
 
     scene = demo_scene()
-    return [render_panorama(scene, (x, z), h, rgb_size=rgb_size, depth_size=depth_size)
-            for x, z, h in POSES]  # fmt: skip
+    return [
+        render_panorama(scene, (x, z), h, rgb_size=rgb_size, depth_size=depth_size)
+        for x, z, h in POSES
+    ]
 
 
 def _episode(url: str, index: int, steps: int, pool: list[Any], token: str) -> EpisodeRun:
@@ -293,19 +334,24 @@ def _episode(url: str, index: int, steps: int, pool: list[Any], token: str) -> E
     try:
         auth = {"Authorization": f"Bearer {token}"}
         with httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S, headers=auth) as http:
-            created = http.post("/v1/episodes", json={"instruction": instruction,
-                                                      "settings": {"seed": index}})  # fmt: skip
+            created = http.post(
+                "/v1/episodes", json={"instruction": instruction, "settings": {"seed": index}}
+            )
             if created.status_code != 201:
                 run.errors.append(f"create: {created.status_code} {created.text[:200]}")
                 return run
             eid = created.json()["episode_id"]
             for k in range(steps):
                 x, z, heading = POSES[(index + k) % len(POSES)]
-                body = panorama_npz(pool[(index + k) % len(pool)], step=k,
-                                    pose=Pose((x, 0.0, z), heading))  # fmt: skip
+                body = panorama_npz(
+                    pool[(index + k) % len(pool)], step=k, pose=Pose((x, 0.0, z), heading)
+                )
                 t0 = time.perf_counter()
-                r = http.post(f"/v1/episodes/{eid}/step", content=body,
-                              headers={"Content-Type": "application/x-npz"})  # fmt: skip
+                r = http.post(
+                    f"/v1/episodes/{eid}/step",
+                    content=body,
+                    headers={"Content-Type": "application/x-npz"},
+                )
                 round_trip_ms = (time.perf_counter() - t0) * 1000.0
                 if r.status_code != 200:
                     run.errors.append(f"step {k}: {r.status_code} {r.text[:200]}")
@@ -367,8 +413,10 @@ def _print(f: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    title = (f"navigator server, {f['concurrent']} concurrent episodes x {f['steps']} steps "
-             f"({f['rgb_size']}/{f['depth_size']} px)")  # fmt: skip
+    title = (
+        f"navigator server, {f['concurrent']} concurrent episodes x {f['steps']} steps "
+        f"({f['rgb_size']}/{f['depth_size']} px)"
+    )
     if f["server_src"]:
         title += f", server from {f['server_src']}"
     table = Table(title=title, caption="times in ms, p50 / p95")
@@ -384,10 +432,18 @@ def _print(f: dict[str, Any]) -> None:
     goal = f"p95 <= {SERVER_TARGET_MS:g}"
     w, s = f["server_work_ms"], f["server_ms"]
     main = f["target_figure"] == "server_work_ms"
-    row("server's own work (Server-Timing)", pair(w), goal if main else "",
-        w["p95"] <= SERVER_TARGET_MS if main else None)  # fmt: skip
-    row("  in the reply (timings.server_ms)", pair(s), "" if main else goal,
-        None if main else s["p95"] <= SERVER_TARGET_MS)  # fmt: skip
+    row(
+        "server's own work (Server-Timing)",
+        pair(w),
+        goal if main else "",
+        w["p95"] <= SERVER_TARGET_MS if main else None,
+    )
+    row(
+        "  in the reply (timings.server_ms)",
+        pair(s),
+        "" if main else goal,
+        None if main else s["p95"] <= SERVER_TARGET_MS,
+    )
     row("  of which decode", pair(f["decode_ms"]))
     row("  CPU time, to the reply", pair(f["server_cpu_ms"]))
     row("round trip - queue - agent (client)", pair(f["client_overhead_ms"]))
@@ -398,16 +454,26 @@ def _print(f: dict[str, Any]) -> None:
     row("alone: in the reply", pair(f["solo_server_ms"]))
     row("alone: agent", pair(f["solo_agent_ms"], 0))
     row("errors", str(f["errors"]), "0", f["errors"] == 0)
-    row("replies identical to solo", f"{f['identical_to_solo']}/{f['episodes']}",
-        f"{f['episodes']}/{f['episodes']}", f["identical_to_solo"] == f["episodes"])  # fmt: skip
+    row(
+        "replies identical to solo",
+        f"{f['identical_to_solo']}/{f['episodes']}",
+        f"{f['episodes']}/{f['episodes']}",
+        f["identical_to_solo"] == f["episodes"],
+    )
     row("RSS after loading MiB", f"{f['rss_after_load_mb']:.0f}")
-    row("peak RSS MiB", f"{f['peak_rss_mb']:.0f}", f"<= {RSS_TARGET_MB:g}",
-        f["peak_rss_mb"] <= RSS_TARGET_MB)  # fmt: skip
+    row(
+        "peak RSS MiB",
+        f"{f['peak_rss_mb']:.0f}",
+        f"<= {RSS_TARGET_MB:g}",
+        f["peak_rss_mb"] <= RSS_TARGET_MB,
+    )
     console = Console()
     console.print(table)
-    console.print("server's own work: from the end of the body read to the reply handed to the "
-                  "connection, less the queue and the agent (log write included); the reply's "
-                  "timings.server_ms stops at the reply built")  # fmt: skip
+    console.print(
+        "server's own work: from the end of the body read to the reply handed to the "
+        "connection, less the queue and the agent (log write included); the reply's "
+        "timings.server_ms stops at the reply built"
+    )
     k = f["attack"]
     attack = Table(title="under attack (default timeouts)")
     for col in ("figure", "value", "target", "ok"):
@@ -423,22 +489,43 @@ def _print(f: dict[str, Any]) -> None:
         return f"{ms} ({len(statuses)} x {statuses[0]})" if same else f"{ms} {statuses}"
 
     all_401 = set(k["statuses"]) == set(k["statuses_at_once"]) == {401}
-    check("32 MiB, wrong token: 401 ms", answered(k["wrong_token_401_ms"], k["statuses"]),
-          f"<= {REFUSAL_TARGET_MS:g}", all_401 and k["wrong_token_401_ms"] <= REFUSAL_TARGET_MS)  # fmt: skip
-    check(f"  {ATTACKERS} at once: slowest ms", answered(k[many], k["statuses_at_once"]),
-          f"<= {REFUSAL_TARGET_MS:g}", all_401 and k[many] <= REFUSAL_TARGET_MS)  # fmt: skip
-    check("  server RSS growth MiB", k["rss_growth_mb"], f"<= {RSS_GROWTH_MB:g}",
-          k["rss_growth_mb"] <= RSS_GROWTH_MB)  # fmt: skip
-    check("  slowest /health ms", k["health_ms_max"], f"<= {REFUSAL_TARGET_MS:g}",
-          k["health_ms_max"] <= REFUSAL_TARGET_MS)  # fmt: skip
-    for name, key in (("idle connection closed s", "idle_closed_after_s"),
-                      ("half request line closed s", "half_line_closed_after_s")):  # fmt: skip
+    check(
+        "32 MiB, wrong token: 401 ms",
+        answered(k["wrong_token_401_ms"], k["statuses"]),
+        f"<= {REFUSAL_TARGET_MS:g}",
+        all_401 and k["wrong_token_401_ms"] <= REFUSAL_TARGET_MS,
+    )
+    check(
+        f"  {ATTACKERS} at once: slowest ms",
+        answered(k[many], k["statuses_at_once"]),
+        f"<= {REFUSAL_TARGET_MS:g}",
+        all_401 and k[many] <= REFUSAL_TARGET_MS,
+    )
+    check(
+        "  server RSS growth MiB",
+        k["rss_growth_mb"],
+        f"<= {RSS_GROWTH_MB:g}",
+        k["rss_growth_mb"] <= RSS_GROWTH_MB,
+    )
+    check(
+        "  slowest /health ms",
+        k["health_ms_max"],
+        f"<= {REFUSAL_TARGET_MS:g}",
+        k["health_ms_max"] <= REFUSAL_TARGET_MS,
+    )
+    for name, key in (
+        ("idle connection closed s", "idle_closed_after_s"),
+        ("half request line closed s", "half_line_closed_after_s"),
+    ):
         closed = k[key]
-        check(name, closed, f"<= {CLOSE_TARGET_S:g}",
-              closed is not None and closed <= CLOSE_TARGET_S)  # fmt: skip
+        check(
+            name, closed, f"<= {CLOSE_TARGET_S:g}", closed is not None and closed <= CLOSE_TARGET_S
+        )
     console.print(attack)
     for message in f["error_messages"]:
         console.print(f"error: {message}")
     load = ", ".join(f"{x:.1f}" for x in f["load_average"])
-    console.print(f"wall {f['wall_s']:.1f} s for the concurrent phase; load average {load} "
-                  "(a busy machine reads slower)")  # fmt: skip
+    console.print(
+        f"wall {f['wall_s']:.1f} s for the concurrent phase; load average {load} "
+        "(a busy machine reads slower)"
+    )

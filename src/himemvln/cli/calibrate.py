@@ -33,46 +33,84 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--split", default="house-val", help="house split (default house-val)")
     parser.add_argument("--limit", type=int, default=20, help="episodes, round-robin over houses")
     parser.add_argument("--encoder", default=None, help="image encoder (default: the default)")
-    parser.add_argument("--checkpoint", default=None,
-                        help="openclip: local checkpoint file or directory")  # fmt: skip
+    parser.add_argument(
+        "--checkpoint", default=None, help="openclip: local checkpoint file or directory"
+    )
     parser.add_argument("--model", default=None, help="openclip: architecture, e.g. ViT-B-16")
-    parser.add_argument("--encoder-backend", choices=("torch", "onnxruntime", "openvino"),
-                        default=None, help="efficientnet-lite0: where it runs (default: "
-                        "onnxruntime)")  # fmt: skip
+    parser.add_argument(
+        "--encoder-backend",
+        choices=("torch", "onnxruntime", "openvino"),
+        default=None,
+        help="efficientnet-lite0: where it runs (default: onnxruntime)",
+    )
     parser.add_argument("--wander-steps", type=int, default=30, help="moves of a wandering path")
     parser.add_argument("--gt-spacing", type=float, default=1.0, help="metres between gt poses")
     parser.add_argument("--back-prob", type=float, default=0.3, help="chance a move heads back")
-    parser.add_argument("--wander-mode", choices=("agent", "uniform"), default="agent",
-                        help="agent: forward moves and backtracking; uniform: any direction")  # fmt: skip
+    parser.add_argument(
+        "--wander-mode",
+        choices=("agent", "uniform"),
+        default="agent",
+        help="agent: forward moves and backtracking; uniform: any direction",
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--weights", metavar="PRESET", default=None,
-                        help="view-weight preset to score instead of the configured one (an "
-                        "unknown name lists them)")  # fmt: skip
-    parser.add_argument("--feature-space", metavar="FILE|none", default=None,
-                        help="space the views are compared in (default: the one the package "
-                             "ships for the encoder; none: raw features)")  # fmt: skip
-    parser.add_argument("--save-feature-space", metavar="FILE.npz", default=None,
-                        help="fit the space (mean, principal directions) on these walks and "
-                             "write it: for a new encoder or domain; use house-train, not the "
-                             "split you report on")  # fmt: skip
+    parser.add_argument(
+        "--weights",
+        metavar="PRESET",
+        default=None,
+        help="view-weight preset to score instead of the configured one (an "
+        "unknown name lists them)",
+    )
+    parser.add_argument(
+        "--feature-space",
+        metavar="FILE|none",
+        default=None,
+        help="space the views are compared in (default: the one the package "
+        "ships for the encoder; none: raw features)",
+    )
+    parser.add_argument(
+        "--save-feature-space",
+        metavar="FILE.npz",
+        default=None,
+        help="fit the space (mean, principal directions) on these walks and "
+        "write it: for a new encoder or domain; use house-train, not the "
+        "split you report on",
+    )
     parser.add_argument(
         "--basis-dim",
         type=int,
         default=256,
         help="principal directions kept by --save-feature-space (0: none)",
     )
-    parser.add_argument("--paper", action="store_true",
-                        help="score the paper's Localer (one location embedding, the 0.85 "
-                        "schedule) instead of the ring")  # fmt: skip
-    parser.add_argument("--no-shifts", action="store_true",
-                        help="ring: compare view k with view k only (the ablation)")  # fmt: skip
-    parser.add_argument("--depth-weight", type=float, default=None, metavar="W",
-                        help="ring: share of the depth signature (default: the Localer's)")  # fmt: skip
-    parser.add_argument("--house-centring", type=float, default=None, metavar="G",
-                        help="ring: share of the episode's mean view removed (default: the "
-                        "Localer's)")  # fmt: skip
-    parser.add_argument("--compare", action="store_true",
-                        help="score every weight preset of the paper's Localer too")  # fmt: skip
+    parser.add_argument(
+        "--paper",
+        action="store_true",
+        help="score the paper's Localer (one location embedding, the 0.85 "
+        "schedule) instead of the ring",
+    )
+    parser.add_argument(
+        "--no-shifts",
+        action="store_true",
+        help="ring: compare view k with view k only (the ablation)",
+    )
+    parser.add_argument(
+        "--depth-weight",
+        type=float,
+        default=None,
+        metavar="W",
+        help="ring: share of the depth signature (default: the Localer's)",
+    )
+    parser.add_argument(
+        "--house-centring",
+        type=float,
+        default=None,
+        metavar="G",
+        help="ring: share of the episode's mean view removed (default: the Localer's)",
+    )
+    parser.add_argument(
+        "--compare",
+        action="store_true",
+        help="score every weight preset of the paper's Localer too",
+    )
     parser.add_argument("--no-cache", action="store_true", help="render and encode afresh")
     parser.add_argument("--plot", metavar="FILE.png", help="histogram plot (matplotlib)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -93,20 +131,29 @@ def _print_report(
     edges = hist_edges(same, diff)
     hs, hn, hd = (histogram(v, edges) for v in (same, near, diff))
     width = 18
-    table = Table(title=f"similarity of pairs: same place (<= 0.5 m) vs different (> 2 m); "
-                  f"{meta['encoder']}, {result['match']}, feature space "
-                  f"{meta['feature_space']}")  # fmt: skip
+    table = Table(
+        title=f"similarity of pairs: same place (<= 0.5 m) vs different (> 2 m); "
+        f"{meta['encoder']}, {result['match']}, feature space "
+        f"{meta['feature_space']}"
+    )
     for col in ("bin", "same", "", "different", ""):
         table.add_column(col)
     top_s, top_d = max(hs) or 1, max(hd) or 1
     for i in range(len(edges) - 1):
-        table.add_row(f"{edges[i]:.3f}", str(hs[i]), "[green]" + "#" * round(width * hs[i] / top_s),
-                      str(hd[i]), "[red]" + "#" * round(width * hd[i] / top_d))  # fmt: skip
+        table.add_row(
+            f"{edges[i]:.3f}",
+            str(hs[i]),
+            "[green]" + "#" * round(width * hs[i] / top_s),
+            str(hd[i]),
+            "[red]" + "#" * round(width * hd[i] / top_d),
+        )
     console.print(table)
     lo = edges[0]
-    console.print(f"pairs below {lo}: same {int((same < lo).sum())}, different "
-                  f"{int((diff < lo).sum())}; near band (0.5-2 m): {near.size} pairs, median "
-                  f"{result['pairs']['near'].get('p50', float('nan'))}")  # fmt: skip
+    console.print(
+        f"pairs below {lo}: same {int((same < lo).sum())}, different "
+        f"{int((diff < lo).sum())}; near band (0.5-2 m): {near.size} pairs, median "
+        f"{result['pairs']['near'].get('p50', float('nan'))}"
+    )
     loc, best = result["localer"], result["best_constant"]
     console.print(
         f"walks {meta['walks']} ({meta['steps']} steps, {loc['true_revisits']} true revisits)\n"
@@ -125,9 +172,14 @@ def _print_report(
         for col in ("preset", "pair thr", "pair F1", "best thr", "F1 at best", "F1 schedule"):
             t.add_column(col, justify="right")
         for r in compare:
-            t.add_row(r["preset"], f"{r['best_pair_threshold']:.3f}", f"{r['best_pair_f1']:.3f}",
-                      f"{r['best_constant_threshold']:.2f}", f"{r['best_constant']['f1']:.3f}",
-                      f"{r['localer']['f1']:.3f}")  # fmt: skip
+            t.add_row(
+                r["preset"],
+                f"{r['best_pair_threshold']:.3f}",
+                f"{r['best_pair_f1']:.3f}",
+                f"{r['best_constant_threshold']:.2f}",
+                f"{r['best_constant']['f1']:.3f}",
+                f"{r['localer']['f1']:.3f}",
+            )
         console.print(t)
 
 
@@ -212,8 +264,10 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.back_prob <= 1.0:
         raise ConfigError(f"calibrate-localer: --back-prob {args.back_prob} must be in [0, 1]")
     if args.weights is not None and args.weights not in WEIGHT_PRESETS:
-        raise ConfigError(f"calibrate-localer: unknown --weights {args.weights!r}. Available: "
-                          f"{', '.join(sorted(WEIGHT_PRESETS))}")  # fmt: skip
+        raise ConfigError(
+            f"calibrate-localer: unknown --weights {args.weights!r}. Available: "
+            f"{', '.join(sorted(WEIGHT_PRESETS))}"
+        )
     if args.encoder is None:
         from himemvln.perception.registry import DEFAULT_ENCODER
 
@@ -221,10 +275,17 @@ def run(args: argparse.Namespace) -> int:
     options = {k: v for k, v in (("checkpoint", args.checkpoint), ("model", args.model)) if v}
     options.update(backend_option(args.encoder, args.encoder_backend))
     walks = render_walks(
-        args.split, args.encoder, limit=args.limit, encoder_options=options,
-        gt_spacing=args.gt_spacing, wander_steps=args.wander_steps, back_prob=args.back_prob,
-        wander_mode=args.wander_mode, seed=args.seed, cache=not args.no_cache,
-    )  # fmt: skip
+        args.split,
+        args.encoder,
+        limit=args.limit,
+        encoder_options=options,
+        gt_spacing=args.gt_spacing,
+        wander_steps=args.wander_steps,
+        back_prob=args.back_prob,
+        wander_mode=args.wander_mode,
+        seed=args.seed,
+        cache=not args.no_cache,
+    )
     saved = None
     if args.save_feature_space:
         import numpy as np
@@ -249,17 +310,26 @@ def run(args: argparse.Namespace) -> int:
             fan = replace(config, ring_matching=False, schedule=PAPER_SCHEDULE)
             for name, (offsets, w) in WEIGHT_PRESETS.items():
                 compare.append({"preset": name, **measure(walks, ViewWeights(offsets, w), fan)})
-    meta = {"split": args.split, "encoder": args.encoder, "episodes": len(walks) // 2,
-            "walks": len(walks), "steps": sum(len(w) for w in walks),
-            "feature_space": space_source, "saved_feature_space": saved}  # fmt: skip
+    meta = {
+        "split": args.split,
+        "encoder": args.encoder,
+        "episodes": len(walks) // 2,
+        "walks": len(walks),
+        "steps": sum(len(w) for w in walks),
+        "feature_space": space_source,
+        "saved_feature_space": saved,
+    }
     if args.plot:
         _plot(args.plot, result, meta)
     if args.json:
         same, near, diff = result.pop("_arrays")
         edges = hist_edges(same, diff)
-        result["histogram"] = {"edges": edges.tolist(), "same": histogram(same, edges),
-                               "near": histogram(near, edges),
-                               "different": histogram(diff, edges)}  # fmt: skip
+        result["histogram"] = {
+            "edges": edges.tolist(),
+            "same": histogram(same, edges),
+            "near": histogram(near, edges),
+            "different": histogram(diff, edges),
+        }
         for r in compare:
             r.pop("_arrays")
         print_json({**meta, **result, "compare": compare})

@@ -23,8 +23,9 @@ def register(subparsers: Any) -> None:
         "on house-val.",
     )
     data = p.add_argument_group("episodes")
-    data.add_argument("--split", help="built-in split: house-val (default), house-train, "
-                      "house-test")  # fmt: skip
+    data.add_argument(
+        "--split", help="built-in split: house-val (default), house-train, house-test"
+    )
     data.add_argument("--episodes", type=Path, help="an R2R-CE episodes file instead of a split")
     data.add_argument("--gt", type=Path, help="its ground truth (*_gt.json.gz)")
     data.add_argument("--scenes-dir", help="scene folder (house specs, habitat or mesh scenes)")
@@ -32,39 +33,75 @@ def register(subparsers: Any) -> None:
     data.add_argument("--env", choices=("house", "habitat", "mesh"), help="environment")
     agent = p.add_argument_group("agent")
     agent.add_argument("--navigator", choices=("heuristic", "llm"))
-    agent.add_argument("--llm-url", action="append", help="OpenAI-compatible endpoint, e.g. "
-                       "http://127.0.0.1:8000/v1 (vLLM); give it again for more endpoints "
-                       "(--executor ray pins each worker to one)")  # fmt: skip
+    agent.add_argument(
+        "--llm-url",
+        action="append",
+        help="OpenAI-compatible endpoint, e.g. "
+        "http://127.0.0.1:8000/v1 (vLLM); give it again for more endpoints "
+        "(--executor ray pins each worker to one)",
+    )
     agent.add_argument("--model", help="model name the server serves")
     agent.add_argument("--api-key-env", help="environment variable holding the API key")
-    agent.add_argument("--vision", action="store_true", default=None,
-                       help="send the candidates' view images (a vision model)")  # fmt: skip
+    agent.add_argument(
+        "--vision",
+        action="store_true",
+        default=None,
+        help="send the candidates' view images (a vision model)",
+    )
     agent.add_argument("--no-localer", action="store_true", help="ablation: no Localer")
     agent.add_argument("--no-globaler", action="store_true", help="ablation: no Globaler")
     run = p.add_argument_group("run")
-    run.add_argument("--protocol", choices=("vlnce", "opennav"),
-                     help="success protocol of the printed table (both are in summary.json)")  # fmt: skip
-    run.add_argument("--workers", type=int, help="episodes in parallel processes (default 1); "
-                     "with --executor ray: actors (default: what the cluster offers)")  # fmt: skip
-    run.add_argument("--executor", choices=("local", "ray"),
-                     help="local processes (default) or Ray actors (docs/cluster.md)")  # fmt: skip
-    run.add_argument("--ray-address", metavar="ADDR",
-                     help="Ray cluster to join: 'auto' (the running one) or host:port; "
-                     "default: start a local Ray instance")  # fmt: skip
+    run.add_argument(
+        "--protocol",
+        choices=("vlnce", "opennav"),
+        help="success protocol of the printed table (both are in summary.json)",
+    )
+    run.add_argument(
+        "--workers",
+        type=int,
+        help="episodes in parallel processes (default 1); "
+        "with --executor ray: actors (default: what the cluster offers)",
+    )
+    run.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        help="local processes (default) or Ray actors (docs/cluster.md)",
+    )
+    run.add_argument(
+        "--ray-address",
+        metavar="ADDR",
+        help="Ray cluster to join: 'auto' (the running one) or host:port; "
+        "default: start a local Ray instance",
+    )
     run.add_argument("--seed", type=int, help="run seed (per-episode seeds derive from it)")
     run.add_argument("--config", type=Path, help="YAML configuration file")
-    run.add_argument("--set", dest="overrides", action="append", default=[],
-                     metavar="KEY=VALUE", help="override a config key, e.g. env.rgb_size=64")  # fmt: skip
+    run.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key, e.g. env.rgb_size=64",
+    )
     run.add_argument("--out", type=Path, help="output folder (default runs/<split>-<navigator>)")
     run.add_argument("--no-plots", action="store_true", help="skip the per-episode maps")
-    run.add_argument("--video", action="store_true",
-                     help="one MP4 per episode in videos/ (needs the 'video' extra)")  # fmt: skip
-    run.add_argument("--max-consecutive-errors", type=int, metavar="N",
-                     help="circuit breaker: stop after N errored episodes in a row, the rest "
-                     "left pending (default 3; 0 never stops)")  # fmt: skip
-    run.add_argument("--no-retry-errors", action="store_true",
-                     help="on a rerun, keep the errored episodes as they are instead of "
-                     "running them again")  # fmt: skip
+    run.add_argument(
+        "--video",
+        action="store_true",
+        help="one MP4 per episode in videos/ (needs the 'video' extra)",
+    )
+    run.add_argument(
+        "--max-consecutive-errors",
+        type=int,
+        metavar="N",
+        help="circuit breaker: stop after N errored episodes in a row, the rest "
+        "left pending (default 3; 0 never stops)",
+    )
+    run.add_argument(
+        "--no-retry-errors",
+        action="store_true",
+        help="on a rerun, keep the errored episodes as they are instead of running them again",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_eval)
 
@@ -97,17 +134,24 @@ def flag_settings(args: argparse.Namespace) -> list[Setting]:
         ("localer.enabled", False if args.no_localer else None),
         ("globaler.enabled", False if args.no_globaler else None),
     ]
-    return [Setting(k, v, _FLAGS.get(k, "--" + k.split(".")[-1].replace("_", "-")))
-            for k, v in pairs if v is not None]  # fmt: skip
+    return [
+        Setting(k, v, _FLAGS.get(k, "--" + k.split(".")[-1].replace("_", "-")))
+        for k, v in pairs
+        if v is not None
+    ]
 
 
 # Keys whose flag is not --<key> (the rest are named after their key).
 _FLAGS = {
-    "run.retry_errors": "--no-retry-errors", "env.kind": "--env",
-    "navigator.kind": "--navigator", "localer.enabled": "--no-localer",
-    "globaler.enabled": "--no-globaler", "executor.kind": "--executor",
-    "executor.workers": "--workers", "navigator.url": "--llm-url",
-}  # fmt: skip
+    "run.retry_errors": "--no-retry-errors",
+    "env.kind": "--env",
+    "navigator.kind": "--navigator",
+    "localer.enabled": "--no-localer",
+    "globaler.enabled": "--no-globaler",
+    "executor.kind": "--executor",
+    "executor.workers": "--workers",
+    "navigator.url": "--llm-url",
+}
 
 
 def _urls(urls: list[str] | None) -> str | list[str] | None:

@@ -29,23 +29,29 @@ log = logging.getLogger(__name__)
 
 def register(subparsers: Any) -> None:
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        "render", help="render a panorama of a house into a PNG (RGB, depth, semantics)",
+        "render",
+        help="render a panorama of a house into a PNG (RGB, depth, semantics)",
         description="Render the 12-view panorama at an episode's start (--split/--episodes "
         "with --episode) or at any pose in a house spec (--house with --position/--heading), "
         "and write the views tiled: RGB, depth and semantics rows.",
-    )  # fmt: skip
+    )
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--house", metavar="SPEC.json", help="a house spec file")
     src.add_argument("--scene", metavar="FILE", help="a scene mesh (.glb, .gltf, .ply, .obj)")
-    src.add_argument("--split", metavar="NAME|FILE",
-                     help="a built-in split (house-train, house-val, house-test) or an "
-                     "episodes .json.gz whose house specs are in houses/ beside it")  # fmt: skip
+    src.add_argument(
+        "--split",
+        metavar="NAME|FILE",
+        help="a built-in split (house-train, house-val, house-test) or an "
+        "episodes .json.gz whose house specs are in houses/ beside it",
+    )
     parser.add_argument(
         "--episode", metavar="ID", help="episode id (with --split): render at its start pose"
     )
-    parser.add_argument("--position", metavar="X,Y,Z",
-                        help="agent floor position (default: the episode start, or the centre "
-                        "of the largest room)")  # fmt: skip
+    parser.add_argument(
+        "--position",
+        metavar="X,Y,Z",
+        help="agent floor position (default: the episode start, or the centre of the largest room)",
+    )
     parser.add_argument(
         "--heading",
         type=float,
@@ -60,14 +66,30 @@ def register(subparsers: Any) -> None:
         help="view size in pixels for all three rows (default 224)",
     )
     parser.add_argument("--out", metavar="PANO.png", help="output PNG of the panorama")
-    parser.add_argument("--topdown", metavar="MAP.png",
-                        help="with --scene: the navigable floor of the level from above")  # fmt: skip
-    parser.add_argument("--cell-px", type=int, default=2, metavar="N",
-                        help="--topdown: pixels per 5 cm grid cell (default 2)")  # fmt: skip
-    parser.add_argument("--up-axis", choices=("auto", "y", "z"), default="auto",
-                        help="with --scene: the mesh's up axis (default auto: detected)")  # fmt: skip
-    parser.add_argument("--lighting", choices=("auto", "lambert", "textured", "flat"),
-                        default="auto", help="with --scene: env.lighting (docs/mesh.md)")  # fmt: skip
+    parser.add_argument(
+        "--topdown",
+        metavar="MAP.png",
+        help="with --scene: the navigable floor of the level from above",
+    )
+    parser.add_argument(
+        "--cell-px",
+        type=int,
+        default=2,
+        metavar="N",
+        help="--topdown: pixels per 5 cm grid cell (default 2)",
+    )
+    parser.add_argument(
+        "--up-axis",
+        choices=("auto", "y", "z"),
+        default="auto",
+        help="with --scene: the mesh's up axis (default auto: detected)",
+    )
+    parser.add_argument(
+        "--lighting",
+        choices=("auto", "lambert", "textured", "flat"),
+        default="auto",
+        help="with --scene: env.lighting (docs/mesh.md)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -180,30 +202,38 @@ def render_scene(args: argparse.Namespace) -> int:
     grid = scene.level(position)
     x, _, z = position
     y = grid.floor_height((x, z))
-    print(f"{path.name}: {choice.axis}-up ({choice.reason}; up-facing area y "
-          f"{choice.up_area_m2['y']:.1f}, z {choice.up_area_m2['z']:.1f} m^2), lighting "
-          f"{scene.renderer.lighting}, level navigable {grid.navigable_area():.2f} m^2")  # fmt: skip
+    print(
+        f"{path.name}: {choice.axis}-up ({choice.reason}; up-facing area y "
+        f"{choice.up_area_m2['y']:.1f}, z {choice.up_area_m2['z']:.1f} m^2), lighting "
+        f"{scene.renderer.lighting}, level navigable {grid.navigable_area():.2f} m^2"
+    )
     if not choice.plausible:
-        print(f"WARNING: {path.name} read {choice.axis}-up puts the agent on a wall? "
-              "pass --up-axis")  # fmt: skip
+        print(
+            f"WARNING: {path.name} read {choice.axis}-up puts the agent on a wall? pass --up-axis"
+        )
     if args.out:
         pano = scene.renderer.render((x, y, z), heading)
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         tile_panorama(pano, args.size).save(out)
-        print(f"wrote {out}: ({x:.2f}, {y:.2f}, {z:.2f}), heading {math.degrees(heading):.1f} "
-              "deg; rows RGB / depth / semantics, views 0-11 turning left")  # fmt: skip
+        print(
+            f"wrote {out}: ({x:.2f}, {y:.2f}, {z:.2f}), heading {math.degrees(heading):.1f} "
+            "deg; rows RGB / depth / semantics, views 0-11 turning left"
+        )
     if args.topdown:
         image, _ = floor_map(grid)
         k = args.cell_px
-        im = Image.fromarray(image).resize((image.shape[1] * k, image.shape[0] * k),
-                                           Image.Resampling.NEAREST)  # fmt: skip
+        im = Image.fromarray(image).resize(
+            (image.shape[1] * k, image.shape[0] * k), Image.Resampling.NEAREST
+        )
         out = Path(args.topdown)
         out.parent.mkdir(parents=True, exist_ok=True)
         im.save(out)
-        print(f"wrote {out}: {im.width} x {im.height} px, {k} px per {grid.cell:.2f} m cell, "
-              "x to the right, z down; green navigable (lighter higher), grey floor too close "
-              "to a wall or ledge, dark no floor")  # fmt: skip
+        print(
+            f"wrote {out}: {im.width} x {im.height} px, {k} px per {grid.cell:.2f} m cell, "
+            "x to the right, z down; green navigable (lighter higher), grey floor too close "
+            "to a wall or ledge, dark no floor"
+        )
     for s in scenes.values():
         s.close()
     return 0

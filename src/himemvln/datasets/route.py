@@ -43,11 +43,35 @@ from himemvln.language.directions import (
 )
 
 # Objects with a front a person would stand "in front of".
-FRONT_CATEGORIES = frozenset({
-    "sofa", "tv", "fridge", "stove", "oven", "sink", "counter", "wardrobe", "bookshelf", "desk",
-    "piano", "cabinet", "washing machine", "dryer", "mirror", "toilet", "fireplace", "dresser",
-    "dishwasher", "armchair", "shelf", "washbasin", "painting", "tv stand", "shoe rack",
-})  # fmt: skip
+FRONT_CATEGORIES = frozenset(
+    {
+        "sofa",
+        "tv",
+        "fridge",
+        "stove",
+        "oven",
+        "sink",
+        "counter",
+        "wardrobe",
+        "bookshelf",
+        "desk",
+        "piano",
+        "cabinet",
+        "washing machine",
+        "dryer",
+        "mirror",
+        "toilet",
+        "fireplace",
+        "dresser",
+        "dishwasher",
+        "armchair",
+        "shelf",
+        "washbasin",
+        "painting",
+        "tv stand",
+        "shoe rack",
+    }
+)
 # Flat or floor-level things one walks over rather than past.
 NOT_LANDMARKS = frozenset({"rug"})
 
@@ -349,10 +373,12 @@ class _Landmarks:
         self.route = route
         cfg = route.cfg
         self.objects = [
-            o for o in route.spec.objects
-            if o.category not in exclude and o.object_id not in exclude_ids
+            o
+            for o in route.spec.objects
+            if o.category not in exclude
+            and o.object_id not in exclude_ids
             and o.category not in NOT_LANDMARKS
-        ]  # fmt: skip
+        ]
         counts: dict[tuple[int, str], int] = {}
         for o in route.spec.objects:
             counts[(o.room_id, o.category)] = counts.get((o.room_id, o.category), 0) + 1
