@@ -163,9 +163,11 @@ def test_an_earlier_runs_config_yaml_reads_as_the_settings_it_ran_with(tmp_path:
     path.write_text(OLD_CONFIG.replace("NAV", "heuristic"))
     # the Localer of that release: the paper's (no ring), at its 0.85 schedule
     paper_localer = [
-        "localer.initial_threshold=0.85", "localer.ring_matching=false",
-        "localer.house_centring=0", "localer.depth_weight=0",
-    ]  # fmt: skip
+        "localer.initial_threshold=0.85",
+        "localer.ring_matching=false",
+        "localer.house_centring=0",
+        "localer.depth_weight=0",
+    ]
     now = load_config(None, ["run.split=house-test", "run.workers=2", *paper_localer])
     assert load_config(path).behaviour_dict() == now.behaviour_dict()
     assert load_config(path).behaviour_dict() != load_config(None).behaviour_dict()

@@ -45,8 +45,7 @@ class WalkEncoder:
         # options (an open_clip checkpoint, a compiled backend) join the key only when given,
         # so walks cached before an option existed stay valid
         encoder = [self.encoder_name, *sorted(map(str, self.encoder_options.items()))]
-        raw = json.dumps([house, *encoder, scene_id,
-                          [[round(v, 4) for v in p] for p in poses]])  # fmt: skip
+        raw = json.dumps([house, *encoder, scene_id, [[round(v, 4) for v in p] for p in poses]])
         return hashlib.sha1(raw.encode()).hexdigest()[:16]
 
     def encoder(self) -> Any:
@@ -160,11 +159,17 @@ def render_walks(
         rng = np.random.default_rng([seed, k])
         route = gt_poses(gt[ep.episode_id].locations, gt_spacing)
         wander = wander_poses(free, start, wander_steps, rng, back_prob, wander_mode)
-        plans += [(f"{ep.episode_id}/gt", ep.scene_id, route),
-                  (f"{ep.episode_id}/wander", ep.scene_id, wander)]  # fmt: skip
+        plans += [
+            (f"{ep.episode_id}/gt", ep.scene_id, route),
+            (f"{ep.episode_id}/wander", ep.scene_id, wander),
+        ]
     walks = []
-    columns = ("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-               TimeElapsedColumn())  # fmt: skip
+    columns = (
+        "[progress.description]{task.description}",
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task("render + encode", total=sum(len(p) for _, _, p in plans))
         for name, scene_id, poses in plans:

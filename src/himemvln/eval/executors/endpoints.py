@@ -83,6 +83,9 @@ class EndpointPool:
         if is_reachable(url):
             return False
         self.dead.add(url)
-        log.warning("LLM endpoint %s is down; its workers move to %s", url,
-                    ", ".join(self.live()) or "(none left)")  # fmt: skip
+        log.warning(
+            "LLM endpoint %s is down; its workers move to %s",
+            url,
+            ", ".join(self.live()) or "(none left)",
+        )
         return True

@@ -51,9 +51,12 @@ class EpisodeWorker:
     """A Ray actor's body: one environment and agent, episodes one at a time."""
 
     def __init__(
-        self, config_data: dict[str, Any], dataset: EvalDataset, required: list[str],
+        self,
+        config_data: dict[str, Any],
+        dataset: EvalDataset,
+        required: list[str],
         threads: int,
-    ) -> None:  # fmt: skip
+    ) -> None:
         self.node = socket.gethostname()
         self.start_error: dict[str, Any] | None = None
         missing = [path for path in required if not Path(path).exists()]
@@ -217,8 +220,13 @@ class RayExecutor:
                 reason = f"Ray actor: {type(exc).__name__}: {str(exc).splitlines()[0]}"
                 if self.retried[eid] < max_retries:
                     self.retried[eid] += 1
-                    log.warning("episode %s: its actor died (%s); retry %d of %d on a new "
-                                "actor", eid, reason, self.retried[eid], max_retries)  # fmt: skip
+                    log.warning(
+                        "episode %s: its actor died (%s); retry %d of %d on a new actor",
+                        eid,
+                        reason,
+                        self.retried[eid],
+                        max_retries,
+                    )
                     queue.appendleft(episode)
                     continue
                 seed = episode_seed(self.config.run.seed, eid)
@@ -233,9 +241,14 @@ class RayExecutor:
                 busy[index] = 0
                 if is_error_line(line) and self.retried[eid] < max_retries:
                     self.retried[eid] += 1
-                    log.warning("episode %s: LLM endpoint %s is down; retry %d of %d on %s",
-                                eid, endpoint, self.retried[eid], max_retries,
-                                slots[index].endpoint)  # fmt: skip
+                    log.warning(
+                        "episode %s: LLM endpoint %s is down; retry %d of %d on %s",
+                        eid,
+                        endpoint,
+                        self.retried[eid],
+                        max_retries,
+                        slots[index].endpoint,
+                    )
                     queue.appendleft(episode)
                     continue
             self.node_counts[node] += 1
