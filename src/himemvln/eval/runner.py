@@ -110,8 +110,9 @@ class EvalRunner:
                     + "\nUse another --out directory, or the previous settings to resume."
                 )
         elif config_path.exists():
-            log.info("%s: no finished episode yet, the folder takes this configuration",
-                     self.out_dir)  # fmt: skip
+            log.info(
+                "%s: no finished episode yet, the folder takes this configuration", self.out_dir
+            )
         dump_config(self.config, config_path)
         if self.provenance is not None:
             (self.out_dir / PROVENANCE_FILE).write_text(
@@ -183,8 +184,9 @@ class EvalRunner:
                         in_a_row += 1
                         errored[eid] = line
                         error = line["error"]
-                        log.error("episode %s errored: %s: %s", eid, error["type"],
-                                  error["message"])  # fmt: skip
+                        log.error(
+                            "episode %s errored: %s: %s", eid, error["type"], error["message"]
+                        )
                         # the traceback goes to run.log only (INFO): one line on the terminal
                         log.info("episode %s traceback:\n%s", eid, error["traceback"])
                     else:
@@ -213,8 +215,9 @@ class EvalRunner:
             return BreakerTrip(f"{cause} (retrying cannot fix this)", in_a_row)
         limit = self.config.run.max_consecutive_errors
         if limit and in_a_row >= limit:
-            return BreakerTrip(f"{in_a_row} errored episodes in a row (the last: {cause})",
-                               in_a_row)  # fmt: skip
+            return BreakerTrip(
+                f"{in_a_row} errored episodes in a row (the last: {cause})", in_a_row
+            )
         return None
 
     def line_metrics(self, line: dict[str, Any]) -> dict[str, dict[str, float | None]] | None:
