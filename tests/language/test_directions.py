@@ -44,8 +44,14 @@ def test_the_writer_uses_the_shared_bands() -> None:
     cfg = RouteConfig()
     assert (cfg.turn_deg, cfg.slight_deg, cfg.sharp_deg) == (35.0, 60.0, 135.0)
     assert (STRAIGHT_BELOW_DEG, SLIGHT_BELOW_DEG, SHARP_FROM_DEG) == (35.0, 60.0, 135.0)
-    for deg, want in ((34.9, "straight"), (35.5, "slight_left"), (-59.9, "slight_right"),
-                      (60.5, "left"), (-134.9, "right"), (135.5, "sharp_left")):  # fmt: skip
+    for deg, want in (
+        (34.9, "straight"),
+        (35.5, "slight_left"),
+        (-59.9, "slight_right"),
+        (60.5, "left"),
+        (-134.9, "right"),
+        (135.5, "sharp_left"),
+    ):
         assert classify_turn(math.radians(deg), cfg) == want == turn_of_angle(deg)
 
 
@@ -75,7 +81,7 @@ def test_house_instructions_are_unchanged(seed: int) -> None:
         ("Walk right by the rocking chairs and wait.", ()),
         ("Walk around the table and stop at the couch.", ()),
     ],
-)  # fmt: skip
+)
 def test_primary_directions(text: str, directions: tuple[str, ...]) -> None:
     assert primary_directions(normalise(text)) == directions
     assert parse_instruction(text).directions == directions

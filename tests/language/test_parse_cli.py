@@ -21,8 +21,14 @@ def test_parse_json_lines_and_totals(
     rows, totals = lines[:-1], lines[-1]
     assert len(rows) == 100
     first = rows[0]
-    assert set(first) >= {"episode_id", "final_target", "primary_dir", "nav_pattern",
-                          "sub_instructions", "stop_target"}  # fmt: skip
+    assert set(first) >= {
+        "episode_id",
+        "final_target",
+        "primary_dir",
+        "nav_pattern",
+        "sub_instructions",
+        "stop_target",
+    }
     assert first["final_target"]["phrase"] and first["final_target"]["head"]
     assert all({"text", "direction", "landmarks"} <= set(s) for s in first["sub_instructions"])
     t = totals["totals"]
@@ -37,8 +43,15 @@ def test_parse_json_lines_and_totals(
 def test_parse_table_prints_the_targets(
     r2r_episodes_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    argv = ["dataset", "parse", str(r2r_episodes_path), "--limit", "3", "--labels",
-            str(UNSEEN_LABELS)]  # fmt: skip
+    argv = [
+        "dataset",
+        "parse",
+        str(r2r_episodes_path),
+        "--limit",
+        "3",
+        "--labels",
+        str(UNSEEN_LABELS),
+    ]
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "the corner of the bar" in out and "100 episodes" in out

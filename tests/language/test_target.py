@@ -14,40 +14,58 @@ from himemvln.language import parse_instruction
     [
         # distance and amount phrases
         ("Walk into the bedroom, take a step in and stop.", "bedroom", ("bedroom",)),
-        ("Go past the table to the sofa and take a few steps forward, then stop.", "sofa",
-         ("sofa",)),
+        (
+            "Go past the table to the sofa and take a few steps forward, then stop.",
+            "sofa",
+            ("sofa",),
+        ),
         ("Walk to the sink and stop a couple of feet from it.", "sink", ("sink",)),
-        ("Walk past the plant and come closer to the sofa. Take a few steps closer and stop.",
-         "sofa", ("sofa",)),
+        (
+            "Walk past the plant and come closer to the sofa. Take a few steps closer and stop.",
+            "sofa",
+            ("sofa",),
+        ),
         # position words instead of the place
         ("Go to the end. Stop once you enter the room.", "room", ("room",)),
         ("Go to the end of the hall. Stop once you enter the room.", "room", ("room",)),
-        ("Go up the stairs to the top. Walk into the bedroom and wait.", "bedroom",
-         ("bedroom",)),
+        ("Go up the stairs to the top. Walk into the bedroom and wait.", "bedroom", ("bedroom",)),
         # turn words
-        ("Walk down the hall past the sink, then a hard left. Go into the room and wait.",
-         "room", ("room",)),
-        ("Turn at a forty-five degree angle to the left and stop by the lamp.", "lamp",
-         ("lamp",)),
+        (
+            "Walk down the hall past the sink, then a hard left. Go into the room and wait.",
+            "room",
+            ("room",),
+        ),
+        ("Turn at a forty-five degree angle to the left and stop by the lamp.", "lamp", ("lamp",)),
         # generic or relational stop places keep their own words
         ("Pass the window and the sink and stop in the doorway.", "doorway", ("doorway",)),
         ("Go up the stairs past the window and wait on the landing.", "landing", ("landing",)),
-        ("Walk past the sink and stop in the room on the other side of the corridor.", "room",
-         ("room",)),
-        ("Walk past the window and wait at the entrance of the second room.", "entrance",
-         ("entrance",)),
-        ("Go past the sink and stop in the doorway of the bathroom with the blue towels.",
-         "doorway", ("doorway", "bathroom")),
-        ("Turn right and go past the table. Wait at the kitchen entrance.", "entrance",
-         ("kitchen entrance",)),
+        (
+            "Walk past the sink and stop in the room on the other side of the corridor.",
+            "room",
+            ("room",),
+        ),
+        (
+            "Walk past the window and wait at the entrance of the second room.",
+            "entrance",
+            ("entrance",),
+        ),
+        (
+            "Go past the sink and stop in the doorway of the bathroom with the blue towels.",
+            "doorway",
+            ("doorway", "bathroom"),
+        ),
+        (
+            "Turn right and go past the table. Wait at the kitchen entrance.",
+            "entrance",
+            ("kitchen entrance",),
+        ),
         ("Stop at the corner of the bar.", "corner", ("bar",)),
         # the place named before a bare stop, and a stop that is not the end
         ("Walk into the kitchen and wait there.", "kitchen", ("kitchen",)),
-        ("Walk to the sofa and stop. Then turn right and go into the study.", "study",
-         ("study",)),
+        ("Walk to the sofa and stop. Then turn right and go into the study.", "study", ("study",)),
         ("Go down the hallway and down four steps. Wait there.", "step", ("step",)),
     ],
-)  # fmt: skip
+)
 def test_final_target_and_stop_target(text: str, head: str, terms: tuple[str, ...]) -> None:
     parsed = parse_instruction(text)
     assert parsed.target is not None and parsed.target.head == head, parsed.final_target

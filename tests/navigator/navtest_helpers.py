@@ -26,9 +26,17 @@ def candidate(
 ) -> CandidateInfo:
     angle = math.radians(deg) % (2 * math.pi)
     return CandidateInfo(
-        id=cid, angle=angle, distance=distance, direction=direction_word(angle), text=text,
-        objects=objects, room=room, image=image, priority=priority, points_back=points_back,
-    )  # fmt: skip
+        id=cid,
+        angle=angle,
+        distance=distance,
+        direction=direction_word(angle),
+        text=text,
+        objects=objects,
+        room=room,
+        image=image,
+        priority=priority,
+        points_back=points_back,
+    )
 
 
 def step_context(

@@ -8,10 +8,15 @@ from himemvln.navigator.context import format_candidate
 
 def test_perception_line_is_not_repeated() -> None:
     c = CandidateInfo(
-        id=2, angle=1.57, distance=1.75, direction="left",
+        id=2,
+        angle=1.57,
+        distance=1.75,
+        direction="left",
         text="[2] left 90°, 1.75 m: kitchen; fridge 1.2 m ahead, stove 2.0 m left",
-        objects=(("fridge", 1.2), ("stove", 2.0)), room="kitchen", points_back=True,
-    )  # fmt: skip
+        objects=(("fridge", 1.2), ("stove", 2.0)),
+        room="kitchen",
+        points_back=True,
+    )
     line = format_candidate(c, 0.61, None, with_localer=False)
     assert line == (
         "[2] left 90°, 1.75 m: kitchen; fridge 1.2 m ahead, stove 2.0 m left. "
@@ -21,9 +26,17 @@ def test_perception_line_is_not_repeated() -> None:
 
 
 def test_a_client_candidate_without_perception_text_lists_objects_and_room() -> None:
-    c = CandidateInfo(id=0, angle=0.0, distance=2.0, direction="front",
-                      objects=(("sofa", 1.5),), room="living room", novelty=0.8,
-                      priority=0.8, priority_word="high")  # fmt: skip
+    c = CandidateInfo(
+        id=0,
+        angle=0.0,
+        distance=2.0,
+        direction="front",
+        objects=(("sofa", 1.5),),
+        room="living room",
+        novelty=0.8,
+        priority=0.8,
+        priority_word="high",
+    )
     line = format_candidate(c, None, 1)
     assert line == (
         "[0] front, 2.00 m: objects: sofa 1.5 m. room: living room. memory: novelty 0.80, "

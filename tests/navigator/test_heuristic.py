@@ -20,8 +20,11 @@ def nav_for(instruction: str, similarity, schema=None) -> HeuristicNavigator:
 
 
 def three_ways(front=(), left=(), right=(), **kw):
-    return (candidate(0, 0, front, **kw), candidate(1, 90, left, **kw),
-            candidate(2, 270, right, **kw))  # fmt: skip
+    return (
+        candidate(0, 0, front, **kw),
+        candidate(1, 90, left, **kw),
+        candidate(2, 270, right, **kw),
+    )
 
 
 def test_turn_left_picks_the_left_candidate():
@@ -104,8 +107,11 @@ def test_pointing_back_is_penalised_and_priority_breaks_ties():
     old = HeuristicNavigator(LexicalSimilarity(), HeuristicConfig(w_priority=0.3, w_revisit=0.0))
     old.reset(EpisodeContext("t", "Walk into the next room.", None))
     assert old.decide(step_context(candidates=cands)).choice == 1
-    cons = nav.decide(step_context(candidates=cands[:1] + (candidate(1, 270, priority=0.1),),
-                                   consistency={0: 0.9, 1: 0.1}))  # fmt: skip
+    cons = nav.decide(
+        step_context(
+            candidates=cands[:1] + (candidate(1, 270, priority=0.1),), consistency={0: 0.9, 1: 0.1}
+        )
+    )
     assert cons.choice == 0
 
 
@@ -132,16 +138,22 @@ def test_schema_final_target_is_used(minilm):
 def test_deterministic(minilm, r2r_episodes_path):
     with gzip.open(r2r_episodes_path, "rt") as f:
         texts = [e["instruction"]["instruction_text"] for e in json.load(f)["episodes"][:25]]
-    cands = three_ways(front=(("door", 2.0), ("hallway", 3.0)), left=(("sofa", 1.5),),
-                       right=(("bed", 2.0), ("lamp", 2.5)), room="bedroom")  # fmt: skip
+    cands = three_ways(
+        front=(("door", 2.0), ("hallway", 3.0)),
+        left=(("sofa", 1.5),),
+        right=(("bed", 2.0), ("lamp", 2.5)),
+        room="bedroom",
+    )
     for text in texts:
         runs = []
         for _ in range(2):
             nav = nav_for(text, minilm)
-            runs.append([
-                nav.decide(step_context(k, cands, visible_objects=(("chair", 1.0),)))
-                for k in range(6)
-            ])  # fmt: skip
+            runs.append(
+                [
+                    nav.decide(step_context(k, cands, visible_objects=(("chair", 1.0),)))
+                    for k in range(6)
+                ]
+            )
         a, b = ([(d.choice, d.reasoning.thought) for d in run] for run in runs)
         assert a == b
         assert all(d.choice in (None, 0, 1, 2) for d in runs[0])
@@ -164,8 +176,10 @@ def test_no_stop_at_the_target_outside_the_last_room(minilm):
     d = nav.decide(step_context(1, three_ways(), visible_objects=near, current_room="bedroom"))
     assert d.is_stop, d.reasoning.thought
     # an env without rooms, or the gate off: the old rule
-    for kw, cfg in (({}, HeuristicConfig()), ({"current_room": "hallway"},
-                                             HeuristicConfig(room_gate=False))):  # fmt: skip
+    for kw, cfg in (
+        ({}, HeuristicConfig()),
+        ({"current_room": "hallway"}, HeuristicConfig(room_gate=False)),
+    ):
         free = HeuristicNavigator(minilm, cfg)
         free.reset(EpisodeContext("t", "Enter the bedroom. Stop by the plant.", None))
         free._sub = len(free.parsed.subs) - 1
@@ -176,8 +190,9 @@ def test_room_synonyms_are_the_same_room(minilm):
     # MiniLM alone puts lounge / living room at 0.36: the room table says they are one kind
     nav = nav_for("Walk into the lounge and stop by the plant.", minilm)
     nav._sub = len(nav.parsed.subs) - 1
-    d = nav.decide(step_context(0, three_ways(), visible_objects=(("plant", 1.0),),
-                                current_room="living room"))  # fmt: skip
+    d = nav.decide(
+        step_context(0, three_ways(), visible_objects=(("plant", 1.0),), current_room="living room")
+    )
     assert d.is_stop, d.reasoning.thought
 
 

@@ -39,26 +39,35 @@ def cues(text: str) -> list[tuple[str | None, bool, tuple[str, ...]]]:
 
 
 def test_known_r2r_examples():
-    text = ("Head across the room towards the front door then turn left. Go up the stairs and "
-            "turn right. Enter the bedroom then wait. ")  # fmt: skip
+    text = (
+        "Head across the room towards the front door then turn left. Go up the stairs and "
+        "turn right. Enter the bedroom then wait. "
+    )
     subs = parse_instruction(text).subs
     assert [(s.direction, s.turn) for s in subs] == [
-        (None, False), ("left", True), (None, False), ("right", True), (None, False),
         (None, False),
-    ]  # fmt: skip
+        ("left", True),
+        (None, False),
+        ("right", True),
+        (None, False),
+        (None, False),
+    ]
     assert subs[0].landmarks == ("door",) and subs[2].vertical == "up"
     assert subs[2].landmarks == ("stairs",) and subs[4].landmarks == ("bedroom",)
     assert subs[-1].is_stop and subs[-1].inherited and subs[-1].landmarks == ("bedroom",)
 
-    assert cues("Take a sharp left. Walk under the chandelier and wait next to the billiards "
-                "table. ") == [
-        ("sharp_left", True, ()), (None, False, ("chandelier",)),
+    assert cues(
+        "Take a sharp left. Walk under the chandelier and wait next to the billiards table. "
+    ) == [
+        ("sharp_left", True, ()),
+        (None, False, ("chandelier",)),
         (None, False, ("billiards table",)),
-    ]  # fmt: skip
+    ]
     first = parse_instruction("Turn around and walk to the end of the bed.").subs[0]
     assert first.direction == "around" and first.turn and math.isclose(first.angle, math.pi)
-    p = parse_instruction("follow the bay windows then take a left. go slightly right and stop "
-                          "by the staircase. ")  # fmt: skip
+    p = parse_instruction(
+        "follow the bay windows then take a left. go slightly right and stop by the staircase. "
+    )
     assert [s.direction for s in p.subs] == [None, "left", "slight_right", None]
     assert p.final_target == "the staircase" and p.stop_terms == ("staircase",)
 
@@ -69,10 +78,14 @@ def test_typos_and_compounds_are_fixed():
 
 
 def test_side_of_a_landmark_is_not_a_turn():
-    subs = parse_instruction("Walk through the left doorway. Go past the cabinet on your left. "
-                             "Turn left at the sofa.").subs  # fmt: skip
-    assert [(s.direction, s.turn) for s in subs] == [("left", False), ("left", False),
-                                                     ("left", True)]  # fmt: skip
+    subs = parse_instruction(
+        "Walk through the left doorway. Go past the cabinet on your left. Turn left at the sofa."
+    ).subs
+    assert [(s.direction, s.turn) for s in subs] == [
+        ("left", False),
+        ("left", False),
+        ("left", True),
+    ]
     assert subs[2].landmarks == ("sofa",) and subs[2].relation == "at"
 
 

@@ -35,10 +35,15 @@ from scripted_server import (
 
 def config(srv: ScriptedServer, **overrides: object) -> LLMConfig:
     cfg = {
-        "url": srv.url, "model": "scripted-model", "api_key_env": API_KEY_ENV,
-        "timeout_s": 1.0, "first_call_timeout_s": 1.0, "backoff_s": 0.01,
-        "total_retry_s": 10.0, **overrides,
-    }  # fmt: skip
+        "url": srv.url,
+        "model": "scripted-model",
+        "api_key_env": API_KEY_ENV,
+        "timeout_s": 1.0,
+        "first_call_timeout_s": 1.0,
+        "backoff_s": 0.01,
+        "total_retry_s": 10.0,
+        **overrides,
+    }
     return LLMConfig(**cfg)  # type: ignore[arg-type]
 
 
@@ -61,7 +66,11 @@ def test_negotiation_takes_json_schema_where_the_server_enforces_it(server_facto
     srv = server_factory(Reply('{"ok": true}'))
     n = negotiate(config(srv))
     assert (n.model_id, n.response_format, n.vision, n.probes) == (
-        "scripted-model", "json_schema", False, 1)  # fmt: skip
+        "scripted-model",
+        "json_schema",
+        False,
+        1,
+    )
     assert n.models == ("scripted-model",)
     assert [r.method for r in srv.requests] == ["GET", "POST"]
     probe = srv.chat_requests()[0].body
@@ -74,8 +83,9 @@ def test_negotiation_takes_json_schema_where_the_server_enforces_it(server_facto
     ("rejected", "expected"),
     [(("json_schema",), "json_object"), (("json_schema", "json_object"), "none")],
 )
-def test_negotiation_steps_down_only_on_a_format_rejection(server_factory, api_key, rejected,
-                                                           expected):  # fmt: skip
+def test_negotiation_steps_down_only_on_a_format_rejection(
+    server_factory, api_key, rejected, expected
+):
     srv = server_factory(default=Reply('{"ok": true}'), reject_formats=rejected)
     n = negotiate(config(srv))
     assert n.response_format == expected
@@ -108,14 +118,18 @@ def test_vision_model_passes_the_image_probe(server_factory, api_key):
 
 
 def test_navigator_negotiates_once_and_a_pinned_one_not_at_all(server_factory, api_key):
-    srv = server_factory(Reply('{"ok": true}'), Reply(json_answer(1)),
-                         reject_formats=("json_schema",))  # fmt: skip
+    srv = server_factory(
+        Reply('{"ok": true}'), Reply(json_answer(1)), reject_formats=("json_schema",)
+    )
     nav = LLMNavigator(config(srv))
     assert nav.negotiation is not None and nav.negotiation.response_format == "json_object"
     nav.reset(EPISODE)
     assert decide(nav).choice == 1
     assert [r.body["response_format"]["type"] for r in srv.chat_requests()] == [
-        "json_schema", "json_object", "json_object"]  # fmt: skip
+        "json_schema",
+        "json_object",
+        "json_object",
+    ]
     pinned = ScriptedServer(default=Reply(json_answer(0))).start()
     try:
         LLMNavigator(config(pinned, response_format="json_object"))
@@ -234,16 +248,22 @@ def test_image_500_at_run_time_names_vision(server_factory, api_key):
 
 
 def test_changing_5xx_messages_are_retried(server_factory, api_key):
-    srv = server_factory(Reply(status=500, error="worker 1 died"),
-                         Reply(status=500, error="worker 2 died"), Reply(json_answer(1)))  # fmt: skip
+    srv = server_factory(
+        Reply(status=500, error="worker 1 died"),
+        Reply(status=500, error="worker 2 died"),
+        Reply(json_answer(1)),
+    )
     c = LLMClient(config(srv)).chat([{"role": "user", "content": "go"}])
     assert c.attempts == 3
 
 
 # -- timeouts -------------------------------------------------------------------------------------
 def test_first_call_gets_the_longer_timeout(server_factory, api_key):
-    srv = server_factory(Reply(json_answer(1), delay_s=0.8), Reply(json_answer(2), delay_s=0.8),
-                         Reply(json_answer(0)))  # fmt: skip
+    srv = server_factory(
+        Reply(json_answer(1), delay_s=0.8),
+        Reply(json_answer(2), delay_s=0.8),
+        Reply(json_answer(0)),
+    )
     client = LLMClient(config(srv, timeout_s=0.3, first_call_timeout_s=5.0))
     first = client.chat([{"role": "user", "content": "cold"}])
     assert first.text == json_answer(1) and first.attempts == 1  # waited for the cold prompt
@@ -260,6 +280,14 @@ def test_usage_resets_per_episode():
     u.reset()
     assert u == LLMUsage()
     assert set(u.to_json()) >= {
-        "calls", "attempts", "failed_attempts", "repair_attempts", "repair_successes",
-        "fallbacks", "schema_calls", "prompt_tokens", "completion_tokens", "latency_s",
-    }  # fmt: skip
+        "calls",
+        "attempts",
+        "failed_attempts",
+        "repair_attempts",
+        "repair_successes",
+        "fallbacks",
+        "schema_calls",
+        "prompt_tokens",
+        "completion_tokens",
+        "latency_s",
+    }

@@ -18,10 +18,16 @@ from scripted_server import Reply, ScriptedServer, json_answer
 def make_nav(srv: ScriptedServer, **overrides: object) -> LLMNavigator:
     """A navigator as an eval worker builds it: the format pinned, so no probe is sent."""
     cfg = {
-        "url": srv.url, "model": "scripted-model", "api_key_env": API_KEY_ENV,
-        "timeout_s": 1.0, "first_call_timeout_s": 1.0, "backoff_s": 0.01,
-        "total_retry_s": 10.0, "response_format": "json_schema", **overrides,
-    }  # fmt: skip
+        "url": srv.url,
+        "model": "scripted-model",
+        "api_key_env": API_KEY_ENV,
+        "timeout_s": 1.0,
+        "first_call_timeout_s": 1.0,
+        "backoff_s": 0.01,
+        "total_retry_s": 10.0,
+        "response_format": "json_schema",
+        **overrides,
+    }
     nav = LLMNavigator(LLMConfig(**cfg))  # type: ignore[arg-type]
     nav.reset(EPISODE)
     return nav
@@ -160,8 +166,9 @@ def test_refused_key_stops_at_once(server_factory, api_key):
 
 def test_response_format_is_negotiated_down(server_factory, api_key):
     # llama-cpp-python's server takes {"type": "json_object", "schema": ...} only.
-    srv = server_factory(Reply(json_answer(1)), Reply(json_answer(2)),
-                         reject_formats=("json_schema",))  # fmt: skip
+    srv = server_factory(
+        Reply(json_answer(1)), Reply(json_answer(2)), reject_formats=("json_schema",)
+    )
     nav = make_nav(srv)
     assert nav.decide(step_context()).choice == 1
     assert nav.decide(step_context(step=1)).choice == 2
@@ -182,11 +189,15 @@ def test_memory_texts_are_in_the_prompt_and_prefix_is_stable(server_factory, api
     srv = server_factory(default=Reply(json_answer(0)))
     nav = make_nav(srv)
     for k in range(3):
-        nav.decide(step_context(
-            step=k, localer_text=f"LOCALER-{k}: place {k} is new",
-            globaler_text=f"GLOBALER-{k}: origin {k + 1} m behind",
-            last_moves=tuple(f"front {i}.00 m" for i in range(k)), came_from="back",
-        ))  # fmt: skip
+        nav.decide(
+            step_context(
+                step=k,
+                localer_text=f"LOCALER-{k}: place {k} is new",
+                globaler_text=f"GLOBALER-{k}: origin {k + 1} m behind",
+                last_moves=tuple(f"front {i}.00 m" for i in range(k)),
+                came_from="back",
+            )
+        )
     bodies = [r.body for r in srv.chat_requests()]
     for k, body in enumerate(bodies):
         text = user_text(body)

@@ -53,11 +53,16 @@ def test_unknown_option_names_the_allowed_ones(name):
 
 
 def test_fallback_is_highest_priority_ties_by_id():
-    cands = (candidate(3, 0, priority=0.5), candidate(1, 90, priority=0.9),
-             candidate(0, 180, priority=0.9))  # fmt: skip
+    cands = (
+        candidate(3, 0, priority=0.5),
+        candidate(1, 90, priority=0.9),
+        candidate(0, 180, priority=0.9),
+    )
     assert fallback_choice(step_context(candidates=cands)) == 0
-    words = (CandidateInfo(5, 0.0, 1.0, "front", priority_word="low"),
-             CandidateInfo(7, 1.0, 1.0, "front-left", priority_word="high"))  # fmt: skip
+    words = (
+        CandidateInfo(5, 0.0, 1.0, "front", priority_word="low"),
+        CandidateInfo(7, 1.0, 1.0, "front-left", priority_word="high"),
+    )
     assert fallback_choice(step_context(candidates=words)) == 7
     plain = (candidate(4, 0), candidate(2, 90))
     assert fallback_choice(step_context(candidates=plain)) == 2
@@ -71,8 +76,14 @@ def test_candidate_with_image_compares_without_it():
 
 
 def test_decision_json_round_trip():
-    rec = StepRecord(messages=({"role": "user", "content": "hi"},), raw_output="{}",
-                     parse_status="ok", latency_s=0.5, prompt_tokens=10, llm_calls=1)  # fmt: skip
+    rec = StepRecord(
+        messages=({"role": "user", "content": "hi"},),
+        raw_output="{}",
+        parse_status="ok",
+        latency_s=0.5,
+        prompt_tokens=10,
+        llm_calls=1,
+    )
     d = Decision(None, Reasoning(("a",), 0, 1.0, "done"), rec)
     data = json.loads(json.dumps(d.to_json()))
     assert data["decision"] == "STOP"

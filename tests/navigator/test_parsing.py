@@ -82,8 +82,9 @@ def test_truncation_is_named():
 
 
 def test_malformed_reasoning_fields_get_defaults():
-    a = parse_answer('{"subgoals": "one", "current_subgoal": "x", "progress": 7, "decision": 0}',
-                     IDS)  # fmt: skip
+    a = parse_answer(
+        '{"subgoals": "one", "current_subgoal": "x", "progress": 7, "decision": 0}', IDS
+    )
     assert a.reasoning.subgoals == ("one",)
     assert a.reasoning.current_subgoal == 0 and a.reasoning.progress == 1.0
 

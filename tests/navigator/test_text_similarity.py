@@ -18,8 +18,17 @@ from himemvln.navigator.text_similarity import (
     model_dir,
 )
 
-PHRASES = ["sofa", "couch", "bed", "stairs", "staircase", "white double doors",
-           "Walk past the sofa, then turn LEFT into the hallway!", "café naïve", "tv room"]  # fmt: skip
+PHRASES = [
+    "sofa",
+    "couch",
+    "bed",
+    "stairs",
+    "staircase",
+    "white double doors",
+    "Walk past the sofa, then turn LEFT into the hallway!",
+    "café naïve",
+    "tv room",
+]
 
 
 def test_synonyms_score_higher_than_neighbours(minilm):
@@ -66,8 +75,10 @@ def test_wordpiece_matches_the_reference_tokenizer(r2r_episodes_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(importlib.util.find_spec("sentence_transformers") is None,
-                    reason="sentence-transformers not installed")  # fmt: skip
+@pytest.mark.skipif(
+    importlib.util.find_spec("sentence_transformers") is None,
+    reason="sentence-transformers not installed",
+)
 def test_matches_sentence_transformers(minilm):
     from sentence_transformers import SentenceTransformer
 

@@ -29,7 +29,21 @@ from himemvln.language.target import Target
 from himemvln.language.text import normalise
 
 __all__ = [
-    "NOT_SPECIFIED", "TURNS", "TURN_ANGLES_DEG", "ParsedInstruction", "SubInstruction", "Target",
-    "Turn", "format_directions", "format_pattern", "head_noun", "landmarks_of", "normalise",
-    "parse_instruction", "primary_directions", "turn_angle", "turn_of_angle", "turn_words",
-]  # fmt: skip
+    "NOT_SPECIFIED",
+    "TURNS",
+    "TURN_ANGLES_DEG",
+    "ParsedInstruction",
+    "SubInstruction",
+    "Target",
+    "Turn",
+    "format_directions",
+    "format_pattern",
+    "head_noun",
+    "landmarks_of",
+    "normalise",
+    "parse_instruction",
+    "primary_directions",
+    "turn_angle",
+    "turn_of_angle",
+    "turn_words",
+]

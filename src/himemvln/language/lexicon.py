@@ -11,12 +11,27 @@ PREPS = frozenset(
     "opposite among beneath for".split()
 )
 MULTI_PREPS: tuple[tuple[str, ...], ...] = (
-    ("in", "front", "of"), ("on", "top", "of"), ("outside", "of"), ("out", "of"),
-    ("next", "to"), ("in", "between"), ("up", "to"), ("in", "to"), ("close", "to"),
-    ("right", "next", "to"), ("just", "inside"), ("just", "outside"), ("just", "past"),
-    ("right", "in", "front", "of"), ("just", "before"), ("right", "before"),
-    ("just", "in", "front", "of"), ("right", "by"), ("just", "by"), ("right", "at"),
-)  # fmt: skip
+    ("in", "front", "of"),
+    ("on", "top", "of"),
+    ("outside", "of"),
+    ("out", "of"),
+    ("next", "to"),
+    ("in", "between"),
+    ("up", "to"),
+    ("in", "to"),
+    ("close", "to"),
+    ("right", "next", "to"),
+    ("just", "inside"),
+    ("just", "outside"),
+    ("just", "past"),
+    ("right", "in", "front", "of"),
+    ("just", "before"),
+    ("right", "before"),
+    ("just", "in", "front", "of"),
+    ("right", "by"),
+    ("just", "by"),
+    ("right", "at"),
+)
 # Every verb form the rules must not take for a place (R2R: "come", "lead", "need", "has").
 VERBS = frozenset(
     """walk walks walked go goes went gone turn turns turned take takes took taken make makes

@@ -140,18 +140,32 @@ def parse_instruction(text: str) -> ParsedInstruction:
             prev = next((s.landmarks[-1] for s in reversed(subs[:i]) if s.landmarks), None)
             if prev:
                 subs[i] = SubInstruction(
-                    sub.text, sub.verb, sub.direction, sub.turn, (prev,), sub.relation, True,
-                    sub.vertical, inherited=True,
-                )  # fmt: skip
+                    sub.text,
+                    sub.verb,
+                    sub.direction,
+                    sub.turn,
+                    (prev,),
+                    sub.relation,
+                    True,
+                    sub.vertical,
+                    inherited=True,
+                )
     if subs and target is not None and target.terms:
         last = subs[-1]
         inherited = not last.landmarks or (target.clause < len(clauses) - 1 and last.is_stop)
         # The last step looks for the FinalTarget first ("... and wait there": only for it).
         own = () if inherited else tuple(lm for lm in last.landmarks if lm not in target.terms)
         subs[-1] = SubInstruction(
-            last.text, last.verb, last.direction, last.turn, target.terms + own, last.relation,
-            last.is_stop, last.vertical, inherited=not last.landmarks,
-        )  # fmt: skip
+            last.text,
+            last.verb,
+            last.direction,
+            last.turn,
+            target.terms + own,
+            last.relation,
+            last.is_stop,
+            last.vertical,
+            inherited=not last.landmarks,
+        )
     return ParsedInstruction(text, tuple(subs), target, primary_directions(norm))
 
 

@@ -58,8 +58,10 @@ DISTANCE_UNITS = AMOUNT_UNITS - {"step", "steps", "stair"}
 _STAIR_INTROS = frozenset("up down on onto at of climb descend ascend".split())
 _SIDE_ADJECTIVES = frozenset("left right front back outside inside".split())
 TRAILING_GENERIC = frozenset("area space section part level".split())  # "kitchen area"
-ORDINAL = re.compile(r"^(?:\d+(?:st|nd|rd|th)?|first|second|third|fourth|fifth|sixth|seventh"
-                     r"|eighth|ninth|tenth|last|next|final)$")  # fmt: skip
+ORDINAL = re.compile(
+    r"^(?:\d+(?:st|nd|rd|th)?|first|second|third|fourth|fifth|sixth|seventh"
+    r"|eighth|ninth|tenth|last|next|final)$"
+)
 
 
 @dataclass(frozen=True)

@@ -11,16 +11,34 @@ import re
 
 # (words, replacement): typos and split compounds seen in R2R-CE train/val_seen instructions.
 TYPOS: tuple[tuple[str, str], ...] = (
-    ("wlk", "walk"), ("strait", "straight"), ("dinning", "dining"), ("int he", "in the"),
-    ("door way", "doorway"), ("bed room", "bedroom"), ("bath room", "bathroom"),
-    ("entry way", "entryway"), ("stair well", "stairwell"), ("stair case", "staircase"),
-    ("wash room", "washroom"), ("hall way", "hallway"), ("up stairs", "upstairs"),
-    ("down stairs", "downstairs"), ("t.v.", "tv"), ("left-most", "leftmost"),
-    ("right-most", "rightmost"), ("the the", "the"), ("fowards", "towards"),
-    ("take a let", "take a left"), ("pasr", "past"), ("passed", "past"),
-    ("al the way", "all the way"), ("fire place", "fireplace"), ("counter top", "countertop"),
-    ("night stand", "nightstand"), ("end up", "arrive"),
-)  # fmt: skip
+    ("wlk", "walk"),
+    ("strait", "straight"),
+    ("dinning", "dining"),
+    ("int he", "in the"),
+    ("door way", "doorway"),
+    ("bed room", "bedroom"),
+    ("bath room", "bathroom"),
+    ("entry way", "entryway"),
+    ("stair well", "stairwell"),
+    ("stair case", "staircase"),
+    ("wash room", "washroom"),
+    ("hall way", "hallway"),
+    ("up stairs", "upstairs"),
+    ("down stairs", "downstairs"),
+    ("t.v.", "tv"),
+    ("left-most", "leftmost"),
+    ("right-most", "rightmost"),
+    ("the the", "the"),
+    ("fowards", "towards"),
+    ("take a let", "take a left"),
+    ("pasr", "past"),
+    ("passed", "past"),
+    ("al the way", "all the way"),
+    ("fire place", "fireplace"),
+    ("counter top", "countertop"),
+    ("night stand", "nightstand"),
+    ("end up", "arrive"),
+)
 # Each typo is looked for only where its words occur (a substring test is ~100x cheaper).
 _TYPOS = tuple(
     (words, re.compile(r"(?<![a-z0-9])" + re.escape(words) + r"(?![a-z0-9])"), repl)

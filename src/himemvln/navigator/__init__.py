@@ -51,8 +51,22 @@ def make_navigator(name: str, **options: Any) -> Navigator:
 
 
 __all__ = [
-    "NAVIGATORS", "CandidateInfo", "ChatModel", "Decision", "EpisodeContext",
-    "HeuristicConfig", "HeuristicNavigator", "LLMClient", "LLMConfig", "LLMNavigator",
-    "Navigator", "NavigatorStats", "Reasoning", "StepContext", "StepRecord",
-    "available_navigators", "fallback_choice", "make_navigator",
-]  # fmt: skip
+    "NAVIGATORS",
+    "CandidateInfo",
+    "ChatModel",
+    "Decision",
+    "EpisodeContext",
+    "HeuristicConfig",
+    "HeuristicNavigator",
+    "LLMClient",
+    "LLMConfig",
+    "LLMNavigator",
+    "Navigator",
+    "NavigatorStats",
+    "Reasoning",
+    "StepContext",
+    "StepRecord",
+    "available_navigators",
+    "fallback_choice",
+    "make_navigator",
+]

@@ -103,8 +103,9 @@ def free_range_profile(
         # the edge lies short of the floor point of the sampled row below the drop's (that row
         # saw floor, or would have); a drop in the lowest row bounds it by that row's own
         edge_z = np.append(floor_z[1:], floor_z[-1])
-        drop_z = np.min(np.broadcast_to(edge_z[None, :, None], drop.shape), axis=1,
-                        where=drop, initial=np.inf)  # fmt: skip
+        drop_z = np.min(
+            np.broadcast_to(edge_z[None, :, None], drop.shape), axis=1, where=drop, initial=np.inf
+        )
         obstacle_min = np.minimum(obstacle_min, drop_z * inv_cos[None, :])
     obstacle_min = obstacle_min.ravel()
     floor_max = (np.max(z, axis=1, where=seen_free, initial=-np.inf) * inv_cos[None, :]).ravel()
@@ -127,9 +128,13 @@ def free_range_profile(
 
 
 def _occluded_near(
-    obstacle: np.ndarray, h: np.ndarray, z: np.ndarray, inv_cos: np.ndarray,
-    v_over_f: np.ndarray, config: FreeSpaceConfig,
-) -> np.ndarray:  # fmt: skip
+    obstacle: np.ndarray,
+    h: np.ndarray,
+    z: np.ndarray,
+    inv_cos: np.ndarray,
+    v_over_f: np.ndarray,
+    config: FreeSpaceConfig,
+) -> np.ndarray:
     """Per (view, column): where a low obstacle may reach, nearer than any pixel saw it.
 
     The lowest image row looks 45 degrees down, so the floor within ~1.25 m is never seen and
