@@ -10,6 +10,7 @@ import pytest
 from himemvln.errors import ConfigError
 from himemvln.eval.config import load_config
 from himemvln.eval.factory import build_agent
+from himemvln.memory import ThresholdSchedule
 from himemvln.memory.feature_space import FeatureSpace
 
 
@@ -17,10 +18,14 @@ def localer_config(*overrides: str):  # type: ignore[no-untyped-def]
     return build_agent(load_config(None, list(overrides))).localer.config
 
 
-def test_default_agent_uses_the_shipped_space_and_starts_at_0_85() -> None:
+def test_default_agent_uses_the_shipped_space_and_the_ring_schedule() -> None:
     cfg = localer_config()
     assert cfg.feature_space is not None and cfg.feature_space.dim == 256
-    assert cfg.schedule.threshold(0) == pytest.approx(0.85)
+    # the ring Localer's schedule, fitted on house-train; the paper's starts at 0.85
+    assert cfg.ring_matching
+    assert cfg.schedule.threshold(0) == pytest.approx(ThresholdSchedule().thresholds[0])
+    paper = localer_config("localer.ring_matching=false", "localer.initial_threshold=0.85")
+    assert not paper.ring_matching and paper.schedule.threshold(0) == pytest.approx(0.85)
     assert localer_config("localer.initial_threshold=0.9").schedule.threshold(0) == 0.9
 
 

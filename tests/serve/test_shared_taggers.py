@@ -94,7 +94,7 @@ def vlm_models(vision_server: ScriptedServer) -> SharedModels:
             [
                 "localer.enabled=false",
                 "navigator.kind=llm",
-                f"navigator.llm_url={vision_server.url}",
+                f"navigator.url={vision_server.url}",
                 "describer.tagger=vlm",
             ],
         )
