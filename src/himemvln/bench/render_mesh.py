@@ -158,8 +158,8 @@ def measure(
     from himemvln.envs.mesh.axis import choose_up_axis
     from himemvln.envs.mesh.env import scene_renderer
     from himemvln.envs.mesh.floors import FloorSettings, floor_layers, level_grid
-    from himemvln.envs.mesh.loader import load_surface_mesh, z_up_to_y_up
-    from himemvln.envs.raycast import CameraConfig, RayCaster, SurfaceMesh
+    from himemvln.envs.mesh.loader import load_surface_mesh, turn_z_up
+    from himemvln.envs.raycast import CameraConfig, RayCaster
 
     with tempfile.TemporaryDirectory() as tmp:
         made = scene is None
@@ -167,17 +167,7 @@ def measure(
         mesh, load_ms = _timed(lambda: load_surface_mesh(path, up_axis="y"))
     axis = choose_up_axis(mesh, up_axis, where=path.name)
     if axis.axis == "z":
-        mesh = SurfaceMesh(
-            z_up_to_y_up(mesh.vertices).astype("float32"),
-            mesh.faces,
-            mesh.face_colours,
-            mesh.instance_ids,
-            mesh.labels,
-            mesh.uvs,
-            mesh.texture_ids,
-            mesh.textures,
-            mesh.name,
-        )
+        mesh = turn_z_up(mesh)
     caster, embree_ms = _timed(lambda: RayCaster(mesh.vertices, mesh.faces))
     settings = FloorSettings()
     layers, floors_ms = _timed(lambda: floor_layers(mesh, settings, caster=caster))

@@ -73,7 +73,7 @@ from himemvln.envs.mesh.floors import (
     level_grid,
     start_node,
 )
-from himemvln.envs.mesh.loader import MESH_SUFFIXES, UpAxis, load_surface_mesh, z_up_to_y_up
+from himemvln.envs.mesh.loader import MESH_SUFFIXES, UpAxis, load_surface_mesh, turn_z_up
 from himemvln.envs.mesh.semantics import find_semantic_sources, scene_semantics
 from himemvln.envs.raycast import CameraConfig, Lighting, MeshRenderer, RayCaster, SurfaceMesh
 from himemvln.envs.recording import EpisodeRecorder
@@ -227,17 +227,7 @@ class MeshScene:
         if mesh is None:
             mesh = load_surface_mesh(path, up_axis=up_axis)
         elif up_axis == "z":
-            mesh = SurfaceMesh(
-                z_up_to_y_up(mesh.vertices).astype(np.float32),
-                mesh.faces,
-                mesh.face_colours,
-                mesh.instance_ids,
-                mesh.labels,
-                mesh.uvs,
-                mesh.texture_ids,
-                mesh.textures,
-                mesh.name,
-            )
+            mesh = turn_z_up(mesh)
         if config.semantic:
             mesh = with_semantics(mesh, path, config.category_mapping)
         self.mesh = mesh

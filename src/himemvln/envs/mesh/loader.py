@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -45,6 +46,12 @@ def z_up_to_y_up(vertices: np.ndarray) -> np.ndarray:
     """(x, y, z) z-up -> (x, z, -y) y-up: a rotation of -90 degrees about x."""
     v = np.asarray(vertices)
     return np.stack([v[:, 0], v[:, 2], -v[:, 1]], axis=1)
+
+
+def turn_z_up(mesh: SurfaceMesh) -> SurfaceMesh:
+    """A mesh read with y up whose file is z-up, turned to y-up (its normals, if any, too)."""
+    normals = None if mesh.normals is None else z_up_to_y_up(mesh.normals).astype(np.float32)
+    return replace(mesh, vertices=z_up_to_y_up(mesh.vertices).astype(np.float32), normals=normals)
 
 
 def _as_rgb_image(image: Any) -> np.ndarray | None:
@@ -244,4 +251,11 @@ def load_surface_mesh(path: str | Path, *, up_axis: UpAxis = "y") -> SurfaceMesh
     return mesh
 
 
-__all__ = ["MESH_SUFFIXES", "UpAxis", "is_constant_image", "load_surface_mesh", "z_up_to_y_up"]
+__all__ = [
+    "MESH_SUFFIXES",
+    "UpAxis",
+    "is_constant_image",
+    "load_surface_mesh",
+    "turn_z_up",
+    "z_up_to_y_up",
+]
