@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from himemvln.core import Episode
 from himemvln.errors import ConfigError
@@ -40,16 +40,7 @@ FailureClass = Literal[
     "step_limit",
     "error",
 ]
-FAILURE_CLASSES: tuple[FailureClass, ...] = (
-    "success",
-    "passed_not_stopped",
-    "stopped_wrong_place",
-    "stopped_early",
-    "looped",
-    "never_reached_goal_room",
-    "step_limit",
-    "error",
-)
+FAILURE_CLASSES: tuple[FailureClass, ...] = get_args(FailureClass)  # in the report's order
 CLASS_LABELS: Mapping[FailureClass, str] = {
     "success": "success",
     "passed_not_stopped": "passed within 3 m but did not stop there",
