@@ -38,6 +38,22 @@ def eval_argv(split: dict[str, Path], out: Path, *extra: str) -> list[str]:
     ]
 
 
+def llm_eval_argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
+    """``eval_argv`` with the LLM navigator on the scripted server at ``url``."""
+    return eval_argv(
+        split,
+        out,
+        "--navigator",
+        "llm",
+        "--llm-url",
+        url,
+        "--model",
+        "scripted-model",
+        "--no-plots",
+        *extra,
+    )
+
+
 def read_summary(out: Path) -> dict[str, Any]:
     return json.loads((out / "summary.json").read_text())
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from eval_helpers import deterministic_summary, eval_argv
+from eval_helpers import deterministic_summary, llm_eval_argv
 
 from himemvln.cli.main import main
 from scripted_server import Reply, ScriptedServer, auth_401_echo, json_answer
@@ -41,16 +41,10 @@ def mixed_server() -> Callable[[dict[str, Any]], Reply]:
 
 
 def llm_argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
-    return eval_argv(
+    return llm_eval_argv(
         split,
         out,
-        "--navigator",
-        "llm",
-        "--llm-url",
         url,
-        "--model",
-        "scripted-model",
-        "--no-plots",
         "--set",
         "globaler.extractor=llm",
         # no schema cache: every schema call reaches the server

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from eval_helpers import deterministic_summary, eval_argv, read_summary, run_state
+from eval_helpers import deterministic_summary, llm_eval_argv, read_summary, run_state
 
 from himemvln.cli.main import main
 from scripted_server import Reply, ScriptedServer, auth_401_echo, json_answer
@@ -18,20 +18,7 @@ EXIT_INCOMPLETE = 3
 
 
 def _argv(split: dict[str, Path], out: Path, url: str, *extra: str) -> list[str]:
-    return eval_argv(
-        split,
-        out,
-        "--navigator",
-        "llm",
-        "--llm-url",
-        url,
-        "--model",
-        "scripted-model",
-        "--no-plots",
-        "--limit",
-        "3",
-        *extra,
-    )
+    return llm_eval_argv(split, out, url, "--limit", "3", *extra)
 
 
 def test_a_server_killed_mid_run_stops_it_and_the_rerun_ends_as_if_never_interrupted(

@@ -17,6 +17,7 @@ from urllib.parse import urlsplit
 
 import httpx
 import pytest
+from serve_helpers import alone_then_together
 
 from himemvln.core import Panorama, Pose
 from himemvln.serve.client import panorama_npz
@@ -562,19 +563,7 @@ def test_concurrent_episodes_decide_as_alone(
             return _steps(http, eid, order, range(3))
 
     with serve(agents=localer_models, max_concurrent_steps=4) as url:
-        alone = [play(url, i) for i in range(4)]
-        together: list[Any] = [None] * 4
-        start = threading.Barrier(4)
-
-        def worker(i: int) -> None:
-            start.wait(timeout=60)
-            together[i] = play(url, i)
-
-        threads = [threading.Thread(target=worker, args=(i,)) for i in range(4)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join(300)
+        alone, together = alone_then_together(lambda i: play(url, i), 4)
     assert all(r[0]["localer"]["enabled"] for r in alone)
     assert sum(map(len, alone)) > 4  # not every episode stopped at once
     assert together == alone

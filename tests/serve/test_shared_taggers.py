@@ -21,6 +21,7 @@ from typing import Any
 
 import httpx
 import pytest
+from serve_helpers import alone_then_together
 
 from himemvln.core import Observation, Panorama, Pose
 from himemvln.eval.config import load_config
@@ -151,19 +152,7 @@ def test_concurrent_vlm_sessions_decide_as_alone(
         return replies
 
     with serve(agents=vlm_models, max_concurrent_steps=4) as url:
-        alone = [play(url, i) for i in range(4)]
-        together: list[Any] = [None] * 4
-        start = threading.Barrier(4)
-
-        def worker(i: int) -> None:
-            start.wait(timeout=60)
-            together[i] = play(url, i)
-
-        threads = [threading.Thread(target=worker, args=(i,)) for i in range(4)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join(300)
+        alone, together = alone_then_together(lambda i: play(url, i), 4)
     texts = {c["text"] for run in alone for reply in run for c in reply["candidates"]}
     assert any(name in text for text in texts for name in OBJECTS)  # the VLM's objects show
     assert together == alone
