@@ -240,7 +240,7 @@ def render_scene(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from himemvln.core import heading_from_quaternion
+    from himemvln.core import NO_LABEL, heading_from_quaternion
     from himemvln.envs.house.env import house_id_of, house_spec_provider
     from himemvln.envs.house.mesh import build_mesh
     from himemvln.envs.house.navgrid import NavGrid
@@ -293,8 +293,7 @@ def run(args: argparse.Namespace) -> int:
     tile_panorama(pano, args.size).save(out)
     seen = (
         sorted(
-            {pano.labels[int(i)].category for i in set(pano.semantic.ravel().tolist())}
-            - {"nothing"}
+            {pano.labels[int(i)].category for i in set(pano.semantic.ravel().tolist())} - {NO_LABEL}
         )
         if pano.semantic is not None
         else []

@@ -22,6 +22,9 @@ DEPTH_SIZE = 256
 HFOV_DEG = 90.0
 CAMERA_HEIGHT = 1.25
 MAX_DEPTH = 10.0
+# The category of instance id 0 in every env: a ray that hit nothing, or a surface no
+# annotation covers (an unlabelled scan); never an object.
+NO_LABEL = "nothing"
 FORWARD_STEP = 0.25  # metres per low-level forward step
 # Decision steps (moves and STOP) before an episode is truncated: a cap of the order Open-Nav
 # and HiMemVLN evaluate their zero-shot LLM navigators with (a few tens of calls per episode).

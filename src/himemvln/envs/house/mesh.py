@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from himemvln.core import ObjectLabel
+from himemvln.core import NO_LABEL, ObjectLabel
 from himemvln.envs.house.catalogue import CATALOGUE
 from himemvln.envs.house.spec import PATTERNS, HouseSpec, ObjectSpec
 from himemvln.envs.house.walls import Box, door_frame_boxes, wall_boxes
@@ -546,7 +546,7 @@ def _rooms_at(spec: HouseSpec, x: np.ndarray, z: np.ndarray) -> np.ndarray:
 def build_mesh(spec: HouseSpec) -> HouseMesh:
     """All the triangles of a house, with colours, patterns, instance ids and labels."""
     b = _Builder()
-    labels: dict[int, ObjectLabel] = {0: ObjectLabel("nothing")}
+    labels: dict[int, ObjectLabel] = {0: ObjectLabel(NO_LABEL)}
     floor_id: dict[int, int] = {}
     ceil_id: dict[int, int] = {}
     wall_id: dict[int, int] = {}

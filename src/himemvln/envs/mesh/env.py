@@ -50,6 +50,7 @@ from himemvln.core import (
     HFOV_DEG,
     MAX_DECISION_STEPS,
     MAX_DEPTH,
+    NO_LABEL,
     RGB_SIZE,
     Action,
     Episode,
@@ -142,7 +143,7 @@ class MeshEnvConfig:
         )
 
 
-NOTHING = ObjectLabel("nothing")  # id 0: no surface, or one no annotation covers
+NOTHING = ObjectLabel(NO_LABEL)  # id 0
 
 
 def untextured(mesh: SurfaceMesh) -> SurfaceMesh:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from himemvln.core import VIEW_SPACING, Panorama, Waypoint
+from himemvln.core import NO_LABEL, VIEW_SPACING, Panorama, Waypoint
 from himemvln.perception.waypoints.freespace import FreeSpaceConfig, free_range_profile
 
 DOOR_MAX_WIDTH = 1.4  # metres: a wider gap is an "opening", not doorway-like
@@ -150,8 +150,8 @@ class GeometryDescriber:
 
 
 def has_labels(panorama: Panorama) -> bool:
-    """Whether the panorama names anything (a label other than ``nothing``)."""
-    return any(label.category.lower() != "nothing" for label in panorama.labels.values())
+    """Whether the panorama names anything (a label other than ``NO_LABEL``)."""
+    return any(label.category.lower() != NO_LABEL for label in panorama.labels.values())
 
 
 __all__ = ["DOOR_MAX_WIDTH", "GeometryDescriber", "has_labels"]

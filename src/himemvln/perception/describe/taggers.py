@@ -26,7 +26,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from himemvln.core import VIEW_SPACING, Panorama, Waypoint, wrap_angle
+from himemvln.core import NO_LABEL, VIEW_SPACING, Panorama, Waypoint, wrap_angle
 from himemvln.errors import CheckpointError, ConfigError, MissingExtraError
 from himemvln.perception.describe.spatial import RELATIONS, IdRuns, SpatialDescriber
 
@@ -37,7 +37,6 @@ STRUCTURAL_CATEGORIES = frozenset(
     {"wall", "floor", "ceiling", "doorway", "door frame", "doorframe", "door_frame", "void",
      "misc", "unknown", "objects", "beam", "column", "railing"}
 )  # fmt: skip
-NO_LABEL = "nothing"  # the envs' label of id 0, never an object
 ROOM_WORDS = frozenset(
     {"kitchen", "living room", "bedroom", "bathroom", "dining room", "office", "hallway",
      "corridor", "laundry room", "closet", "garage", "study", "toilet", "lobby", "foyer",
@@ -101,7 +100,6 @@ class SimSemanticsTagger:
     ) -> None:
         self.min_share = min_share
         self.max_objects = max_objects
-        # "nothing" labels a miss or a surface no annotation covers (an unlabelled scan)
         self.skip = frozenset(s.lower() for s in skip) | {NO_LABEL}
         self.describer = describer or SpatialDescriber()
         self._cache: _PanoramaCache | None = None
